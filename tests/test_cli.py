@@ -1,0 +1,99 @@
+"""The command line: exit codes, one-line errors, the summary JSON."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import ROOT
+
+CLI = [sys.executable, "-m", "toro_balance.cli"]
+
+
+def _run(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+def test_list_names_every_scenario():
+    p = _run("list")
+    assert p.returncode == 0
+    names = {line.split()[0] for line in p.stdout.splitlines() if line.strip()}
+    assert names == {f.stem for f in (ROOT / "diagrams").glob("*.yaml")}
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["run", "no_such_scenario"], "unknown scenario 'no_such_scenario'"),
+        (["run", "stand", "--set", "controller.bogus=1"], "unknown key 'controller.bogus'"),
+        (["run", "stand", "--set", "duration=fast"], "'duration': expected a number"),
+        (["run", "stand", "--duration", "-3"], "--duration must be > 0"),
+        (["run", "stand", "--set", "posture.joints.r_knee=-1.0"], "posture.joints.r_knee"),
+        (["run", "stand", "--set", "posture.joints.r_kne=0.1"], "no joint 'r_kne'"),
+        (["run", "stand", "--frobnicate"], "unrecognized arguments"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(args, needle):
+    p = _run(*args)
+    assert p.returncode == 2, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, p.stderr
+    assert needle in lines[0]
+    assert "Traceback" not in p.stderr
+
+
+def test_malformed_and_unknown_keys_in_files(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("duration: 1.0\ncontroller:\n  type: [joint_pd\n")
+    p = _run("run", str(bad))
+    assert p.returncode == 2 and f"{bad}:4:" in p.stderr and "Traceback" not in p.stderr
+    unknown = tmp_path / "unknown.yaml"
+    unknown.write_text("duration: 1.0\nplanner:\n  com_wayponts: []\n")
+    p = _run("run", str(unknown))
+    assert p.returncode == 2 and "unknown key 'planner.com_wayponts'" in p.stderr
+    wrong = tmp_path / "wrong.yaml"
+    wrong.write_text("duration: [1.0]\n")
+    p = _run("run", str(wrong))
+    assert p.returncode == 2 and "'duration': expected a number" in p.stderr
+
+
+def test_stand_with_the_baseline_does_not_fall(tmp_path):
+    out = tmp_path / "s.json"
+    p = _run(
+        "run",
+        "stand",
+        "--duration",
+        "5",
+        "--set",
+        "controller.type=joint_pd",
+        "--summary",
+        str(out),
+    )
+    assert p.returncode == 0, p.stderr
+    s = json.loads(out.read_text())
+    assert s["fell"] is False
+    assert s["duration_s"] == pytest.approx(5.0)
+    for key in ("com_error_max_m", "com_error_rms_m", "com_error_final_m", "real_time_factor"):
+        assert isinstance(s[key], float)
+    for key in (
+        "scenario",
+        "duration_s",
+        "fell",
+        "com_error_max_m",
+        "com_error_rms_m",
+        "com_error_final_m",
+        "hip_error_max_deg",
+        "estimator_position_error_max_m",
+        "estimator_orientation_error_max_deg",
+        "qp_failures",
+        "torque_limit_violations",
+        "contacts",
+        "controller_tick_us",
+        "real_time_factor",
+    ):
+        assert key in s
+    # Standing still: the feet carry the robot's weight m g = 76.4 * 9.81 N (within 1 %).
+    fz = s["contacts"]["r_foot"]["fz_final"] + s["contacts"]["l_foot"]["fz_final"]
+    assert fz == pytest.approx(76.4 * 9.81, rel=0.01)

@@ -1,0 +1,97 @@
+"""Scenario loading: typed YAML, overrides and clear errors naming the culprit."""
+
+from __future__ import annotations
+
+import pytest
+
+from toro_balance.config import ConfigError, Scenario, load_scenario, scenario_from_data
+from toro_balance.resources import scenario_names, scenario_path
+
+
+def test_every_shipped_scenario_loads():
+    names = scenario_names()
+    assert "stand" in names
+    for name in names:
+        s = load_scenario(scenario_path(name))
+        assert isinstance(s, Scenario)
+        assert s.description, f"{name} needs a description for `toro-balance list`"
+
+
+def test_defaults_are_table_1():
+    b = Scenario().controller.balancer
+    assert b.K_c == [1500.0, 1500.0, 3000.0]
+    assert b.D_c == [169.0, 102.0, 0.0]
+    assert b.L_c == [200.0, 100.0, 100.0]
+    assert b.B_c == [15.0, 17.0, 10.0]
+    feet = [e for e in b.end_effectors if e.name.endswith("foot")]
+    hands = [e for e in b.end_effectors if e.name.endswith("hand")]
+    assert [e.f_min for e in feet] == [50.0, 50.0] and [e.f_min for e in hands] == [20.0, 20.0]
+    assert all(e.mu == 0.4 for e in b.end_effectors)
+    assert feet[0].cop_x == [-0.07, 0.13] and hands[0].cop_y == [-0.03, 0.03]
+
+
+def test_override_nested_and_list(tmp_path):
+    s = load_scenario(
+        scenario_path("stand"),
+        [
+            "duration=2.5",
+            "controller.balancer.K_c=[1000, 1000, 2000]",
+            "disturbances.pushes=[{body: pelvis, start_time: 1.0, duration: 0.05, force_W: [0, 300, 0]}]",
+        ],
+    )
+    assert s.duration == 2.5
+    assert s.controller.balancer.K_c == [1000.0, 1000.0, 2000.0]
+    assert s.disturbances.pushes[0].force_W == [0.0, 300.0, 0.0]
+
+
+@pytest.mark.parametrize(
+    "override, needle",
+    [
+        ("controler.type=joint_pd", "unknown key 'controler'"),
+        ("controller.balancer.Kc=[1, 2, 3]", "unknown key 'controller.balancer.Kc'"),
+        ("duration=abc", "'duration': expected a number"),
+        ("duration=-1", "'duration': must be > 0"),
+        ("controller.type=mpc", "'controller.type'"),
+        ("controller.balancer.K_c=[1, 2]", "'controller.balancer.K_c': needs 3"),
+        ("controller.balancer.K_c=[-1, 2, 3]", "'controller.balancer.K_c': must be > 0"),
+        ("controller.balancer.end_effectors=[{name: a, mu: -0.4}]", "mu': must be > 0"),
+        ("controller.balancer.qp_solver=qpoases", "qp_solver"),
+        ("disturbances.pushes=[{bdy: pelvis}]", "unknown key 'disturbances.pushes[0].bdy'"),
+        ("disturbances.pushes=[{force_W: [1, 2]}]", "force_W': needs 3"),
+        ("controller.feedforward=true", "unknown key 'controller.feedforward'"),
+        ("controller.balancer.feedforward=maybe", "expected true or false"),
+        ("duration", "expects dotted.key=VALUE"),
+        ("duration=[1, 2", "malformed YAML"),
+    ],
+)
+def test_bad_overrides_name_the_key(override, needle):
+    with pytest.raises(ConfigError) as e:
+        load_scenario(scenario_path("stand"), [override])
+    assert needle in str(e.value)
+    assert "\n" not in str(e.value)
+
+
+def test_malformed_file_reports_file_and_line(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("duration: 1.0\ncontroller:\n  type: [joint_pd\n")
+    with pytest.raises(ConfigError) as e:
+        load_scenario(p)
+    msg = str(e.value)
+    assert str(p) in msg and (":3:" in msg or ":4:" in msg), msg
+
+
+def test_unknown_key_in_file(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("duration: 1.0\nscene:\n  grond: flat\n")
+    with pytest.raises(ConfigError, match=r"unknown key 'scene.grond'"):
+        load_scenario(p)
+
+
+def test_wrong_type_in_data():
+    with pytest.raises(ConfigError, match=r"'analysis.settle_time': expected a number"):
+        scenario_from_data({"analysis": {"settle_time": "soon"}})
+
+
+def test_unknown_scenario_name():
+    with pytest.raises(LookupError, match="unknown scenario 'nope'"):
+        scenario_path("nope")

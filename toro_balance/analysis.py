@@ -1,0 +1,197 @@
+"""Run a built scenario and turn its logs into metrics and the summary JSON."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+from .diagram import Station
+from .signals import DIAG
+
+ProgressFn = Callable[[float, float, float], None]  # (sim time, duration, real-time factor)
+
+
+@dataclass
+class RunResult:
+    station: Station
+    duration_s: float  # simulated time reached
+    wall_s: float
+    fell: bool
+    stopped_early: bool
+    logs: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (times, data (n, k))
+
+
+def _pelvis_z(station: Station, context: Any) -> float:
+    plant_ctx = station.plant.GetMyContextFromRoot(context)
+    pelvis = station.plant.GetBodyByName("pelvis", station.robot)
+    return float(pelvis.EvalPoseInWorld(plant_ctx).translation()[2])
+
+
+def simulate(
+    station: Station,
+    duration: float,
+    progress: ProgressFn | None = None,
+    chunk: float = 0.1,
+    stop_on_fall: bool = True,
+    realtime_rate: float = 0.0,
+) -> RunResult:
+    """Simulate ``station`` for ``duration`` s of simulated time.
+
+    With ``stop_on_fall`` the run ends early once the pelvis is below
+    ``analysis.fall_height_ratio`` of its start height (a fallen robot stays fallen).
+    """
+    scenario = station.scenario
+    assert scenario is not None
+    simulator = Simulator(station.diagram)
+    simulator.set_target_realtime_rate(realtime_rate)
+    context = simulator.get_mutable_context()
+    z0 = _pelvis_z(station, context)
+    threshold = scenario.analysis.fall_height_ratio * z0
+    simulator.Initialize()
+    wall0 = time.perf_counter()
+    t = 0.0
+    fell_height = False
+    while t < duration - 1e-12:
+        t = min(duration, t + chunk)
+        simulator.AdvanceTo(t)
+        if progress is not None:
+            wall = time.perf_counter() - wall0
+            progress(t, duration, t / wall if wall > 0 else float("inf"))
+        if _pelvis_z(station, context) < threshold:
+            fell_height = True
+            if stop_on_fall:
+                break
+    wall = time.perf_counter() - wall0
+    logs = {}
+    for name, logger in station.loggers.items():
+        log = logger.FindLog(context)
+        logs[name] = (log.sample_times().copy(), log.data().T.copy())
+    illegal = logs["illegal_contact"][1]
+    fell = fell_height or bool(illegal.size and illegal.max() > 0.5)
+    return RunResult(station, t, wall, fell, fell_height and t < duration, logs)
+
+
+def _window(times: np.ndarray, t0: float, t1: float) -> np.ndarray:
+    return (times >= t0 - 1e-9) & (times <= t1 + 1e-9)
+
+
+def com_trajectory(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(times, measured CoM (n, 3), desired CoM (n, 3)) from the logs."""
+    st = result.station
+    plant = st.plant
+    ctx = plant.CreateDefaultContext()
+    ts, xs = result.logs["state"]
+    nq = plant.num_positions()
+    com = np.empty((len(ts), 3))
+    for k, x in enumerate(xs):
+        plant.SetPositions(ctx, x[:nq])
+        com[k] = plant.CalcCenterOfMassPositionInWorld(ctx, [st.robot])
+    tr, ref = result.logs["reference"]
+    des = ref[:, 0:3]
+    n = min(len(ts), len(tr))
+    return ts[:n], com[:n], des[:n]
+
+
+def hip_error_deg(result: RunResult) -> tuple[np.ndarray, np.ndarray]:
+    """(times, angle between measured and desired pelvis orientation [deg])."""
+    ts, xs = result.logs["state"]
+    _, ref = result.logs["reference"]
+    n = min(len(ts), len(ref))
+    err = np.empty(n)
+    for k in range(n):
+        q = xs[k, 0:4] / np.linalg.norm(xs[k, 0:4])
+        qd = ref[k, 9:13] / np.linalg.norm(ref[k, 9:13])
+        err[k] = math.degrees(2.0 * math.acos(min(1.0, abs(float(q @ qd)))))
+    return ts[:n], err
+
+
+def _stat(x: np.ndarray, f: Callable[[np.ndarray], Any]) -> float | None:
+    return float(f(x)) if x.size else None
+
+
+def summarize(result: RunResult) -> dict[str, Any]:
+    """The summary JSON of design.md section 6 (values that do not apply are None)."""
+    st = result.station
+    sc = st.scenario
+    assert sc is not None
+    settle = sc.analysis.settle_time
+    T = result.duration_s
+    ts, com, des = com_trajectory(result)
+    e = np.linalg.norm(com - des, axis=1)
+    after = ts >= settle
+    last = _window(ts, T - 0.5, T)
+    th, hip = hip_error_deg(result)
+
+    contacts: dict[str, Any] = {}
+    tw, W = result.logs["contact_wrenches"]
+    after_w = tw >= settle
+    last_w = _window(tw, T - 0.5, T)
+    for i, name in enumerate(st.ee_names):
+        Fi = W[:, 6 * i : 6 * i + 6]
+        fz = Fi[:, 2]
+        entry: dict[str, Any] = {
+            "fz_min": _stat(fz[after_w], np.min),
+            "fz_max": _stat(fz[after_w], np.max),
+            "fz_final": _stat(fz[last_w], np.mean),
+            "cop_final": None,
+        }
+        Fl = Fi[last_w].mean(axis=0) if last_w.any() else None
+        if Fl is not None and Fl[2] > 1.0:
+            entry["cop_final"] = [float(-Fl[4] / Fl[2]), float(Fl[3] / Fl[2])]
+        contacts[name] = entry
+
+    qp_failures = None
+    tick = {"p50": None, "p99": None}
+    if "diagnostics" in result.logs:
+        _, D = result.logs["diagnostics"]
+        if len(D):
+            qp_failures = int(D[-1, DIAG.index("qp_failures_total")])
+            ticks = D[:, DIAG.index("tick_time_s")] * 1e6
+            ticks = ticks[ticks > 0]
+            if ticks.size:
+                tick = {
+                    "p50": float(np.percentile(ticks, 50)),
+                    "p99": float(np.percentile(ticks, 99)),
+                }
+
+    ta, U = result.logs["actuation"]
+    limits = np.array(
+        [
+            st.plant.get_joint_actuator(i).effort_limit()
+            for i in st.plant.GetJointActuatorIndices(st.robot)
+        ]
+    )
+    violations = int(np.sum(np.abs(U) > limits[None, :] * (1 + 1e-9) + 1e-9)) if len(U) else 0
+
+    return {
+        "scenario": sc.description,
+        "controller": sc.controller.type,
+        "duration_s": float(T),
+        "fell": bool(result.fell),
+        "com_error_max_m": _stat(e[after], np.max),
+        "com_error_rms_m": _stat(e[after], lambda x: np.sqrt(np.mean(x**2))),
+        "com_error_final_m": _stat(e[last], np.mean),
+        "hip_error_max_deg": _stat(hip[th >= settle], np.max),
+        "estimator_position_error_max_m": None,
+        "estimator_orientation_error_max_deg": None,
+        "qp_failures": qp_failures,
+        "torque_limit_violations": violations,
+        "contacts": contacts,
+        "controller_tick_us": tick,
+        "real_time_factor": float(T / result.wall_s) if result.wall_s > 0 else None,
+    }
+
+
+def save_log(result: RunResult, path: str) -> None:
+    """All logged signals as an ``.npz`` (``<name>_t`` times, ``<name>`` samples x k)."""
+    arrays = {}
+    for name, (t, x) in result.logs.items():
+        arrays[f"{name}_t"] = t
+        arrays[name] = x
+    np.savez_compressed(path, **arrays)

@@ -1,0 +1,158 @@
+"""The ``toro-balance`` command line.
+
+Exit codes: 0 success, 1 the run itself failed (e.g. the robot fell with ``--require-up``),
+2 bad input (unknown scenario, unknown key, bad value, malformed YAML).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from .config import ConfigError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit code 2
+        sys.stderr.write(f"toro-balance: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _fail(msg: str) -> int:
+    sys.stderr.write(f"toro-balance: error: {msg}\n")
+    return 2
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    from .config import load_scenario
+    from .resources import scenario_names, scenario_path
+
+    for name in scenario_names():
+        try:
+            desc = load_scenario(scenario_path(name)).description
+        except ConfigError as e:
+            desc = f"(invalid: {e})"
+        print(f"{name:20s} {desc}")
+    return 0
+
+
+def _fmt(v: Any, unit: str = "", scale: float = 1.0, digits: int = 4) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    return f"{v * scale:.{digits}g}{unit}"
+
+
+def print_summary(summary: dict[str, Any], out=sys.stdout) -> None:
+    rows = [
+        ("scenario", summary["scenario"]),
+        ("controller", summary.get("controller")),
+        ("simulated", _fmt(summary["duration_s"], " s")),
+        ("fell", _fmt(summary["fell"])),
+        (
+            "CoM error max / rms / final",
+            " / ".join(
+                _fmt(summary[k], " mm", 1e3, 3)
+                for k in ("com_error_max_m", "com_error_rms_m", "com_error_final_m")
+            ),
+        ),
+        ("hip error max", _fmt(summary["hip_error_max_deg"], " deg", 1.0, 3)),
+        (
+            "estimator error pos / rot",
+            f"{_fmt(summary['estimator_position_error_max_m'], ' mm', 1e3, 3)} / {_fmt(summary['estimator_orientation_error_max_deg'], ' deg', 1.0, 3)}",
+        ),
+        ("QP failures", _fmt(summary["qp_failures"])),
+        ("torque limit violations", _fmt(summary["torque_limit_violations"])),
+        (
+            "controller tick p50 / p99",
+            f"{_fmt(summary['controller_tick_us']['p50'], ' us', 1.0, 3)} / {_fmt(summary['controller_tick_us']['p99'], ' us', 1.0, 3)}",
+        ),
+        ("real-time factor", _fmt(summary["real_time_factor"], "x", 1.0, 3)),
+    ]
+    for name, c in summary["contacts"].items():
+        cop = c["cop_final"]
+        cop_s = "-" if cop is None else f"({cop[0] * 1e3:.1f}, {cop[1] * 1e3:.1f}) mm"
+        rows.append(
+            (
+                f"{name} fz min/max/final, CoP",
+                f"{_fmt(c['fz_min'], ' N', 1, 4)} / {_fmt(c['fz_max'], ' N', 1, 4)} / {_fmt(c['fz_final'], ' N', 1, 4)}, {cop_s}",
+            )
+        )
+    width = max(len(r[0]) for r in rows)
+    for name, value in rows:
+        out.write(f"  {name:<{width}}  {value}\n")
+
+
+def _progress(stream):
+    def report(t: float, duration: float, rtf: float) -> None:
+        stream.write(f"\r  t = {t:6.2f} / {duration:.2f} s   real-time factor {rtf:5.2f}x ")
+        stream.flush()
+
+    return report
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .analysis import save_log, simulate, summarize
+    from .config import load_scenario
+    from .diagram import build_diagram
+    from .resources import scenario_path
+
+    try:
+        path = scenario_path(args.scenario)
+        overrides = list(args.set or [])
+        if args.duration is not None:
+            if args.duration <= 0:
+                return _fail(f"--duration must be > 0, got {args.duration}")
+            overrides.append(f"duration={args.duration}")
+        scenario = load_scenario(path, overrides)
+        if not scenario.description:
+            scenario.description = Path(path).stem
+        station = build_diagram(scenario)
+    except (ConfigError, LookupError) as e:
+        return _fail(str(e))
+    progress = _progress(sys.stderr) if sys.stderr.isatty() else None
+    print(f"running {scenario.description} for {scenario.duration:g} s")
+    result = simulate(station, scenario.duration, progress=progress)
+    if progress is not None:
+        sys.stderr.write("\n")
+    summary = summarize(result)
+    summary["scenario"] = Path(path).stem
+    print_summary(summary)
+    if args.summary:
+        Path(args.summary).write_text(json.dumps(summary, indent=2) + "\n")
+    if args.log:
+        save_log(result, args.log)
+    if args.plot:
+        from .plots import plot_result
+
+        plot_result(result, args.plot)
+    return 1 if (args.require_up and summary["fell"]) else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _Parser(prog="toro-balance", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+    sub.add_parser("list", help="scenarios with one-line descriptions")
+    run = sub.add_parser("run", help="simulate a scenario headless")
+    run.add_argument("scenario", help="a name from `toro-balance list` or a YAML file")
+    run.add_argument("--duration", type=float, help="simulated time [s]")
+    run.add_argument("--set", action="append", metavar="KEY=YAML", help="override a scenario key")
+    run.add_argument("--summary", metavar="OUT.json", help="write the summary JSON")
+    run.add_argument("--log", metavar="RUN.npz", help="write every logged signal")
+    run.add_argument("--plot", metavar="FIG.png", help="draw the scenario's figure")
+    run.add_argument("--require-up", action="store_true", help="exit 1 if the robot fell")
+    args = parser.parse_args(argv)
+    if args.command == "list":
+        return _cmd_list(args)
+    if args.command == "run":
+        return _cmd_run(args)
+    parser.print_help()
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

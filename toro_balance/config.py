@@ -1,0 +1,482 @@
+"""Typed configuration: every system's config and the Scenario, loaded with Drake's YAML.
+
+Defaults are the paper's (Henze, Roa, Ott 2016): Table 1 for the balancer and Table 2
+for the estimator. A scenario file in ``diagrams/`` overrides only what it names;
+unknown keys, wrong types and out-of-range values are rejected with a
+:class:`ConfigError` naming the dotted key (see :func:`load_scenario`).
+"""
+
+import dataclasses as dc
+import math
+import types
+import typing
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydrake.common.yaml import yaml_load_typed
+from pydrake.multibody.plant import MultibodyPlantConfig
+
+END_EFFECTORS = ("r_foot", "l_foot", "r_hand", "l_hand")
+
+
+class ConfigError(ValueError):
+    """A user-facing configuration mistake; the message names the key."""
+
+
+def _vec(*x: float) -> Any:
+    return dc.field(default_factory=lambda: list(x))
+
+
+# ----------------------------------------------------------------------------- balancer
+@dc.dataclass
+class EndEffectorConfig:
+    """One end effector: its contact frame, impedance (20), QP weights and contact model.
+
+    Vectors are per Cartesian DoF in the local contact frame (x, y, z) or the local
+    wrench (fx, fy, fz, tx, ty, tz). Defaults: Table 1, feet column.
+    """
+
+    name: str = "r_foot"
+    frame: str = "r_sole"
+    K: list[float] = _vec(600.0, 600.0, 600.0)  # [N/m] translational stiffness K_i
+    D: list[float] = _vec(30.0, 30.0, 30.0)  # [N s/m] D_i
+    L: list[float] = _vec(15.0, 15.0, 15.0)  # [N m/rad] rotational stiffness Sigma_i
+    B: list[float] = _vec(0.5, 0.5, 0.5)  # [N m s/rad] B_i
+    Q_bal: list[float] = _vec(1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0)  # wrench distribution task
+    Q_int: list[float] = _vec(1e3, 1e3, 1e3, 1e3, 1e3, 1e3)  # impedance task
+    f_min: float = 50.0  # [N] (30)
+    mu: float = 0.4  # pyramid coefficient of (31)
+    cop_x: list[float] = _vec(-0.07, 0.13)  # [m] rectangle S_i of (32)
+    cop_y: list[float] = _vec(-0.045, 0.045)  # [m]
+    # Default task assignment per local wrench DoF: 1 = balancing, 0 = interaction.
+    balance: list[float] = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+
+
+def _foot(side: str) -> EndEffectorConfig:
+    return EndEffectorConfig(name=f"{side}_foot", frame=f"{side}_sole")
+
+
+def _hand(side: str) -> EndEffectorConfig:
+    return EndEffectorConfig(
+        name=f"{side}_hand",
+        frame=f"{side}_hand_contact",
+        K=[600.0, 600.0, 600.0],
+        D=[10.0, 10.0, 10.0],
+        L=[10.0, 10.0, 10.0],
+        B=[0.1, 0.1, 0.1],
+        Q_bal=[1 / 40, 1 / 40, 1 / 40, 1.0, 1.0, 1.0],
+        Q_int=[1e3] * 6,
+        f_min=20.0,
+        mu=0.4,
+        cop_x=[-0.03, 0.03],
+        cop_y=[-0.03, 0.03],
+        balance=[0.0] * 6,
+    )
+
+
+@dc.dataclass
+class BalancerConfig:
+    """MultiContactBalancer parameters; defaults are Table 1 of the paper."""
+
+    control_period: float = 0.001  # [s]
+    base_body: str = "pelvis"
+    K_c: list[float] = _vec(1500.0, 1500.0, 3000.0)  # [N/m]
+    D_c: list[float] = _vec(169.0, 102.0, 0.0)  # [N s/m]
+    L_c: list[float] = _vec(200.0, 100.0, 100.0)  # [N m/rad] hip rotational stiffness
+    B_c: list[float] = _vec(15.0, 17.0, 10.0)  # [N m s/rad]
+    Q_c: list[float] = _vec(1e6, 1e6, 1e6, 1e6, 1e6, 1e6)
+    end_effectors: list[EndEffectorConfig] = dc.field(
+        default_factory=lambda: [_foot("r"), _foot("l"), _hand("r"), _hand("l")]
+    )
+    feedforward: bool = True
+    # How C(q, v) v_d is evaluated for mu v_d: "polarization" (exact bilinear form from
+    # two bias evaluations) or "bias_at_desired" (C(q, v_d) v_d, one evaluation).
+    coriolis_feedforward: str = "polarization"
+    qp_solver: str = "daqp"  # "daqp" | "osqp" | "clarabel"
+    pinv_damping: float = 0.01  # rho of (36)
+    K_null: float = 20.0  # [N m/rad] (39), on every joint
+    D_null: float = 2.0  # [N m s/rad]
+    # Joints driven by position servos in the plant (TORO's neck): the balancer leaves
+    # them at zero torque; the plant's PD holds them.
+    servo_joints: list[str] = dc.field(default_factory=lambda: ["neck_yaw", "neck_pitch"])
+    servo_kp: float = 20.0  # [N m/rad]
+    servo_kd: float = 0.5  # [N m s/rad]
+    torque_limit_scale: float = 1.0  # tau_max of (33) = scale * actuator effort limit
+    max_failed_solves: int = 20  # QP failures reusing the last solution before safe mode
+    relax_force: float = 2000.0  # [N] bound slack of (30)/(31) rows when not balancing
+    relax_torque: float = 500.0  # [N m] bound slack of (32) rows when not balancing
+
+
+# ----------------------------------------------------------------------------- planner
+@dc.dataclass
+class Waypoint:
+    """CoM offset (world frame, from the initial CoM) reached at ``time`` [s]."""
+
+    time: float = 0.0
+    offset_W: list[float] = _vec(0.0, 0.0, 0.0)
+
+
+@dc.dataclass
+class ComSine:
+    """CoM sinusoid y(t) = env(t) A sin(2 pi f (t - start)) along ``axis`` (section 5.3).
+
+    ``env`` ramps 0 -> 1 in ``ramp_up`` s, holds ``hold`` s, ramps 1 -> 0 in ``ramp_down``
+    s; ramps are minimum-jerk (smooth) so the reference acceleration has no spikes.
+    """
+
+    amplitude: float = 0.0  # [m]
+    frequency: float = 1.0 / 3.0  # [Hz]
+    axis: list[float] = _vec(0.0, 1.0, 0.0)
+    start_time: float = 0.0
+    ramp_up: float = 5.0
+    hold: float = 10.0
+    ramp_down: float = 5.0
+
+
+@dc.dataclass
+class PlannerConfig:
+    """BalancePlanner schedule."""
+
+    # "minimum_jerk" (zero velocity and acceleration at each waypoint) or "step"
+    # (a raw setpoint jump at each waypoint time).
+    com_interpolation: str = "minimum_jerk"
+    com_waypoints: list[Waypoint] = dc.field(default_factory=list)
+    com_sine: ComSine = dc.field(default_factory=ComSine)
+
+
+# ----------------------------------------------------------------------------- scenario
+@dc.dataclass
+class Push:
+    """A scheduled force at a body: force_W [N] in world, applied at offset_B [m]."""
+
+    body: str = "pelvis"
+    start_time: float = 1.0
+    duration: float = 0.1
+    force_W: list[float] = _vec(0.0, 0.0, 0.0)
+    offset_B: list[float] = _vec(0.0, 0.0, 0.0)
+
+
+@dc.dataclass
+class DisturbancesConfig:
+    pushes: list[Push] = dc.field(default_factory=list)
+
+
+@dc.dataclass
+class SceneConfig:
+    """The environment. ``ground``: "flat" (rigid floor)."""
+
+    ground: str = "flat"
+    ground_friction: float = 0.8  # Coulomb coefficient between soles and floor
+    ground_stiffness: float = 1e6  # [N/m] point-contact stiffness per contact point
+
+
+@dc.dataclass
+class PostureConfig:
+    """Initial joint angles [rad] (others 0); the robot is placed with its soles flat
+    on the ground and the world origin midway between the soles (section 5)."""
+
+    joints: dict[str, float] = dc.field(
+        default_factory=lambda: {
+            "r_hip_pitch": -0.3,
+            "l_hip_pitch": -0.3,
+            "r_knee": 0.6,
+            "l_knee": 0.6,
+            "r_ankle_pitch": -0.3,
+            "l_ankle_pitch": -0.3,
+            "r_shoulder_2": 0.15,
+            "l_shoulder_2": 0.15,
+            "r_elbow": 0.4,
+            "l_elbow": 0.4,
+        }
+    )
+
+
+@dc.dataclass
+class JointPdConfig:
+    """Baseline joint-space PD posture controller (plant PD actuators, implicit in SAP)."""
+
+    kp: float = 2000.0  # [N m/rad]
+    kd: float = 40.0  # [N m s/rad]
+
+
+@dc.dataclass
+class ControllerConfig:
+    """``type``: "balancer" (the paper's controller) or "joint_pd" (baseline)."""
+
+    type: str = "balancer"
+    balancer: BalancerConfig = dc.field(default_factory=BalancerConfig)
+    joint_pd: JointPdConfig = dc.field(default_factory=JointPdConfig)
+
+
+@dc.dataclass
+class AnalysisConfig:
+    settle_time: float = 0.5  # [s] skipped by the error metrics
+    fall_height_ratio: float = 0.7  # fell = pelvis below this fraction of its start height
+    log_period: float = 0.005  # [s]
+
+
+def _plant_default() -> MultibodyPlantConfig:
+    return MultibodyPlantConfig(
+        time_step=0.001, discrete_contact_approximation="sap", contact_model="point"
+    )
+
+
+@dc.dataclass
+class Scenario:
+    """One runnable diagram (a file in ``diagrams/``)."""
+
+    description: str = ""
+    duration: float = 5.0
+    plant: MultibodyPlantConfig = dc.field(default_factory=_plant_default)
+    scene: SceneConfig = dc.field(default_factory=SceneConfig)
+    posture: PostureConfig = dc.field(default_factory=PostureConfig)
+    controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
+    planner: PlannerConfig = dc.field(default_factory=PlannerConfig)
+    disturbances: DisturbancesConfig = dc.field(default_factory=DisturbancesConfig)
+    analysis: AnalysisConfig = dc.field(default_factory=AnalysisConfig)
+
+
+# ----------------------------------------------------------------------------- loading
+def _type_name(t: Any) -> str:
+    return getattr(t, "__name__", str(t))
+
+
+def _check(schema: Any, data: Any, key: str) -> None:
+    """Check raw YAML ``data`` against ``schema``; raise ConfigError naming ``key``."""
+    where = key or "<root>"
+    origin = typing.get_origin(schema)
+    args = typing.get_args(schema)
+    if origin in (typing.Union, types.UnionType):
+        if data is None and type(None) in args:
+            return
+        inner = [a for a in args if a is not type(None)]
+        return _check(inner[0], data, key)
+    if dc.is_dataclass(schema) or hasattr(schema, "__fields__"):
+        if not isinstance(data, dict):
+            raise ConfigError(f"'{where}': expected a mapping, got {data!r}")
+        if dc.is_dataclass(schema):
+            hints = typing.get_type_hints(schema)
+            fields = {f.name: hints[f.name] for f in dc.fields(schema)}
+        else:
+            fields = {f.name: f.type for f in schema.__fields__}
+        for k, v in data.items():
+            sub = f"{key}.{k}" if key else str(k)
+            if k not in fields:
+                known = ", ".join(sorted(fields))
+                raise ConfigError(f"unknown key '{sub}' (known keys here: {known})")
+            _check(fields[k], v, sub)
+        return
+    if origin is list:
+        if not isinstance(data, list):
+            raise ConfigError(f"'{where}': expected a list, got {data!r}")
+        for i, v in enumerate(data):
+            _check(args[0], v, f"{key}[{i}]")
+        return
+    if origin is dict:
+        if not isinstance(data, dict):
+            raise ConfigError(f"'{where}': expected a mapping, got {data!r}")
+        for k, v in data.items():
+            _check(args[1], v, f"{key}.{k}")
+        return
+    if schema is float:
+        if isinstance(data, bool) or not isinstance(data, (int, float)):
+            raise ConfigError(f"'{where}': expected a number, got {data!r}")
+        if not math.isfinite(float(data)):
+            raise ConfigError(f"'{where}': must be finite, got {data!r}")
+        return
+    if schema is int:
+        if isinstance(data, bool) or not isinstance(data, int):
+            raise ConfigError(f"'{where}': expected an integer, got {data!r}")
+        return
+    if schema is bool:
+        if not isinstance(data, bool):
+            raise ConfigError(f"'{where}': expected true or false, got {data!r}")
+        return
+    if schema is str:
+        if not isinstance(data, str):
+            raise ConfigError(f"'{where}': expected a string, got {data!r}")
+        return
+    raise ConfigError(f"'{where}': unsupported schema type {_type_name(schema)}")
+
+
+def _parse_yaml(text: str, source: str) -> Any:
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        if mark is not None:
+            raise ConfigError(
+                f"{source}:{mark.line + 1}:{mark.column + 1}: malformed YAML: {problem}"
+            ) from None
+        raise ConfigError(f"{source}: malformed YAML: {problem}") from None
+
+
+def apply_override(data: dict, assignment: str) -> None:
+    """Apply one ``dotted.key=YAML`` override to raw scenario data in place."""
+    if "=" not in assignment:
+        raise ConfigError(f"--set expects dotted.key=VALUE, got '{assignment}'")
+    dotted, _, text = assignment.partition("=")
+    dotted = dotted.strip()
+    if not dotted or any(not p for p in dotted.split(".")):
+        raise ConfigError(f"--set: bad key '{dotted}'")
+    value = _parse_yaml(text, f"--set {dotted}")
+    schema: Any = Scenario
+    node = data
+    parts = dotted.split(".")
+    for i, part in enumerate(parts):
+        if typing.get_origin(schema) is dict:  # free-form mapping (e.g. posture.joints)
+            hints = {part: typing.get_args(schema)[1]}
+        else:
+            hints = typing.get_type_hints(schema) if dc.is_dataclass(schema) else {}
+        if part not in hints:
+            known = ", ".join(sorted(hints)) if hints else "(none)"
+            raise ConfigError(f"--set: unknown key '{'.'.join(parts[: i + 1])}' (known: {known})")
+        if i == len(parts) - 1:
+            node[part] = value
+            return
+        schema = hints[part]
+        child = node.get(part)
+        if not isinstance(child, dict):
+            child = {}
+            node[part] = child
+        node = child
+
+
+def validate_scenario(s: Scenario) -> None:
+    """Range and consistency checks that the type check cannot do."""
+
+    def need(ok: bool, key: str, msg: str) -> None:
+        if not ok:
+            raise ConfigError(f"'{key}': {msg}")
+
+    need(s.duration > 0, "duration", f"must be > 0, got {s.duration}")
+    need(s.plant.time_step > 0, "plant.time_step", "must be > 0 (a discrete plant)")
+    need(s.scene.ground in ("flat",), "scene.ground", f"unknown ground '{s.scene.ground}' (flat)")
+    need(s.scene.ground_friction > 0, "scene.ground_friction", "must be > 0")
+    need(s.scene.ground_stiffness > 0, "scene.ground_stiffness", "must be > 0")
+    c = s.controller
+    need(c.type in ("balancer", "joint_pd"), "controller.type", "must be balancer or joint_pd")
+    need(c.joint_pd.kp >= 0 and c.joint_pd.kd >= 0, "controller.joint_pd", "gains must be >= 0")
+    validate_balancer(c.balancer, "controller.balancer")
+    need(s.analysis.settle_time >= 0, "analysis.settle_time", "must be >= 0")
+    need(0 < s.analysis.fall_height_ratio < 1, "analysis.fall_height_ratio", "must be in (0, 1)")
+    need(s.analysis.log_period > 0, "analysis.log_period", "must be > 0")
+    need(
+        s.planner.com_interpolation in ("minimum_jerk", "step"),
+        "planner.com_interpolation",
+        "must be minimum_jerk or step",
+    )
+    for i, w in enumerate(s.planner.com_waypoints):
+        need(len(w.offset_W) == 3, f"planner.com_waypoints[{i}].offset_W", "needs 3 numbers")
+        need(w.time >= 0, f"planner.com_waypoints[{i}].time", "must be >= 0")
+    times = [w.time for w in s.planner.com_waypoints]
+    need(times == sorted(times), "planner.com_waypoints", "times must be increasing")
+    cs = s.planner.com_sine
+    need(len(cs.axis) == 3, "planner.com_sine.axis", "needs 3 numbers")
+    need(cs.frequency > 0, "planner.com_sine.frequency", "must be > 0")
+    for k in ("ramp_up", "hold", "ramp_down"):
+        need(getattr(cs, k) >= 0, f"planner.com_sine.{k}", "must be >= 0")
+    for i, p in enumerate(s.disturbances.pushes):
+        key = f"disturbances.pushes[{i}]"
+        need(len(p.force_W) == 3, f"{key}.force_W", "needs 3 numbers")
+        need(len(p.offset_B) == 3, f"{key}.offset_B", "needs 3 numbers")
+        need(p.duration > 0, f"{key}.duration", "must be > 0")
+        need(p.start_time >= 0, f"{key}.start_time", "must be >= 0")
+
+
+def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
+    def need(ok: bool, sub: str, msg: str) -> None:
+        if not ok:
+            raise ConfigError(f"'{key}.{sub}': {msg}")
+
+    need(b.control_period > 0, "control_period", "must be > 0")
+    for name, n, strict in (
+        ("K_c", 3, True),
+        ("D_c", 3, False),
+        ("L_c", 3, True),
+        ("B_c", 3, False),
+        ("Q_c", 6, True),
+    ):
+        v = getattr(b, name)
+        need(len(v) == n, name, f"needs {n} numbers, got {len(v)}")
+        need(
+            all((x > 0) if strict else (x >= 0) for x in v),
+            name,
+            "must be " + ("> 0" if strict else ">= 0"),
+        )
+    need(b.qp_solver in ("daqp", "osqp", "clarabel"), "qp_solver", "must be daqp, osqp or clarabel")
+    need(
+        b.coriolis_feedforward in ("polarization", "bias_at_desired"),
+        "coriolis_feedforward",
+        "must be polarization or bias_at_desired",
+    )
+    need(b.pinv_damping >= 0, "pinv_damping", "must be >= 0")
+    need(b.K_null >= 0 and b.D_null >= 0, "K_null", "null-space gains must be >= 0")
+    need(b.torque_limit_scale > 0, "torque_limit_scale", "must be > 0")
+    need(b.max_failed_solves >= 0, "max_failed_solves", "must be >= 0")
+    need(len(b.end_effectors) >= 1, "end_effectors", "needs at least one end effector")
+    names = [e.name for e in b.end_effectors]
+    need(len(set(names)) == len(names), "end_effectors", f"duplicate names in {names}")
+    for i, e in enumerate(b.end_effectors):
+        sub = f"end_effectors[{i}]"
+        for name, n in (
+            ("K", 3),
+            ("D", 3),
+            ("L", 3),
+            ("B", 3),
+            ("Q_bal", 6),
+            ("Q_int", 6),
+            ("balance", 6),
+        ):
+            v = getattr(e, name)
+            need(len(v) == n, f"{sub}.{name}", f"needs {n} numbers, got {len(v)}")
+        for name in ("K", "L", "Q_bal", "Q_int"):
+            need(all(x > 0 for x in getattr(e, name)), f"{sub}.{name}", "must be > 0")
+        for name in ("D", "B"):
+            need(all(x >= 0 for x in getattr(e, name)), f"{sub}.{name}", "must be >= 0")
+        need(all(0 <= x <= 1 for x in e.balance), f"{sub}.balance", "weights must be in [0, 1]")
+        need(e.mu > 0, f"{sub}.mu", f"must be > 0, got {e.mu}")
+        need(e.f_min >= 0, f"{sub}.f_min", f"must be >= 0, got {e.f_min}")
+        for name in ("cop_x", "cop_y"):
+            v = getattr(e, name)
+            need(len(v) == 2 and v[0] < v[1], f"{sub}.{name}", "must be [min, max] with min < max")
+
+
+def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
+    """Load a scenario file, apply ``dotted.key=YAML`` overrides, check types and ranges.
+
+    Raises:
+        ConfigError: naming the file, line or dotted key at fault.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ConfigError(f"cannot read scenario file '{path}': {e.strerror}") from None
+    data = _parse_yaml(text, str(path))
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a scenario file must be a YAML mapping")
+    for ov in overrides or []:
+        apply_override(data, ov)
+    return scenario_from_data(data, source=str(path))
+
+
+def scenario_from_data(data: dict, source: str = "<data>") -> Scenario:
+    """Build a Scenario from raw (already parsed) YAML data."""
+    try:
+        _check(Scenario, data, "")
+    except ConfigError as e:
+        raise ConfigError(f"{source}: {e}") from None
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(data))
+    except (RuntimeError, ValueError) as e:  # pragma: no cover - _check catches these first
+        raise ConfigError(f"{source}: {str(e).splitlines()[0]}") from None
+    try:
+        validate_scenario(scenario)
+    except ConfigError as e:
+        raise ConfigError(f"{source}: {e}") from None
+    return scenario

@@ -1,0 +1,262 @@
+"""Build Drake Diagrams from a Scenario; compose the balancer into your own diagram."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pydrake.geometry import AddContactMaterial, Box, Meshcat, ProximityProperties
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant
+from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex, PdControllerGains
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
+
+from .config import ConfigError, PostureConfig, Scenario, SceneConfig
+from .resources import TORO_URL, register_package
+from .systems.disturbances import PushSchedule
+from .systems.monitor import ContactMonitor
+from .systems.planner import BalancePlanner, InitialPose
+
+# Friction coefficient of the robot's own collision geometry (model file). Drake
+# combines two coefficients as 2 m1 m2 / (m1 + m2); the ground gets what makes the
+# combination equal to the scenario's ground_friction.
+ROBOT_FRICTION = 1.0
+TORO_END_EFFECTORS = {
+    "r_foot": "r_sole",
+    "l_foot": "l_sole",
+    "r_hand": "r_hand_contact",
+    "l_hand": "l_hand_contact",
+}
+TORO_CONTACT_BODIES = ["r_sole_plate", "l_sole_plate", "r_hand", "l_hand"]
+
+
+def add_toro(plant: MultibodyPlant, name: str = "toro") -> ModelInstanceIndex:
+    """Parse the TORO model into ``plant`` (before Finalize)."""
+    parser = Parser(plant)
+    register_package(parser.package_map())
+    parser.SetAutoRenaming(True)
+    (robot,) = parser.AddModelsFromUrl(TORO_URL)
+    if name != "toro":
+        plant.RenameModelInstance(robot, name)
+    return robot
+
+
+def _combined_partner(mu: float) -> float:
+    if not 0 < mu < 2 * ROBOT_FRICTION:
+        raise ConfigError(f"'scene.ground_friction': must be in (0, {2 * ROBOT_FRICTION})")
+    return mu * ROBOT_FRICTION / (2 * ROBOT_FRICTION - mu)
+
+
+def add_ground(plant: MultibodyPlant, scene: SceneConfig) -> None:
+    """A flat floor at z = 0 (the world's x-y plane)."""
+    mu = _combined_partner(scene.ground_friction)
+    props = ProximityProperties()
+    # Series springs: k_robot k_ground / (k_robot + k_ground); the soles' own stiffness
+    # is 1e6 N/m, so a ground stiffness far below it sets the combined value.
+    AddContactMaterial(
+        dissipation=5.0,
+        point_stiffness=scene.ground_stiffness,
+        friction=CoulombFriction(mu, mu),
+        properties=props,
+    )
+    props.AddProperty("material", "relaxation_time", 0.002)
+    # A thick box rather than a HalfSpace: Drake's deformable pipeline warns on half spaces.
+    X = RigidTransform([0.0, 0.0, -0.25])
+    plant.RegisterCollisionGeometry(plant.world_body(), X, Box(20.0, 20.0, 0.5), "ground", props)
+    plant.RegisterVisualGeometry(
+        plant.world_body(),
+        RigidTransform([0, 0, -0.005]),
+        Box(6.0, 6.0, 0.01),
+        "ground_visual",
+        np.array([0.55, 0.55, 0.5, 1.0]),
+    )
+
+
+def set_standing_posture(
+    plant: MultibodyPlant, robot: ModelInstanceIndex, posture: PostureConfig
+) -> RigidTransform:
+    """Set the plant's default state to ``posture`` with both soles on z = 0.
+
+    The pelvis is placed upright, its height chosen so the lower sole touches the
+    ground, and horizontally so the world origin lies midway between the soles.
+
+    Returns:
+        X_WP, the pelvis pose.
+    """
+    for name, angle in posture.joints.items():
+        if not plant.HasJointNamed(name, robot):
+            raise ConfigError(f"'posture.joints.{name}': the robot has no joint '{name}'")
+        joint = plant.GetJointByName(name, robot)
+        lo, hi = joint.position_lower_limits()[0], joint.position_upper_limits()[0]
+        if not lo <= angle <= hi:
+            raise ConfigError(
+                f"'posture.joints.{name}': {angle} rad is outside the joint's limits [{lo}, {hi}]"
+            )
+        joint.set_default_angle(angle)
+    ctx = plant.CreateDefaultContext()
+    pelvis = plant.GetBodyByName("pelvis", robot)
+    soles = [
+        plant.GetFrameByName(f, robot).CalcPoseInWorld(ctx).translation()
+        for f in ("r_sole", "l_sole")
+    ]
+    mid = 0.5 * (soles[0] + soles[1])
+    X_WP = RigidTransform([-mid[0], -mid[1], -min(s[2] for s in soles)])
+    plant.SetDefaultFloatingBaseBodyPose(pelvis, X_WP)
+    return X_WP
+
+
+def initial_pose(
+    plant: MultibodyPlant, robot: ModelInstanceIndex, ee_frames: list[str]
+) -> InitialPose:
+    """CoM, base orientation and end-effector poses at the plant's default state."""
+    ctx = plant.CreateDefaultContext()
+    base = plant.GetBodyByName("pelvis", robot)
+    return InitialPose(
+        p_WC=plant.CalcCenterOfMassPositionInWorld(ctx, [robot]),
+        quat_WB=base.EvalPoseInWorld(ctx).rotation().ToQuaternion().wxyz(),
+        X_WE=[plant.GetFrameByName(f, robot).CalcPoseInWorld(ctx) for f in ee_frames],
+        mass=plant.CalcTotalMass(ctx, [robot]),
+    )
+
+
+@dataclass
+class Station:
+    """A built scenario: the Diagram and named handles into it."""
+
+    diagram: Diagram
+    plant: MultibodyPlant
+    scene_graph: Any
+    robot: ModelInstanceIndex
+    planner: BalancePlanner
+    balancer: Any | None
+    monitor: ContactMonitor
+    loggers: dict[str, VectorLogSink] = field(default_factory=dict)
+    ee_names: list[str] = field(default_factory=list)
+    ee_frames: list[str] = field(default_factory=list)
+    initial: InitialPose | None = None
+    X_WP0: RigidTransform | None = None
+    scenario: Scenario | None = None
+    meshcat: Meshcat | None = None
+
+
+def _servo_joints(scenario: Scenario) -> list[str]:
+    c = scenario.controller
+    return list(c.balancer.servo_joints) if c.type == "balancer" else []
+
+
+def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
+    """Build the Diagram of ``scenario``: plant + scene graph, TORO in its posture on
+    the ground, planner, controller (balancer or the joint-PD baseline), pushes,
+    contact monitor and loggers.
+
+    Raises:
+        ConfigError: for scenario values that only the model can check (joint names...).
+    """
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(scenario.plant, builder)
+    robot = add_toro(plant)
+    add_ground(plant, scenario.scene)
+
+    ctrl = scenario.controller
+    if ctrl.type == "joint_pd":
+        gains = PdControllerGains(p=ctrl.joint_pd.kp, d=ctrl.joint_pd.kd)
+        for idx in range(plant.num_actuators()):  # (indices by instance need Finalize)
+            actuator = plant.get_mutable_joint_actuator(JointActuatorIndex(idx))
+            if actuator.model_instance() == robot:
+                actuator.set_controller_gains(gains)
+    else:
+        for name in ctrl.balancer.servo_joints:
+            if not plant.HasJointActuatorNamed(name, robot):
+                raise ConfigError(f"'controller.balancer.servo_joints': no actuator '{name}'")
+            plant.get_mutable_joint_actuator(
+                plant.GetJointActuatorByName(name, robot).index()
+            ).set_controller_gains(
+                PdControllerGains(p=ctrl.balancer.servo_kp, d=ctrl.balancer.servo_kd)
+            )
+    plant.Finalize()
+    X_WP0 = set_standing_posture(plant, robot, scenario.posture)
+
+    ee_cfg = ctrl.balancer.end_effectors
+    ee_names = [e.name for e in ee_cfg]
+    ee_frames = [e.frame for e in ee_cfg]
+    for i, f in enumerate(ee_frames):
+        if not plant.HasFrameNamed(f, robot):
+            raise ConfigError(f"'controller.balancer.end_effectors[{i}].frame': no frame '{f}'")
+    init = initial_pose(plant, robot, ee_frames)
+
+    planner = builder.AddNamedSystem(
+        "planner", BalancePlanner(scenario.planner, init, [e.balance for e in ee_cfg])
+    )
+
+    # Desired state of the plant's PD actuators: the nominal posture.
+    q0 = plant.GetDefaultPositions()
+    act_q, act_v = [], []
+    for idx in plant.GetJointActuatorIndices(robot):
+        j = plant.get_joint_actuator(idx).joint()
+        act_q.append(q0[j.position_start()])
+        act_v.append(0.0)
+    uses_pd = ctrl.type == "joint_pd" or bool(_servo_joints(scenario))
+    if uses_pd:
+        xd = builder.AddNamedSystem("posture", ConstantVectorSource(np.array(act_q + act_v)))
+        builder.Connect(xd.get_output_port(), plant.get_desired_state_input_port(robot))
+
+    balancer = None
+    if ctrl.type == "joint_pd":
+        zero = builder.AddNamedSystem("zero_torque", ConstantVectorSource(np.zeros(len(act_q))))
+        builder.Connect(zero.get_output_port(), plant.get_actuation_input_port(robot))
+    else:
+        from .systems.balancer import add_balancer_for_toro
+
+        balancer = add_balancer_for_toro(builder, plant, robot, ctrl.balancer, planner)
+
+    pushes = builder.AddNamedSystem("pushes", PushSchedule(plant, scenario.disturbances.pushes))
+    builder.Connect(pushes.get_output_port(), plant.get_applied_spatial_force_input_port())
+
+    monitor = builder.AddNamedSystem(
+        "contact_monitor", ContactMonitor(plant, robot, ee_frames, TORO_CONTACT_BODIES)
+    )
+    builder.Connect(plant.get_state_output_port(), monitor.GetInputPort("plant_state"))
+    builder.Connect(
+        plant.get_contact_results_output_port(), monitor.GetInputPort("contact_results")
+    )
+
+    dt = scenario.analysis.log_period
+    loggers = {
+        "state": LogVectorOutput(plant.get_state_output_port(), builder, dt),
+        "actuation": LogVectorOutput(plant.get_net_actuation_output_port(), builder, dt),
+        "reference": LogVectorOutput(planner.GetOutputPort("reference"), builder, dt),
+        "contact_wrenches": LogVectorOutput(monitor.GetOutputPort("contact_wrenches"), builder, dt),
+        "illegal_contact": LogVectorOutput(monitor.GetOutputPort("illegal_contact"), builder, dt),
+    }
+    if balancer is not None:
+        loggers["wrench_command"] = LogVectorOutput(
+            balancer.GetOutputPort("contact_wrench_command"), builder, dt
+        )
+        loggers["diagnostics"] = LogVectorOutput(balancer.GetOutputPort("diagnostics"), builder, dt)
+
+    if meshcat is not None:
+        from pydrake.visualization import AddDefaultVisualization
+
+        AddDefaultVisualization(builder, meshcat=meshcat)
+
+    diagram = builder.Build()
+    diagram.set_name(f"toro_balance[{scenario.description or 'scenario'}]")
+    return Station(
+        diagram=diagram,
+        plant=plant,
+        scene_graph=scene_graph,
+        robot=robot,
+        planner=planner,
+        balancer=balancer,
+        monitor=monitor,
+        loggers=loggers,
+        ee_names=ee_names,
+        ee_frames=ee_frames,
+        initial=init,
+        X_WP0=X_WP0,
+        scenario=scenario,
+        meshcat=meshcat,
+    )
