@@ -2,4 +2,4 @@
 description: "TORO stands on flat ground, balancer on, no disturbance"
 duration: 10.0
 controller:
-  type: joint_pd
+  type: balancer

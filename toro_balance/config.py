@@ -103,6 +103,7 @@ class BalancerConfig:
     servo_kp: float = 20.0  # [N m/rad]
     servo_kd: float = 0.5  # [N m s/rad]
     torque_limit_scale: float = 1.0  # tau_max of (33) = scale * actuator effort limit
+    assignment_blend_time: float = 0.5  # [s] a 0 -> 1 change of a task weight takes this long
     max_failed_solves: int = 20  # QP failures reusing the last solution before safe mode
     relax_force: float = 2000.0  # [N] bound slack of (30)/(31) rows when not balancing
     relax_torque: float = 500.0  # [N m] bound slack of (32) rows when not balancing
@@ -416,6 +417,7 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
     need(b.K_null >= 0 and b.D_null >= 0, "K_null", "null-space gains must be >= 0")
     need(b.torque_limit_scale > 0, "torque_limit_scale", "must be > 0")
     need(b.max_failed_solves >= 0, "max_failed_solves", "must be >= 0")
+    need(b.assignment_blend_time >= 0, "assignment_blend_time", "must be >= 0")
     need(len(b.end_effectors) >= 1, "end_effectors", "needs at least one end effector")
     names = [e.name for e in b.end_effectors]
     need(len(set(names)) == len(names), "end_effectors", f"duplicate names in {names}")

@@ -108,17 +108,24 @@ def set_standing_posture(
     return X_WP
 
 
-def initial_pose(
-    plant: MultibodyPlant, robot: ModelInstanceIndex, ee_frames: list[str]
+def initial_pose_of(
+    plant: MultibodyPlant,
+    robot: ModelInstanceIndex | None,
+    ee_frames: list[str],
+    base_body: str = "pelvis",
 ) -> InitialPose:
-    """CoM, base orientation and end-effector poses at the plant's default state."""
+    """CoM, base orientation and end-effector poses of ``robot`` at the plant's default state."""
     ctx = plant.CreateDefaultContext()
-    base = plant.GetBodyByName("pelvis", robot)
+    args = () if robot is None else (robot,)
+    instances = [robot] if robot is not None else None
+    base = plant.GetBodyByName(base_body, *args)
+    com = plant.CalcCenterOfMassPositionInWorld(ctx, instances) if instances else plant.CalcCenterOfMassPositionInWorld(ctx)
+    mass = plant.CalcTotalMass(ctx, instances) if instances else plant.CalcTotalMass(ctx)
     return InitialPose(
-        p_WC=plant.CalcCenterOfMassPositionInWorld(ctx, [robot]),
+        p_WC=com,
         quat_WB=base.EvalPoseInWorld(ctx).rotation().ToQuaternion().wxyz(),
-        X_WE=[plant.GetFrameByName(f, robot).CalcPoseInWorld(ctx) for f in ee_frames],
-        mass=plant.CalcTotalMass(ctx, [robot]),
+        X_WE=[plant.GetFrameByName(f, *args).CalcPoseInWorld(ctx) for f in ee_frames],
+        mass=mass,
     )
 
 
@@ -185,7 +192,7 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
     for i, f in enumerate(ee_frames):
         if not plant.HasFrameNamed(f, robot):
             raise ConfigError(f"'controller.balancer.end_effectors[{i}].frame': no frame '{f}'")
-    init = initial_pose(plant, robot, ee_frames)
+    init = initial_pose_of(plant, robot, ee_frames, ctrl.balancer.base_body)
 
     planner = builder.AddNamedSystem(
         "planner", BalancePlanner(scenario.planner, init, [e.balance for e in ee_cfg])

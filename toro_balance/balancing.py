@@ -1,0 +1,169 @@
+"""One tick of the multi-contact balancer (sections 3 and 4.1), independent of Drake's
+systems framework: ``systems/balancer.py`` wraps it in a LeafSystem.
+
+Per tick, from the estimated state, the reference and the task assignment:
+
+1. CoM/hip impedance F_c^imp (19) and end-effector impedances F_i^imp (20);
+2. feed-forward Lambda vdot_d + mu v_d of (25)/(35) (``robot.RobotModel.feedforward``);
+3. desired CoM wrench W_c = ff_1 + G~ ff_2 + (m g0, 0) - F_c^imp, the right side of (25);
+4. null-space torque N tau_Null^imp of (37)-(39);
+5. the QP (26)-(33), targets F_i^d + F_i^imp for every end effector (section 4.1: the
+   TCP impedance is active for all end effectors), weighted per local DoF by the
+   assignment w (Q_bal) and 1 - w (Q_int);
+6. torques tau = J^T (ff_2 - F^opt) + N tau_Null^imp (35)/(37), clamped to the limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import BalancerConfig
+from .core.impedance import impedance_wrench
+from .core.rotation import quat_to_matrix
+from .core.spatial import block_rotation
+from .core.torque import null_space_projector, null_space_pd
+from .core.wrench_qp import ContactSpec, build_qp, residuals
+from .robot import RobotModel
+from .signals import ReferenceLayout
+from .solvers import WrenchQpSolver
+
+G0 = np.array([0.0, 0.0, 9.81])
+
+
+@dataclass
+class TickOutput:
+    u: np.ndarray  # actuation (plant actuator order) [N m]
+    F_world: np.ndarray  # (6 Psi,) F^opt in world
+    F_local: np.ndarray  # (6 Psi,) F^opt in the local contact frames
+    W_c: np.ndarray  # (6,) desired CoM wrench of (25)
+    qp_ok: bool
+    qp_iterations: int
+    qp_time_s: float
+    delta_c: float
+    delta_int: float
+    saturated: int  # joints clamped at their limit this tick
+
+
+class BalancerAlgorithm:
+    """The controller's math for one robot model and configuration."""
+
+    def __init__(self, model: RobotModel, cfg: BalancerConfig) -> None:
+        if len(cfg.end_effectors) != model.num_ee:
+            raise ValueError("one EndEffectorConfig per end-effector frame is needed")
+        self.model = model
+        self.cfg = cfg
+        self.layout = ReferenceLayout(model.num_ee)
+        ees = cfg.end_effectors
+        self.specs = [
+            ContactSpec(
+                f_min=e.f_min,
+                mu=e.mu,
+                cop_x=(e.cop_x[0], e.cop_x[1]),
+                cop_y=(e.cop_y[0], e.cop_y[1]),
+                Q_bal=np.asarray(e.Q_bal, float),
+                Q_int=np.asarray(e.Q_int, float),
+            )
+            for e in ees
+        ]
+        self.K = [np.asarray(e.K, float) for e in ees]
+        self.D = [np.asarray(e.D, float) for e in ees]
+        self.L = [np.asarray(e.L, float) for e in ees]
+        self.B = [np.asarray(e.B, float) for e in ees]
+        self.K_c = np.asarray(cfg.K_c, float)
+        self.D_c = np.asarray(cfg.D_c, float)
+        self.L_c = np.asarray(cfg.L_c, float)
+        self.B_c = np.asarray(cfg.B_c, float)
+        self.Q_c = np.asarray(cfg.Q_c, float)
+        self.servo = np.zeros(model.n, dtype=bool)
+        for name in cfg.servo_joints:
+            self.servo[model.joint_index(name)] = True
+        self.tau_max = model.tau_limit * cfg.torque_limit_scale
+        self.tau_max_rows = np.where(self.servo, np.inf, self.tau_max)
+        self.q0 = model.q_default.copy()
+        self.K_null = np.full(model.n, cfg.K_null)
+        self.D_null = np.full(model.n, cfg.D_null)
+        n_rows = 9 * model.num_ee + int(np.sum(np.isfinite(self.tau_max_rows)))
+        self.solver = WrenchQpSolver(cfg.qp_solver, 6 * model.num_ee, n_rows)
+
+    def tick(
+        self,
+        x: np.ndarray,
+        ref: np.ndarray,
+        weights: np.ndarray,
+        F_warm: np.ndarray | None,
+        F_fallback: np.ndarray | None,
+    ) -> TickOutput:
+        """Compute the actuation for state ``x``, reference vector ``ref`` and the
+        (already blended) assignment ``weights`` (Psi, 6).
+
+        ``F_fallback``: the wrench used if the QP fails (last valid solution).
+        """
+        m, cfg = self.model, self.cfg
+        k = m.update(x)
+        r = self.layout.unpack(ref)
+        n_ee = m.num_ee
+
+        # (19): CoM translation in world axes, hip rotation about the desired hip frame.
+        R_c_des = quat_to_matrix(r["hip_q"])
+        F_c_imp = impedance_wrench(
+            k.p_WC, r["com_p"], k.v_WC, r["com_v"], k.R_WB, R_c_des, k.w_WB, r["hip_w"],
+            self.K_c, self.D_c, self.L_c, self.B_c, gains_in_desired_frame=False,
+        )
+        # (20) for every end effector (section 4.1), plus the desired wrench F^d.
+        targets = np.empty((n_ee, 6))
+        for i in range(n_ee):
+            R_des = quat_to_matrix(r["ee_q"][i])
+            F_imp = impedance_wrench(
+                k.p_WE[i], r["ee_p"][i], k.V_WE[i, 0:3], r["ee_v"][i], k.R_WE[i], R_des,
+                k.V_WE[i, 3:6], r["ee_w"][i], self.K[i], self.D[i], self.L[i], self.B[i],
+                gains_in_desired_frame=True,
+            )
+            targets[i] = r["F_d"][i] + F_imp
+
+        if cfg.feedforward:
+            v_d = np.concatenate((r["com_v"], r["hip_w"], np.hstack((r["ee_v"], r["ee_w"])).ravel()))
+            a_d = np.concatenate((r["com_a"], r["hip_wd"], np.hstack((r["ee_a"], r["ee_wd"])).ravel()))
+            if np.any(v_d) or np.any(a_d):
+                ff1, ff2 = m.feedforward(x, v_d, a_d, cfg.pinv_damping, cfg.coriolis_feedforward)
+            else:  # regulation: Lambda 0 + mu 0 = 0
+                ff1, ff2 = np.zeros(6), np.zeros(6 * n_ee)
+        else:
+            ff1, ff2 = np.zeros(6), np.zeros(6 * n_ee)
+
+        W_c = ff1 + k.G @ ff2 + np.concatenate((k.mass * G0, np.zeros(3))) - F_c_imp
+
+        # (37)-(39): null-space posture control about the nominal posture.
+        N = null_space_projector(k.J, k.M22, cfg.pinv_damping)
+        tau_null = N @ null_space_pd(k.q_joints, self.q0, k.v_joints, self.K_null, self.D_null)
+
+        qp = build_qp(
+            k.G, W_c, self.Q_c, k.R_WE, weights, self.specs, targets, targets,
+            J=k.J, ff=ff2, tau_offset=tau_null, tau_max=self.tau_max_rows,
+            force_slack=cfg.relax_force, torque_slack=cfg.relax_torque,
+        )
+        sol = self.solver.solve(qp, F_warm)
+        if sol.success:
+            F = sol.x
+        else:
+            F = F_fallback if F_fallback is not None else np.zeros(6 * n_ee)
+
+        tau = k.J.T @ (ff2 - F) + tau_null  # (35) + (37)
+        tau[self.servo] = 0.0
+        clamped = np.clip(tau, -self.tau_max, self.tau_max)
+        saturated = int(np.sum(np.abs(clamped - tau) > 1e-9))
+        dc, di = residuals(k.G, W_c, F, k.R_WE, weights, targets)
+        F_local = np.concatenate([block_rotation(k.R_WE[i].T) @ F[6 * i : 6 * i + 6] for i in range(n_ee)])
+        return TickOutput(
+            u=m.actuation_from_joint_torques(clamped),
+            F_world=F,
+            F_local=F_local,
+            W_c=W_c,
+            qp_ok=sol.success,
+            qp_iterations=sol.iterations,
+            qp_time_s=sol.solve_time_s,
+            delta_c=dc,
+            delta_int=di,
+            saturated=saturated,
+        )

@@ -1,0 +1,42 @@
+"""Torque mapping (35), damped pseudo-inverse (36) and null-space control (37)-(39)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def damped_pinv(J: FloatArray, rho: float) -> FloatArray:
+    """J^+ = (J^T J + rho^2 I)^-1 J^T of (36), computed as J^T (J J^T + rho^2 I)^-1
+    (the same matrix; the smaller system when J is wide)."""
+    m, n = J.shape
+    if m <= n:
+        return J.T @ np.linalg.solve(J @ J.T + rho * rho * np.eye(m), np.eye(m))
+    return np.linalg.solve(J.T @ J + rho * rho * np.eye(n), J.T)
+
+
+def torque_mapping(J: FloatArray, ff: FloatArray, F_opt: FloatArray) -> FloatArray:
+    """tau = J^T (ff - F^opt) of (35), ff = Lambda_2 vdot_d + mu_2 v_d [N m]."""
+    return J.T @ (ff - F_opt)
+
+
+def dynamically_consistent_pinv_T(J: FloatArray, M22: FloatArray, rho: float = 0.0) -> FloatArray:
+    """(J^T)^+ = (J M22^-1 J^T)^-1 J M22^-1 of (38), damped by rho^2 I for robustness."""
+    Minv_JT = np.linalg.solve(M22, J.T)  # M22^-1 J^T
+    Lam = J @ Minv_JT + rho * rho * np.eye(J.shape[0])
+    return np.linalg.solve(Lam, Minv_JT.T)
+
+
+def null_space_projector(J: FloatArray, M22: FloatArray, rho: float = 0.0) -> FloatArray:
+    """N = I - J^T (J^T)^+ of (37): projects joint torques into the null space of the task."""
+    n = J.shape[1]
+    return np.eye(n) - J.T @ dynamically_consistent_pinv_T(J, M22, rho)
+
+
+def null_space_pd(
+    q: FloatArray, q0: FloatArray, qdot: FloatArray, K: FloatArray, D: FloatArray
+) -> FloatArray:
+    """tau_Null^imp = -K (q - q0) - D qdot of (39), diagonal gains (n,)."""
+    return -K * (q - q0) - D * qdot

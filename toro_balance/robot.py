@@ -1,0 +1,274 @@
+"""From a MultibodyPlant to the paper's quantities in CoM coordinates (10)-(12).
+
+Derivation sheet: ``shared/notes/drake-mapping.md``. Drake orders the floating base's
+velocities ``v_D = [w_WB; v_WB; qdot]`` and its Jacobian rows ``[w; v]``; the paper uses
+``nu = [xdot_b; w_b; qdot]`` (``nu = P v_D``) and twists/wrenches ``(linear, angular)``.
+This module is the one place where those orderings meet.
+
+Quantities (all in world):
+
+* ``Tbar`` of (10): ``(xdot_c, w_c, qdot) = Tbar nu``, its first block row is
+  ``J_com P^T = [I, -x_bc^, J_bc]``.
+* ``J_i`` of (12)/Appendix B: the joint columns of ``S Jbar_D_i P^T Tbar^-1``; the first
+  six columns are ``G~_i^T`` (the rotated grasp block (6) transposed).
+* ``M`` of (11): ``Tbar^-T (P M_D P^T) Tbar^-1`` with blocks ``m I`` and ``M22``.
+* feed-forward of (25)/(35): ``Lambda vdot_d + mu v_d = calT^-T [M_D vdot_D_d + C_D v_D_d]``
+  with ``calT = T Tbar P`` mapping ``v_D`` to the task velocities ``(v_c; v_1..v_Psi)``,
+  ``v_D_d = calT^+ v_d`` and ``vdot_D_d = calT^+ (vdot_d - calTdot v_D_d)``, ``calT^+`` the
+  damped pseudo-inverse (36). ``C_D(q, v) v_D_d`` is evaluated either exactly, by
+  polarization of Drake's bias term ``b(v) = C(q, v) v`` (the Christoffel form is
+  symmetric, so ``C(q, v) w = (b(v + w) - b(v - w)) / 4``), or approximately as
+  ``b(v_D_d) = C(q, v_D_d) v_D_d`` (``coriolis_feedforward``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JacobianWrtVariable, ModelInstanceIndex
+
+from .core.spatial import rotated_grasp_matrix, skew
+from .core.torque import damped_pinv
+
+
+@dataclass
+class Kinematics:
+    """The robot's state in the paper's terms, at one (q, v)."""
+
+    mass: float
+    p_WB: np.ndarray
+    R_WB: np.ndarray
+    w_WB: np.ndarray
+    p_WC: np.ndarray
+    v_WC: np.ndarray
+    p_WE: np.ndarray  # (Psi, 3)
+    R_WE: list[np.ndarray]
+    V_WE: np.ndarray  # (Psi, 6) twists (xdot, w)
+    G: np.ndarray  # (6, 6 Psi) rotated grasp matrix (7)
+    J: np.ndarray  # (6 Psi, n) Jacobian in CoM coordinates (12)
+    Tbar_inv: np.ndarray  # (6 + n, 6 + n)
+    M22: np.ndarray  # (n, n) joint block of M (11)
+    q_joints: np.ndarray  # (n,)
+    v_joints: np.ndarray  # (n,)
+
+
+class RobotModel:
+    """Paper quantities from a MultibodyPlant with one floating base.
+
+    The model owns its own plant context; ``update(x)`` fills it from a full plant
+    state ``x = [q; v]``. Frames and indices are looked up once here, never per tick.
+
+    Args:
+        plant: a finalized plant holding the robot (and only the robot's DoFs).
+        ee_frames: names of the end-effector contact frames (local frames T~_i).
+        base_body: the floating base body (the paper's hip, frame B).
+        model_instance: where to look the names up (default: any instance).
+    """
+
+    def __init__(
+        self,
+        plant: MultibodyPlant,
+        ee_frames: list[str],
+        base_body: str = "pelvis",
+        model_instance: ModelInstanceIndex | None = None,
+    ) -> None:
+        if not plant.is_finalized():
+            raise ValueError("RobotModel needs a finalized MultibodyPlant")
+        self.plant = plant
+        self.ctx = plant.CreateDefaultContext()
+        args = () if model_instance is None else (model_instance,)
+        if not plant.HasBodyNamed(base_body, *args):
+            raise ValueError(f"the plant has no base body named '{base_body}'")
+        self.base = plant.GetBodyByName(base_body, *args)
+        if not self.base.is_floating_base_body():
+            raise ValueError(f"base body '{base_body}' is not a floating base")
+        for f in ee_frames:
+            if not plant.HasFrameNamed(f, *args):
+                raise ValueError(f"the plant has no frame named '{f}'")
+        self.frames = [plant.GetFrameByName(f, *args) for f in ee_frames]
+        self.W = plant.world_frame()
+        self.nq, self.nv = plant.num_positions(), plant.num_velocities()
+        vs = self.base.floating_velocities_start_in_v()
+        qs = self.base.floating_positions_start()
+        base_v = list(range(vs, vs + 6))
+        base_q = list(range(qs, qs + 7))
+        self.joint_v = np.array([i for i in range(self.nv) if i not in base_v])
+        self.joint_q = np.array([i for i in range(self.nq) if i not in base_q])
+        if len(self.joint_v) != len(self.joint_q):
+            raise ValueError("every joint besides the floating base must be 1-DoF")
+        self.n = len(self.joint_v)
+        # nu = v_D[perm]: (v_WB, w_WB, qdot)
+        self.perm = np.concatenate(([vs + 3, vs + 4, vs + 5, vs, vs + 1, vs + 2], self.joint_v))
+        self.w_idx = np.arange(vs, vs + 3)
+        self.v_idx = np.arange(vs + 3, vs + 6)
+        B = plant.MakeActuationMatrix()  # (nv, nu): generalized force = B u
+        self.B_joint = B[self.joint_v, :]  # joint torques (paper order) = B_joint u
+        if np.linalg.matrix_rank(self.B_joint) != B.shape[1]:
+            raise ValueError("actuators must act on distinct 1-DoF joints")
+        self.nu = B.shape[1]
+        # u = B_joint^T tau for actuated joints (B_joint is a selection matrix).
+        limits = np.full(self.nu, np.inf)
+        for k, idx in enumerate(plant.GetJointActuatorIndices()):
+            e = plant.get_joint_actuator(idx).effort_limit()
+            limits[k] = e if np.isfinite(e) and e > 0 else np.inf
+        self.u_limit = limits
+        # Joint torque limits tau_max of (33) in paper joint order (inf: no limit row).
+        self.tau_limit = np.full(self.n, np.inf)
+        for j in range(self.n):
+            cols = np.flatnonzero(self.B_joint[j])
+            if cols.size:
+                self.tau_limit[j] = limits[cols[0]]
+        self.q_default = plant.GetDefaultPositions()[self.joint_q].copy()
+        self.mass = plant.CalcTotalMass(self.ctx)
+
+    @property
+    def num_ee(self) -> int:
+        return len(self.frames)
+
+    def joint_index(self, name: str) -> int:
+        """Index of a 1-DoF joint in the paper's joint order (q, qdot, tau)."""
+        if not self.plant.HasJointNamed(name):
+            raise ValueError(f"the plant has no joint named '{name}'")
+        vs = self.plant.GetJointByName(name).velocity_start()
+        hits = np.flatnonzero(self.joint_v == vs)
+        if hits.size != 1:
+            raise ValueError(f"joint '{name}' is not a 1-DoF joint of the robot")
+        return int(hits[0])
+
+    def set_state(self, x: np.ndarray) -> None:
+        self.plant.SetPositionsAndVelocities(self.ctx, x)
+
+    def update(self, x: np.ndarray) -> Kinematics:
+        """Compute all paper quantities at the plant state ``x`` (a copy of q, v)."""
+        plant, ctx, W = self.plant, self.ctx, self.W
+        plant.SetPositionsAndVelocities(ctx, x)
+        v = x[self.nq :]
+        X_WB = self.base.EvalPoseInWorld(ctx)
+        p_WB = X_WB.translation()
+        p_WC = plant.CalcCenterOfMassPositionInWorld(ctx)
+        J_com = plant.CalcJacobianCenterOfMassTranslationalVelocity(ctx, JacobianWrtVariable.kV, W, W)
+        JcomP = J_com[:, self.perm]
+        J_bc = JcomP[:, 6:]
+        n = self.n
+        Tbar_inv = np.eye(6 + n)
+        Tbar_inv[0:3, 3:6] = skew(p_WC - p_WB)
+        Tbar_inv[0:3, 6:] = -J_bc
+        k = self.num_ee
+        p_WE = np.empty((k, 3))
+        R_WE = []
+        V_WE = np.empty((k, 6))
+        J = np.empty((6 * k, n))
+        for i, frame in enumerate(self.frames):
+            X = frame.CalcPoseInWorld(ctx)
+            p_WE[i] = X.translation()
+            R_WE.append(X.rotation().matrix())
+            Jd = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, frame, np.zeros(3), W, W)
+            Jfull = np.vstack((Jd[3:6], Jd[0:3]))[:, self.perm]
+            V_WE[i] = Jfull @ v[self.perm]
+            J[6 * i : 6 * i + 6] = (Jfull @ Tbar_inv)[:, 6:]
+        M_D = plant.CalcMassMatrix(ctx)
+        Mbar = M_D[np.ix_(self.perm, self.perm)]
+        M = Tbar_inv.T @ Mbar @ Tbar_inv
+        return Kinematics(
+            mass=self.mass,
+            p_WB=p_WB,
+            R_WB=X_WB.rotation().matrix(),
+            w_WB=v[self.w_idx].copy(),
+            p_WC=p_WC,
+            v_WC=J_com @ v,
+            p_WE=p_WE,
+            R_WE=R_WE,
+            V_WE=V_WE,
+            G=rotated_grasp_matrix(p_WC, p_WE),
+            J=J,
+            Tbar_inv=Tbar_inv,
+            M22=M[6:, 6:],
+            q_joints=x[self.joint_q].copy(),
+            v_joints=v[self.joint_v].copy(),
+        )
+
+    # ------------------------------------------------------------------ extras for tests
+    def mass_matrix_com_coordinates(self, x: np.ndarray) -> np.ndarray:
+        """M of (11) at ``x`` (for checks)."""
+        k = self.update(x)
+        self.plant.SetPositionsAndVelocities(self.ctx, x)
+        M_D = self.plant.CalcMassMatrix(self.ctx)
+        Mbar = M_D[np.ix_(self.perm, self.perm)]
+        return k.Tbar_inv.T @ Mbar @ k.Tbar_inv
+
+    def gravity_com_coordinates(self, x: np.ndarray) -> np.ndarray:
+        """Tbar^-T gbar with gbar = -P tau_g; equals (m g0, 0, 0) by (11)."""
+        k = self.update(x)
+        tau_g = self.plant.CalcGravityGeneralizedForces(self.ctx)
+        return k.Tbar_inv.T @ (-tau_g[self.perm])
+
+    # ------------------------------------------------------------------ feed-forward
+    def task_jacobian(self) -> np.ndarray:
+        """calT (6 + 6 Psi, nv): v_D -> (xdot_c, w_c, v_1, ..., v_Psi) at the current context."""
+        plant, ctx, W = self.plant, self.ctx, self.W
+        rows = [plant.CalcJacobianCenterOfMassTranslationalVelocity(ctx, JacobianWrtVariable.kV, W, W)]
+        Jw = np.zeros((3, self.nv))
+        Jw[:, self.w_idx] = np.eye(3)
+        rows.append(Jw)
+        for frame in self.frames:
+            Jd = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, frame, np.zeros(3), W, W)
+            rows.append(Jd[3:6])
+            rows.append(Jd[0:3])
+        return np.vstack(rows)
+
+    def task_bias(self, v_D: np.ndarray) -> np.ndarray:
+        """calTdot v_D: the task accelerations' bias at velocity ``v_D`` (context's q)."""
+        plant, ctx, W = self.plant, self.ctx, self.W
+        plant.SetVelocities(ctx, v_D)
+        out = [plant.CalcBiasCenterOfMassTranslationalAcceleration(ctx, JacobianWrtVariable.kV, W, W)]
+        out.append(np.zeros(3))  # w_c = w_WB is a generalized velocity: no bias
+        for frame in self.frames:
+            A = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, frame, np.zeros(3), W, W)
+            out.append(A.translational())
+            out.append(A.rotational())
+        return np.concatenate(out)
+
+    def feedforward(
+        self,
+        x: np.ndarray,
+        v_task_d: np.ndarray,
+        vdot_task_d: np.ndarray,
+        rho: float,
+        coriolis: str = "polarization",
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(ff_1, ff_2): the CoM rows (6,) and end-effector rows (6 Psi,) of
+        Lambda vdot_d + mu v_d, used in (25)/(29) and (33)/(35).
+
+        Args:
+            x: plant state (q, v).
+            v_task_d, vdot_task_d: desired task velocity / acceleration
+                (xdot_c, w_c, v_1, ..., v_Psi) (6 + 6 Psi,), twists (linear, angular).
+            rho: damping of the pseudo-inverse (36).
+            coriolis: "polarization" or "bias_at_desired" (module docstring).
+        """
+        plant, ctx = self.plant, self.ctx
+        plant.SetPositionsAndVelocities(ctx, x)
+        v = x[self.nq :].copy()
+        calT = self.task_jacobian()
+        Tp = damped_pinv(calT, rho)
+        vD_d = Tp @ v_task_d
+        vdD_d = Tp @ (vdot_task_d - self.task_bias(vD_d))
+        if coriolis == "polarization":
+            plant.SetVelocities(ctx, v + vD_d)
+            b_plus = plant.CalcBiasTerm(ctx)
+            plant.SetVelocities(ctx, v - vD_d)
+            b_minus = plant.CalcBiasTerm(ctx)
+            Cw = 0.25 * (b_plus - b_minus)
+        else:
+            plant.SetVelocities(ctx, vD_d)
+            Cw = plant.CalcBiasTerm(ctx)
+        plant.SetVelocities(ctx, v)
+        M_D = plant.CalcMassMatrix(ctx)
+        h = Tp.T @ (M_D @ vdD_d + Cw)
+        return h[0:6], h[6:]
+
+    def actuation_from_joint_torques(self, tau: np.ndarray) -> np.ndarray:
+        """Actuator inputs u (plant actuation order) from joint torques (paper order)."""
+        return self.B_joint.T @ tau

@@ -1,0 +1,286 @@
+"""MultiContactBalancer: the paper's controller as a Drake LeafSystem."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import ModelInstanceIndex
+from pydrake.systems.framework import (
+    Context,
+    DiagramBuilder,
+    DiscreteValues,
+    EventStatus,
+    InputPort,
+    LeafSystem,
+    OutputPort,
+)
+
+from ..balancing import BalancerAlgorithm
+from ..config import BalancerConfig, ConfigError, PlannerConfig, validate_balancer
+from ..robot import RobotModel
+from ..signals import DIAG, ReferenceLayout
+
+
+class MultiContactBalancer(LeafSystem):
+    """Passivity-based multi-contact balancing (Henze, Roa, Ott 2016, sections 3, 4.1).
+
+    A periodic discrete update at ``config.control_period`` computes the joint torques;
+    the outputs are held between ticks, like the hardware's 1 kHz loop. The controller
+    evaluates its own plant context (``plant`` is the controller's model, which may
+    differ from the simulated one), filled from ``estimated_state``.
+
+    Memory (warm start / last valid solution, blended task weights, failure counters)
+    lives in the Context's discrete state.
+
+    Safe behaviour: a failed QP reuses the last valid solution (``fallback`` flag); after
+    ``max_failed_solves`` failures in a row, or on a non-finite input, the torques of the
+    last valid tick are held (``safe_mode`` / ``nan_input`` flags). Outputs are never NaN.
+    Torques are clamped to the actuator limits (``torque_saturated`` counts the joints).
+
+    .. pydrake_system::
+
+        name: MultiContactBalancer
+        input_ports:
+        - estimated_state
+        - reference
+        - task_assignment
+        output_ports:
+        - actuation
+        - contact_wrench_command
+        - diagnostics
+    """
+
+    def __init__(
+        self,
+        plant: MultibodyPlant,
+        config: BalancerConfig,
+        model_instance: ModelInstanceIndex | None = None,
+    ) -> None:
+        super().__init__()
+        validate_balancer(config)
+        try:
+            self._model = RobotModel(plant, [e.frame for e in config.end_effectors], config.base_body, model_instance)
+            self._alg = BalancerAlgorithm(self._model, config)
+        except ValueError as e:
+            raise ConfigError(f"balancer: {e}") from None
+        self._cfg = config
+        n_ee = self._model.num_ee
+        self._n_ee = n_ee
+        self._layout = ReferenceLayout(n_ee)
+        nx = plant.num_positions() + plant.num_velocities()
+        self._nx = nx
+        self._state_in = self.DeclareVectorInputPort("estimated_state", nx)
+        self._ref_in = self.DeclareVectorInputPort("reference", self._layout.size)
+        self._task_in = self.DeclareVectorInputPort("task_assignment", 6 * n_ee)
+        nu = self._model.nu
+        self._u = self.DeclareDiscreteState(nu)
+        self._F = self.DeclareDiscreteState(6 * n_ee)
+        self._diag = self.DeclareDiscreteState(DIAG.size)
+        # memory: F_last_valid (6 Psi) | weights (6 Psi) | fail streak | initialized
+        self._mem = self.DeclareDiscreteState(12 * n_ee + 2)
+        self.DeclareStateOutputPort("actuation", self._u)
+        self.DeclareStateOutputPort("contact_wrench_command", self._F)
+        self.DeclareStateOutputPort("diagnostics", self._diag)
+        self.DeclarePeriodicDiscreteUpdateEvent(config.control_period, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+
+    @property
+    def model(self) -> RobotModel:
+        return self._model
+
+    @property
+    def algorithm(self) -> BalancerAlgorithm:
+        return self._alg
+
+    def _update(self, context: Context, discrete: DiscreteValues) -> EventStatus:
+        t0 = time.perf_counter()
+        n_ee = self._n_ee
+        mem = context.get_discrete_state(self._mem).get_value().copy()
+        F_last = mem[0 : 6 * n_ee]
+        w_eff = mem[6 * n_ee : 12 * n_ee].reshape(n_ee, 6)
+        streak, initialized = mem[12 * n_ee], mem[12 * n_ee + 1] > 0.5
+        diag = context.get_discrete_state(self._diag).get_value().copy()
+        u_prev = context.get_discrete_state(self._u).get_value().copy()
+
+        x = self._state_in.Eval(context)
+        ref = self._ref_in.Eval(context)
+        w_in = np.clip(self._task_in.Eval(context).reshape(n_ee, 6), 0.0, 1.0)
+        finite = bool(np.all(np.isfinite(x)) and np.all(np.isfinite(ref)) and np.all(np.isfinite(w_in)))
+        diag[DIAG.index("nan_input")] = 0.0 if finite else 1.0
+        if not finite:
+            # Hold the last valid torques; flag it. (The next valid input resumes control.)
+            diag[DIAG.index("qp_status")] = 2.0
+            diag[DIAG.index("tick_time_s")] = time.perf_counter() - t0
+            discrete.get_mutable_vector(self._diag).SetFromVector(diag)
+            return EventStatus.Succeeded()
+
+        # Blend assignment changes continuously: at most dt / blend_time per tick.
+        if not initialized:
+            w_eff = w_in.copy()
+        else:
+            T = self._cfg.assignment_blend_time
+            step = self._cfg.control_period / T if T > 0 else 1.0
+            w_eff = w_eff + np.clip(w_in - w_eff, -step, step)
+
+        out = self._alg.tick(x, ref, w_eff, F_last if initialized else None, F_last if initialized else None)
+        if out.qp_ok:
+            streak = 0.0
+            F_last = out.F_world
+            u = out.u
+            status = 0.0
+        else:
+            streak += 1.0
+            diag[DIAG.index("qp_failures_total")] += 1.0
+            status = 1.0
+            u = out.u if streak <= self._cfg.max_failed_solves else u_prev
+        safe = streak > self._cfg.max_failed_solves
+        diag[DIAG.index("qp_status")] = status
+        diag[DIAG.index("qp_iterations")] = out.qp_iterations
+        diag[DIAG.index("qp_solve_time_s")] = out.qp_time_s
+        diag[DIAG.index("delta_c_norm")] = out.delta_c
+        diag[DIAG.index("delta_int_norm")] = out.delta_int
+        diag[DIAG.index("fallback")] = 0.0 if out.qp_ok else 1.0
+        diag[DIAG.index("safe_mode")] = 1.0 if safe else 0.0
+        diag[DIAG.index("torque_saturated")] = out.saturated
+        diag[DIAG.index("torque_clamped_total")] += out.saturated
+        diag[DIAG.WC : DIAG.WC + 6] = out.W_c
+        diag[DIAG.index("tick_time_s")] = time.perf_counter() - t0
+
+        mem[0 : 6 * n_ee] = F_last
+        mem[6 * n_ee : 12 * n_ee] = w_eff.ravel()
+        mem[12 * n_ee] = streak
+        mem[12 * n_ee + 1] = 1.0
+        discrete.get_mutable_vector(self._u).SetFromVector(u)
+        discrete.get_mutable_vector(self._F).SetFromVector(out.F_local)
+        discrete.get_mutable_vector(self._diag).SetFromVector(diag)
+        discrete.get_mutable_vector(self._mem).SetFromVector(mem)
+        return EventStatus.Succeeded()
+
+
+@dataclass
+class BalancerPorts:
+    """What :func:`AddBalancingController` returns."""
+
+    balancer: MultiContactBalancer
+    planner: object | None
+    estimated_state: InputPort
+    reference: InputPort
+    task_assignment: InputPort
+    actuation: OutputPort
+    contact_wrench_command: OutputPort
+    diagnostics: OutputPort
+
+
+def AddBalancingController(
+    builder: DiagramBuilder,
+    plant: MultibodyPlant,
+    config: BalancerConfig,
+    *,
+    model_instance: ModelInstanceIndex | None = None,
+    controller_plant: MultibodyPlant | None = None,
+    planner: object | None = None,
+    planner_config: PlannerConfig | None = None,
+    connect_state: bool = True,
+    connect_actuation: bool = True,
+    name: str = "balancer",
+) -> BalancerPorts:
+    """Add a MultiContactBalancer for the robot ``model_instance`` of ``plant``.
+
+    Wires ``plant``'s state of the robot into ``estimated_state`` (unless
+    ``connect_state`` is False, e.g. when an estimator feeds it) and the balancer's
+    ``actuation`` into the robot's actuation input. Without a ``planner`` it adds a
+    BalancePlanner (``planner_config``, default: hold the plant's default configuration)
+    and connects its ``reference`` and ``task_assignment``.
+
+    Args:
+        builder: the user's DiagramBuilder (``plant`` already added and finalized).
+        plant: the simulated plant.
+        config: the balancer configuration; its end effectors name frames of the robot.
+        model_instance: the robot in ``plant`` (default: the plant's only robot).
+        controller_plant: the controller's own model of the robot (a plant holding only
+            the robot, finalized). Default: ``plant`` itself when it holds nothing else
+            with degrees of freedom; required otherwise.
+        planner: an existing system with ``reference`` and ``task_assignment`` outputs.
+        name: the balancer's name in the diagram.
+
+    Raises:
+        ConfigError: with a message naming the problem (frames, plant layout, config).
+    """
+    from .planner import BalancePlanner  # noqa: PLC0415 - avoid a cycle at import
+
+    if not plant.is_finalized():
+        raise ConfigError("AddBalancingController: finalize the plant first")
+    if model_instance is None:
+        candidates = [
+            ModelInstanceIndex(i)
+            for i in range(plant.num_model_instances())
+            if plant.num_velocities(ModelInstanceIndex(i)) > 0
+        ]
+        if len(candidates) != 1:
+            raise ConfigError(
+                "AddBalancingController: the plant has several model instances with "
+                "degrees of freedom; pass model_instance= (and a controller_plant)"
+            )
+        model_instance = candidates[0]
+    if controller_plant is None:
+        if plant.num_velocities() != plant.num_velocities(model_instance):
+            raise ConfigError(
+                "AddBalancingController: the plant has degrees of freedom besides the robot's; "
+                "pass controller_plant= (a plant holding only the robot)"
+            )
+        controller_plant = plant
+        ctrl_instance: ModelInstanceIndex | None = model_instance
+    else:
+        ctrl_instance = None
+        if controller_plant.num_velocities() != plant.num_velocities(model_instance):
+            raise ConfigError("AddBalancingController: controller_plant's DoFs differ from the robot's")
+    balancer = builder.AddNamedSystem(name, MultiContactBalancer(controller_plant, config, ctrl_instance))
+    if connect_state:
+        builder.Connect(plant.get_state_output_port(model_instance), balancer.GetInputPort("estimated_state"))
+    if connect_actuation:
+        builder.Connect(balancer.GetOutputPort("actuation"), plant.get_actuation_input_port(model_instance))
+    if planner is None:
+        from ..diagram import initial_pose_of
+
+        init = initial_pose_of(controller_plant, ctrl_instance, [e.frame for e in config.end_effectors], config.base_body)
+        planner = builder.AddNamedSystem(
+            f"{name}_planner",
+            BalancePlanner(planner_config or PlannerConfig(), init, [e.balance for e in config.end_effectors]),
+        )
+    builder.Connect(planner.GetOutputPort("reference"), balancer.GetInputPort("reference"))
+    builder.Connect(planner.GetOutputPort("task_assignment"), balancer.GetInputPort("task_assignment"))
+    return BalancerPorts(
+        balancer=balancer,
+        planner=planner,
+        estimated_state=balancer.GetInputPort("estimated_state"),
+        reference=balancer.GetInputPort("reference"),
+        task_assignment=balancer.GetInputPort("task_assignment"),
+        actuation=balancer.GetOutputPort("actuation"),
+        contact_wrench_command=balancer.GetOutputPort("contact_wrench_command"),
+        diagnostics=balancer.GetOutputPort("diagnostics"),
+    )
+
+
+def add_balancer_for_toro(
+    builder: DiagramBuilder,
+    plant: MultibodyPlant,
+    robot: ModelInstanceIndex,
+    config: BalancerConfig,
+    planner: object,
+) -> MultiContactBalancer:
+    """The balancer for TORO in a scenario: its own controller plant (TORO only, same
+    default posture), the plant's TORO state as the estimate (until an estimator
+    exists), actuation into the plant."""
+    from ..diagram import add_toro
+
+    ctrl = MultibodyPlant(time_step=0.0)
+    add_toro(ctrl)
+    ctrl.Finalize()
+    ctrl.SetDefaultPositions(plant.GetDefaultPositions(robot))
+    ports = AddBalancingController(
+        builder, plant, config, model_instance=robot, controller_plant=ctrl, planner=planner
+    )
+    return ports.balancer
