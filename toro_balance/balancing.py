@@ -108,23 +108,48 @@ class BalancerAlgorithm:
         # (19): CoM translation in world axes, hip rotation about the desired hip frame.
         R_c_des = quat_to_matrix(r["hip_q"])
         F_c_imp = impedance_wrench(
-            k.p_WC, r["com_p"], k.v_WC, r["com_v"], k.R_WB, R_c_des, k.w_WB, r["hip_w"],
-            self.K_c, self.D_c, self.L_c, self.B_c, gains_in_desired_frame=False,
+            k.p_WC,
+            r["com_p"],
+            k.v_WC,
+            r["com_v"],
+            k.R_WB,
+            R_c_des,
+            k.w_WB,
+            r["hip_w"],
+            self.K_c,
+            self.D_c,
+            self.L_c,
+            self.B_c,
+            gains_in_desired_frame=False,
         )
         # (20) for every end effector (section 4.1), plus the desired wrench F^d.
         targets = np.empty((n_ee, 6))
         for i in range(n_ee):
             R_des = quat_to_matrix(r["ee_q"][i])
             F_imp = impedance_wrench(
-                k.p_WE[i], r["ee_p"][i], k.V_WE[i, 0:3], r["ee_v"][i], k.R_WE[i], R_des,
-                k.V_WE[i, 3:6], r["ee_w"][i], self.K[i], self.D[i], self.L[i], self.B[i],
+                k.p_WE[i],
+                r["ee_p"][i],
+                k.V_WE[i, 0:3],
+                r["ee_v"][i],
+                k.R_WE[i],
+                R_des,
+                k.V_WE[i, 3:6],
+                r["ee_w"][i],
+                self.K[i],
+                self.D[i],
+                self.L[i],
+                self.B[i],
                 gains_in_desired_frame=True,
             )
             targets[i] = r["F_d"][i] + F_imp
 
         if cfg.feedforward:
-            v_d = np.concatenate((r["com_v"], r["hip_w"], np.hstack((r["ee_v"], r["ee_w"])).ravel()))
-            a_d = np.concatenate((r["com_a"], r["hip_wd"], np.hstack((r["ee_a"], r["ee_wd"])).ravel()))
+            v_d = np.concatenate(
+                (r["com_v"], r["hip_w"], np.hstack((r["ee_v"], r["ee_w"])).ravel())
+            )
+            a_d = np.concatenate(
+                (r["com_a"], r["hip_wd"], np.hstack((r["ee_a"], r["ee_wd"])).ravel())
+            )
             if np.any(v_d) or np.any(a_d):
                 ff1, ff2 = m.feedforward(x, v_d, a_d, cfg.pinv_damping, cfg.coriolis_feedforward)
             else:  # regulation: Lambda 0 + mu 0 = 0
@@ -139,9 +164,20 @@ class BalancerAlgorithm:
         tau_null = N @ null_space_pd(k.q_joints, self.q0, k.v_joints, self.K_null, self.D_null)
 
         qp = build_qp(
-            k.G, W_c, self.Q_c, k.R_WE, weights, self.specs, targets, targets,
-            J=k.J, ff=ff2, tau_offset=tau_null, tau_max=self.tau_max_rows,
-            force_slack=cfg.relax_force, torque_slack=cfg.relax_torque,
+            k.G,
+            W_c,
+            self.Q_c,
+            k.R_WE,
+            weights,
+            self.specs,
+            targets,
+            targets,
+            J=k.J,
+            ff=ff2,
+            tau_offset=tau_null,
+            tau_max=self.tau_max_rows,
+            force_slack=cfg.relax_force,
+            torque_slack=cfg.relax_torque,
         )
         sol = self.solver.solve(qp, F_warm)
         if sol.success:
@@ -154,7 +190,9 @@ class BalancerAlgorithm:
         clamped = np.clip(tau, -self.tau_max, self.tau_max)
         saturated = int(np.sum(np.abs(clamped - tau) > 1e-9))
         dc, di = residuals(k.G, W_c, F, k.R_WE, weights, targets)
-        F_local = np.concatenate([block_rotation(k.R_WE[i].T) @ F[6 * i : 6 * i + 6] for i in range(n_ee)])
+        F_local = np.concatenate(
+            [block_rotation(k.R_WE[i].T) @ F[6 * i : 6 * i + 6] for i in range(n_ee)]
+        )
         return TickOutput(
             u=m.actuation_from_joint_torques(clamped),
             F_world=F,

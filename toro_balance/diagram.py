@@ -119,7 +119,11 @@ def initial_pose_of(
     args = () if robot is None else (robot,)
     instances = [robot] if robot is not None else None
     base = plant.GetBodyByName(base_body, *args)
-    com = plant.CalcCenterOfMassPositionInWorld(ctx, instances) if instances else plant.CalcCenterOfMassPositionInWorld(ctx)
+    com = (
+        plant.CalcCenterOfMassPositionInWorld(ctx, instances)
+        if instances
+        else plant.CalcCenterOfMassPositionInWorld(ctx)
+    )
     mass = plant.CalcTotalMass(ctx, instances) if instances else plant.CalcTotalMass(ctx)
     return InitialPose(
         p_WC=com,

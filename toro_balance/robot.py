@@ -148,7 +148,9 @@ class RobotModel:
         X_WB = self.base.EvalPoseInWorld(ctx)
         p_WB = X_WB.translation()
         p_WC = plant.CalcCenterOfMassPositionInWorld(ctx)
-        J_com = plant.CalcJacobianCenterOfMassTranslationalVelocity(ctx, JacobianWrtVariable.kV, W, W)
+        J_com = plant.CalcJacobianCenterOfMassTranslationalVelocity(
+            ctx, JacobianWrtVariable.kV, W, W
+        )
         JcomP = J_com[:, self.perm]
         J_bc = JcomP[:, 6:]
         n = self.n
@@ -164,7 +166,9 @@ class RobotModel:
             X = frame.CalcPoseInWorld(ctx)
             p_WE[i] = X.translation()
             R_WE.append(X.rotation().matrix())
-            Jd = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, frame, np.zeros(3), W, W)
+            Jd = plant.CalcJacobianSpatialVelocity(
+                ctx, JacobianWrtVariable.kV, frame, np.zeros(3), W, W
+            )
             Jfull = np.vstack((Jd[3:6], Jd[0:3]))[:, self.perm]
             V_WE[i] = Jfull @ v[self.perm]
             J[6 * i : 6 * i + 6] = (Jfull @ Tbar_inv)[:, 6:]
@@ -208,12 +212,16 @@ class RobotModel:
     def task_jacobian(self) -> np.ndarray:
         """calT (6 + 6 Psi, nv): v_D -> (xdot_c, w_c, v_1, ..., v_Psi) at the current context."""
         plant, ctx, W = self.plant, self.ctx, self.W
-        rows = [plant.CalcJacobianCenterOfMassTranslationalVelocity(ctx, JacobianWrtVariable.kV, W, W)]
+        rows = [
+            plant.CalcJacobianCenterOfMassTranslationalVelocity(ctx, JacobianWrtVariable.kV, W, W)
+        ]
         Jw = np.zeros((3, self.nv))
         Jw[:, self.w_idx] = np.eye(3)
         rows.append(Jw)
         for frame in self.frames:
-            Jd = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, frame, np.zeros(3), W, W)
+            Jd = plant.CalcJacobianSpatialVelocity(
+                ctx, JacobianWrtVariable.kV, frame, np.zeros(3), W, W
+            )
             rows.append(Jd[3:6])
             rows.append(Jd[0:3])
         return np.vstack(rows)
@@ -222,10 +230,14 @@ class RobotModel:
         """calTdot v_D: the task accelerations' bias at velocity ``v_D`` (context's q)."""
         plant, ctx, W = self.plant, self.ctx, self.W
         plant.SetVelocities(ctx, v_D)
-        out = [plant.CalcBiasCenterOfMassTranslationalAcceleration(ctx, JacobianWrtVariable.kV, W, W)]
+        out = [
+            plant.CalcBiasCenterOfMassTranslationalAcceleration(ctx, JacobianWrtVariable.kV, W, W)
+        ]
         out.append(np.zeros(3))  # w_c = w_WB is a generalized velocity: no bias
         for frame in self.frames:
-            A = plant.CalcBiasSpatialAcceleration(ctx, JacobianWrtVariable.kV, frame, np.zeros(3), W, W)
+            A = plant.CalcBiasSpatialAcceleration(
+                ctx, JacobianWrtVariable.kV, frame, np.zeros(3), W, W
+            )
             out.append(A.translational())
             out.append(A.rotational())
         return np.concatenate(out)

@@ -103,5 +103,9 @@ class WrenchQpSolver:
         else:
             iters = int(result.get_solver_details().iterations)
         return QpSolution(
-            np.asarray(x, dtype=float), ok, iters, time.perf_counter() - t0, str(result.get_solution_result())
+            np.asarray(x, dtype=float),
+            ok,
+            iters,
+            time.perf_counter() - t0,
+            str(result.get_solution_result()),
         )

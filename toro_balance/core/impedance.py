@@ -44,13 +44,14 @@ def impedance_wrench(
     Returns:
         (6,) wrench (f, tau) [N, N m] in world.
     """
-    Rg = R_des if gains_in_desired_frame else np.eye(3)
-    Kw = Rg @ np.diag(K) @ Rg.T
-    Dw = Rg @ np.diag(D) @ Rg.T
-    Bw = R_des @ np.diag(B) @ R_des.T
     dR = R_des.T @ R
     # tau_r of (46) is expressed in the desired frame; rotate to world.
     tau_r = R_des @ spring_torque(np.diag(Sigma), dR)
-    f = Kw @ (p - p_des) + Dw @ (v - v_des)
-    tau = -tau_r + Bw @ (w - w_des)
+    # Diagonal gains along the axes of Rg: Rg diag(K) Rg^T dx = Rg (K * (Rg^T dx)).
+    dw = R_des @ (B * (R_des.T @ (w - w_des)))
+    if gains_in_desired_frame:
+        f = R_des @ (K * (R_des.T @ (p - p_des)) + D * (R_des.T @ (v - v_des)))
+    else:
+        f = K * (p - p_des) + D * (v - v_des)
+    tau = -tau_r + dw
     return np.concatenate((f, tau))

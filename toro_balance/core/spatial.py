@@ -15,8 +15,13 @@ FloatArray = NDArray[np.float64]
 
 def skew(v: FloatArray) -> FloatArray:
     """Cross-product matrix r^ of (5): skew(r) @ x == cross(r, x)."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]], dtype=np.float64)
+
+
+def cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a x b for 3-vectors (numpy's cross is slow for single vectors)."""
     return np.array(
-        [[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]], dtype=np.float64
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
     )
 
 
@@ -58,7 +63,7 @@ def shift_wrench(F: FloatArray, p_from_to: FloatArray) -> FloatArray:
 
     The torque about the new point Q of a wrench given about P is tau - (p_PQ x f).
     """
-    return np.concatenate((F[0:3], F[3:6] - np.cross(p_from_to, F[0:3])))
+    return np.concatenate((F[0:3], F[3:6] - cross(p_from_to, F[0:3])))
 
 
 def block_rotation(R: FloatArray) -> FloatArray:

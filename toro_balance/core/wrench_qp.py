@@ -102,8 +102,8 @@ def build_qp(
         s = slice(6 * i, 6 * i + 6)
         Rb = block_rotation(R_WE[i])
         w = weights[i]
-        Wb = Rb @ np.diag(w * spec.Q_bal) @ Rb.T
-        Wi = Rb @ np.diag((1.0 - w) * spec.Q_int) @ Rb.T
+        Wb = (Rb * (w * spec.Q_bal)) @ Rb.T  # Rb diag(.) Rb^T
+        Wi = (Rb * ((1.0 - w) * spec.Q_int)) @ Rb.T
         H[s, s] += Wb + Wi
         g[s] -= Wb @ F_bal_target[i] + Wi @ F_int_target[i]
         C, d = contact_rows_local(spec.f_min, spec.mu, spec.cop_x, spec.cop_y)

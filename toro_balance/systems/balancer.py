@@ -62,7 +62,9 @@ class MultiContactBalancer(LeafSystem):
         super().__init__()
         validate_balancer(config)
         try:
-            self._model = RobotModel(plant, [e.frame for e in config.end_effectors], config.base_body, model_instance)
+            self._model = RobotModel(
+                plant, [e.frame for e in config.end_effectors], config.base_body, model_instance
+            )
             self._alg = BalancerAlgorithm(self._model, config)
         except ValueError as e:
             raise ConfigError(f"balancer: {e}") from None
@@ -108,7 +110,9 @@ class MultiContactBalancer(LeafSystem):
         x = self._state_in.Eval(context)
         ref = self._ref_in.Eval(context)
         w_in = np.clip(self._task_in.Eval(context).reshape(n_ee, 6), 0.0, 1.0)
-        finite = bool(np.all(np.isfinite(x)) and np.all(np.isfinite(ref)) and np.all(np.isfinite(w_in)))
+        finite = bool(
+            np.all(np.isfinite(x)) and np.all(np.isfinite(ref)) and np.all(np.isfinite(w_in))
+        )
         diag[DIAG.index("nan_input")] = 0.0 if finite else 1.0
         if not finite:
             # Hold the last valid torques; flag it. (The next valid input resumes control.)
@@ -125,7 +129,9 @@ class MultiContactBalancer(LeafSystem):
             step = self._cfg.control_period / T if T > 0 else 1.0
             w_eff = w_eff + np.clip(w_in - w_eff, -step, step)
 
-        out = self._alg.tick(x, ref, w_eff, F_last if initialized else None, F_last if initialized else None)
+        out = self._alg.tick(
+            x, ref, w_eff, F_last if initialized else None, F_last if initialized else None
+        )
         if out.qp_ok:
             streak = 0.0
             F_last = out.F_world
@@ -236,22 +242,39 @@ def AddBalancingController(
     else:
         ctrl_instance = None
         if controller_plant.num_velocities() != plant.num_velocities(model_instance):
-            raise ConfigError("AddBalancingController: controller_plant's DoFs differ from the robot's")
-    balancer = builder.AddNamedSystem(name, MultiContactBalancer(controller_plant, config, ctrl_instance))
+            raise ConfigError(
+                "AddBalancingController: controller_plant's DoFs differ from the robot's"
+            )
+    balancer = builder.AddNamedSystem(
+        name, MultiContactBalancer(controller_plant, config, ctrl_instance)
+    )
     if connect_state:
-        builder.Connect(plant.get_state_output_port(model_instance), balancer.GetInputPort("estimated_state"))
+        builder.Connect(
+            plant.get_state_output_port(model_instance), balancer.GetInputPort("estimated_state")
+        )
     if connect_actuation:
-        builder.Connect(balancer.GetOutputPort("actuation"), plant.get_actuation_input_port(model_instance))
+        builder.Connect(
+            balancer.GetOutputPort("actuation"), plant.get_actuation_input_port(model_instance)
+        )
     if planner is None:
         from ..diagram import initial_pose_of
 
-        init = initial_pose_of(controller_plant, ctrl_instance, [e.frame for e in config.end_effectors], config.base_body)
+        init = initial_pose_of(
+            controller_plant,
+            ctrl_instance,
+            [e.frame for e in config.end_effectors],
+            config.base_body,
+        )
         planner = builder.AddNamedSystem(
             f"{name}_planner",
-            BalancePlanner(planner_config or PlannerConfig(), init, [e.balance for e in config.end_effectors]),
+            BalancePlanner(
+                planner_config or PlannerConfig(), init, [e.balance for e in config.end_effectors]
+            ),
         )
     builder.Connect(planner.GetOutputPort("reference"), balancer.GetInputPort("reference"))
-    builder.Connect(planner.GetOutputPort("task_assignment"), balancer.GetInputPort("task_assignment"))
+    builder.Connect(
+        planner.GetOutputPort("task_assignment"), balancer.GetInputPort("task_assignment")
+    )
     return BalancerPorts(
         balancer=balancer,
         planner=planner,

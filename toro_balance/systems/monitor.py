@@ -8,6 +8,8 @@ from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
+from ..core.spatial import cross
+
 
 class ContactMonitor(LeafSystem):
     """Measures what the environment applies to the robot.
@@ -74,7 +76,7 @@ class ContactMonitor(LeafSystem):
                 X = poses[i]
                 R_EW = X.rotation().matrix().T
                 F[i, 0:3] += R_EW @ f
-                F[i, 3:6] += R_EW @ np.cross(p_W - X.translation(), f)
+                F[i, 3:6] += R_EW @ cross(p_W - X.translation(), f)
         output.SetFromVector(F.reshape(-1))
 
     def _calc_illegal(self, context: Context, output: BasicVector) -> None:
