@@ -41,11 +41,11 @@ class WrenchQpSolver:
         backend: "daqp", "osqp" or "clarabel".
         num_vars, num_rows: problem size (fixed per contact layout).
         osqp_eps: absolute and relative tolerance of OSQP. With warm starts and
-            polishing, 1e-6 keeps the forces within 1 N of a tight reference on the
-            recorded scenario QPs (see ``toro-balance bench``).
+            the shifted variables of ``QpData``, 5e-8 keeps the forces within 1 N of the
+            exact active-set answer on recorded QPs (~1 ms per solve; ``bench``).
     """
 
-    def __init__(self, backend: str, num_vars: int, num_rows: int, osqp_eps: float = 1e-6) -> None:
+    def __init__(self, backend: str, num_vars: int, num_rows: int, osqp_eps: float = 5e-8) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"unknown QP backend '{backend}' (choose from {', '.join(BACKENDS)})")
         self.backend = backend
@@ -72,40 +72,44 @@ class WrenchQpSolver:
             for name, value in (
                 ("eps_abs", osqp_eps),
                 ("eps_rel", osqp_eps),
-                ("polish", 1),
+                ("polishing", 1),
                 ("max_iter", 20000),
                 ("adaptive_rho", 1),
             ):
                 self._options.SetOption(sid, name, value)
         else:
+            # Clarabel's default static regularization (1e-8) perturbs this QP, whose
+            # Hessian spans Q_c = 1e6 to Q_bal = 1e-3, by tens of newtons; 1e-12 and tight
+            # tolerances make it agree with the active-set solution to 1e-3 N.
             self._solver = ClarabelSolver()
+            sid = ClarabelSolver.id()
+            for name, value in (
+                ("static_regularization_constant", 1e-12),
+                ("tol_gap_abs", 1e-12),
+                ("tol_gap_rel", 1e-12),
+                ("tol_feas", 1e-12),
+            ):
+                self._options.SetOption(sid, name, value)
 
     def solve(self, qp: QpData, x0: np.ndarray | None = None) -> QpSolution:
+        """Solve ``qp``; ``x0`` is a warm start (used by OSQP)."""
         t0 = time.perf_counter()
+        shift = np.zeros(self.num_vars) if qp.x_shift is None else qp.x_shift
+        g, lb, ub = qp.shifted()
         if self.backend == "daqp":
-            lb = np.where(np.isfinite(qp.lb), qp.lb, -1e30)
-            ub = np.where(np.isfinite(qp.ub), qp.ub, 1e30)
-            sense = self._sense.copy()
-            x, _, exitflag, info = self._daqp.solve(qp.H, qp.g, qp.A, ub, lb, sense)
-            x = np.asarray(x, dtype=float)
+            lo = np.where(np.isfinite(lb), lb, -1e30)
+            hi = np.where(np.isfinite(ub), ub, 1e30)
+            y, _, exitflag, info = self._daqp.solve(qp.H, g, qp.A, hi, lo, self._sense.copy())
+            x = np.asarray(y, dtype=float) + shift
             ok = exitflag >= 1 and bool(np.all(np.isfinite(x)))
             iters = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
             return QpSolution(x, ok, iters, time.perf_counter() - t0, f"daqp exitflag {exitflag}")
-        self._cost.evaluator().UpdateCoefficients(qp.H, qp.g, 0.0, is_convex=True)
-        self._con.evaluator().UpdateCoefficients(qp.A, qp.lb, qp.ub)
-        guess = np.zeros(self.num_vars) if x0 is None else x0
+        self._cost.evaluator().UpdateCoefficients(qp.H, g, 0.0, is_convex=True)
+        self._con.evaluator().UpdateCoefficients(qp.A, lb, ub)
+        guess = np.zeros(self.num_vars) if x0 is None else x0 - shift
         result = self._solver.Solve(self._prog, guess, self._options)
-        x = result.get_x_val()
+        x = np.asarray(result.get_x_val(), dtype=float) + shift
         ok = result.is_success() and bool(np.all(np.isfinite(x)))
-        iters = 0
-        if self.backend == "osqp":
-            iters = int(result.get_solver_details().iter)
-        else:
-            iters = int(result.get_solver_details().iterations)
-        return QpSolution(
-            np.asarray(x, dtype=float),
-            ok,
-            iters,
-            time.perf_counter() - t0,
-            str(result.get_solution_result()),
-        )
+        details = result.get_solver_details()
+        iters = int(details.iter) if self.backend == "osqp" else int(details.iterations)
+        return QpSolution(x, ok, iters, time.perf_counter() - t0, str(result.get_solution_result()))

@@ -83,16 +83,23 @@ def spring_potential(Sigma: FloatArray, R: FloatArray) -> float:
 
 
 def spring_torque(Sigma: FloatArray, R: FloatArray) -> FloatArray:
-    """Torque tau_r(Sigma, R) = -2 R (eta Sigma eta_vec + eta_vec x Sigma eta_vec) of (46).
+    """Torque tau_r(Sigma, R) of the rotational spring (46), expressed in frame A.
 
-    Expressed in frame A, where ``R`` is the orientation of A' relative to A. For a small
-    error R = exp(theta^) it is -Sigma theta: the spring pulls A' back onto A. (The
-    quaternion sign is fixed by w >= 0, the shorter way round.)
+    ``R`` is the orientation of A' relative to A, eta and eta_vec the scalar and vector
+    part of its (Hamilton, w >= 0) quaternion. With this convention the torque that is
+    the negative gradient of (45) with respect to a rotation of A' expressed in A is
+
+        tau_r = -2 R (eta Sigma eta_vec - eta_vec x Sigma eta_vec)
+              = -2 (eta Sigma eta_vec + eta_vec x Sigma eta_vec),
+
+    i.e. (46) with the cross product's sign of the conjugate quaternion convention
+    (a test checks it against finite differences of (45)). For a small error
+    R = exp(theta^) it is -Sigma theta: the spring pulls A' back onto A.
     """
     q = matrix_to_quat(R)
     eta, ev = q[0], q[1:4]
     Sev = Sigma @ ev
-    return -2.0 * R @ (eta * Sev + cross(ev, Sev))
+    return -2.0 * R @ (eta * Sev - cross(ev, Sev))
 
 
 def quaternion_average(quats: FloatArray, weights: FloatArray) -> FloatArray:

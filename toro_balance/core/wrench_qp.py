@@ -50,6 +50,17 @@ class QpData:
     lb: FloatArray
     ub: FloatArray
     blocks: dict[str, slice] = field(default_factory=dict)  # row blocks of A by name
+    # A point with G~ x = W_c exactly (the min-norm solution). Solvers work in
+    # y = x - x_shift: Q_c = 1e6 against Q_bal = 1e-3 makes |g| ~ 1e9 otherwise, and
+    # iterative solvers' relative tolerances then hide newtons of force.
+    x_shift: FloatArray | None = None
+
+    def shifted(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(g', lb', ub') of the QP in y = x - x_shift (H and A are unchanged)."""
+        if self.x_shift is None:
+            return self.g, self.lb, self.ub
+        Ax = self.A @ self.x_shift
+        return self.g + self.H @ self.x_shift, self.lb - Ax, self.ub - Ax
 
 
 def contact_activation(w: FloatArray) -> tuple[float, float, float]:
@@ -125,6 +136,7 @@ def build_qp(
         start = ROWS_PER_CONTACT * n_ee
         blocks["torque"] = slice(start, start + int(keep.sum()))
     H = 0.5 * (H + H.T)
+    x_shift = G.T @ np.linalg.solve(G @ G.T, W_c)
     return QpData(
         H=H,
         g=g,
@@ -132,6 +144,7 @@ def build_qp(
         lb=np.concatenate(lb_rows),
         ub=np.concatenate(ub_rows),
         blocks=blocks,
+        x_shift=x_shift,
     )
 
 

@@ -1,0 +1,255 @@
+"""core/: numpy-only math, against Drake as an oracle and against its own identities."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from pydrake.math import RotationMatrix
+from pydrake.multibody.math import SpatialForce
+
+from toro_balance.core.contact import contact_rows_local, cop_local, relax, rows_in_world
+from toro_balance.core.impedance import impedance_wrench
+from toro_balance.core.rotation import (
+    axis_angle_to_matrix,
+    matrix_to_quat,
+    quat_to_matrix,
+    quaternion_average,
+    spring_potential,
+    spring_torque,
+    split_vertical_horizontal,
+)
+from toro_balance.core.spatial import grasp_block, rotated_grasp_matrix, shift_wrench, skew
+from toro_balance.core.torque import damped_pinv, dynamically_consistent_pinv_T, null_space_projector
+from toro_balance.core.trajectory import min_jerk, sine_with_envelope, waypoint_path
+from toro_balance.core.wrench_qp import ContactSpec, build_qp, max_violation
+from toro_balance.solvers import BACKENDS, WrenchQpSolver
+
+MG = 76.4 * 9.81
+
+
+def test_core_does_not_import_drake():
+    code = (
+        "import sys; sys.modules['pydrake'] = None\n"
+        "import toro_balance.core.spatial, toro_balance.core.rotation, toro_balance.core.contact\n"
+        "import toro_balance.core.impedance, toro_balance.core.torque, toro_balance.core.wrench_qp\n"
+        "import toro_balance.core.trajectory\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def _random_rotation(rng) -> np.ndarray:
+    q = rng.normal(size=4)
+    return quat_to_matrix(q / np.linalg.norm(q))
+
+
+def test_grasp_matrix_matches_drake_spatial_force_shift(rng):
+    """(6): G~_i F_i is F_i shifted from x_i to the CoM (Drake's SpatialForce.Shift)."""
+    for _ in range(20):
+        p_WC, p_WE = rng.normal(size=3), rng.normal(size=3)
+        F = rng.normal(size=6)  # (f, tau) at E, in world
+        drake = SpatialForce(tau=F[3:6], f=F[0:3]).Shift(p_WC - p_WE)
+        ours = grasp_block(p_WE - p_WC) @ F
+        np.testing.assert_allclose(ours[0:3], drake.translational(), atol=1e-12)
+        np.testing.assert_allclose(ours[3:6], drake.rotational(), atol=1e-12)
+        np.testing.assert_allclose(shift_wrench(F, p_WC - p_WE), ours, atol=1e-12)
+    p_WE = rng.normal(size=(3, 3))
+    G = rotated_grasp_matrix(np.zeros(3), p_WE)
+    assert G.shape == (6, 18)
+    np.testing.assert_allclose(G[:, 6:12], grasp_block(p_WE[1]))
+
+
+def test_skew_is_the_cross_product(rng):
+    a, b = rng.normal(size=3), rng.normal(size=3)
+    np.testing.assert_allclose(skew(a) @ b, np.cross(a, b))
+
+
+def test_quaternion_round_trip_matches_drake(rng):
+    for _ in range(20):
+        R = _random_rotation(rng)
+        q = matrix_to_quat(R)
+        np.testing.assert_allclose(quat_to_matrix(q), R, atol=1e-12)
+        qd = RotationMatrix(R).ToQuaternion().wxyz()
+        assert abs(abs(qd @ q) - 1.0) < 1e-12
+
+
+def test_spring_torque_is_minus_gradient_of_potential(rng):
+    """(46) = -dV/dphi of (45), for a rotation phi of A' applied in frame A."""
+    for _ in range(10):
+        A = rng.normal(size=(3, 3))
+        Sigma = A @ A.T + np.eye(3)
+        R = axis_angle_to_matrix(rng.uniform(-1.0, 1.0, size=3))
+        h = 1e-6
+        grad = np.zeros(3)
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = h
+            grad[k] = (
+                spring_potential(Sigma, axis_angle_to_matrix(e) @ R)
+                - spring_potential(Sigma, axis_angle_to_matrix(-e) @ R)
+            ) / (2 * h)
+        np.testing.assert_allclose(spring_torque(Sigma, R), -grad, rtol=1e-5, atol=1e-7)
+
+
+def test_spring_small_angle_is_a_linear_spring():
+    Sigma = np.diag([200.0, 100.0, 100.0])
+    theta = np.array([1e-4, -2e-4, 3e-4])
+    np.testing.assert_allclose(spring_torque(Sigma, axis_angle_to_matrix(theta)), -Sigma @ theta, rtol=1e-3)
+
+
+def test_quaternion_average_of_rotations_about_one_axis_is_the_middle():
+    axis = np.array([0.3, -0.5, 0.8])
+    axis /= np.linalg.norm(axis)
+    qa = matrix_to_quat(axis_angle_to_matrix(0.2 * axis))
+    qb = matrix_to_quat(axis_angle_to_matrix(0.8 * axis))
+    mid = quaternion_average(np.array([qa, -qb]), np.array([0.5, 0.5]))  # sign-flipped input
+    np.testing.assert_allclose(quat_to_matrix(mid), axis_angle_to_matrix(0.5 * axis), atol=1e-12)
+
+
+def test_vertical_horizontal_split_recomposes(rng):
+    for _ in range(20):
+        R = _random_rotation(rng)
+        R_ver, R_hor = split_vertical_horizontal(R)
+        np.testing.assert_allclose(R_hor @ R_ver, R, atol=1e-12)
+        np.testing.assert_allclose(R_ver[:, 2], [0, 0, 1], atol=1e-12)  # about vertical
+        q = matrix_to_quat(R_hor)
+        assert abs(q[3]) < 1e-12  # axis in the horizontal plane
+
+
+def test_contact_rows_accept_inside_and_reject_outside(rng):
+    C, d = contact_rows_local(50.0, 0.4, (-0.07, 0.13), (-0.045, 0.045))
+    inside = []
+    for _ in range(200):
+        fz = rng.uniform(50, 800)
+        px, py = rng.uniform(-0.07, 0.13), rng.uniform(-0.045, 0.045)
+        ft = rng.uniform(-0.28, 0.28, size=2) * fz  # within 0.4 / sqrt(2) of the pyramid
+        F = np.array([ft[0], ft[1], fz, py * fz, -px * fz, rng.normal()])
+        inside.append(F)
+        assert np.all(C @ F <= d + 1e-9)
+        np.testing.assert_allclose(cop_local(F), [px, py])
+    F0 = inside[0]
+    fz = F0[2]
+    bad = {
+        "min_force": np.array([0, 0, 40.0, 0, 0, 0]),
+        "friction_+x": F0 + np.array([0.41 * fz, 0, 0, 0, 0, 0]) - np.array([F0[0], 0, 0, 0, 0, 0]),
+        "cop_y_max": np.array([0, 0, fz, 0.046 * fz, 0, 0]),
+        "cop_x_max": np.array([0, 0, fz, 0, -0.131 * fz, 0]),
+        "cop_x_min": np.array([0, 0, fz, 0, 0.071 * fz, 0]),
+    }
+    for name, F in bad.items():
+        assert np.any(C @ F > d + 1e-9), name
+    # Relaxed rows (activation 0) accept what the contact would not.
+    dr = relax(d, 0.0, 0.0, 0.0, 2000.0, 500.0)
+    assert np.all(C @ bad["min_force"] <= dr)
+
+
+def test_contact_rows_rotate_with_the_frame(rng):
+    C, d = contact_rows_local(20.0, 0.4, (-0.03, 0.03), (-0.03, 0.03))
+    R = _random_rotation(rng)
+    F_local = np.array([1.0, -2.0, 100.0, 0.5, -0.5, 0.1])
+    F_world = np.concatenate((R @ F_local[0:3], R @ F_local[3:6]))
+    np.testing.assert_allclose(rows_in_world(C, R) @ F_world, C @ F_local, atol=1e-10)
+
+
+def test_impedance_sign_and_gains():
+    """(19)/(20): a displacement +dx gives F = K dx (the expected external wrench)."""
+    K, D, S, B = np.array([600.0, 600, 600]), np.array([30.0, 30, 30]), np.array([15.0, 15, 15]), np.array([0.5, 0.5, 0.5])
+    F = impedance_wrench(
+        np.array([0.01, 0, 0]), np.zeros(3), np.array([0, 0.1, 0]), np.zeros(3),
+        axis_angle_to_matrix(np.array([0, 0, 0.01])), np.eye(3), np.zeros(3), np.zeros(3),
+        K, D, S, B, gains_in_desired_frame=True,
+    )  # fmt: skip
+    np.testing.assert_allclose(F[0:3], [6.0, 3.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(F[3:6], [0, 0, 0.15], rtol=1e-4)
+
+
+def test_damped_pinv_and_dynamically_consistent_inverse(rng):
+    J = rng.normal(size=(6, 9))
+    np.testing.assert_allclose(damped_pinv(J, 0.0), np.linalg.pinv(J), atol=1e-10)
+    np.testing.assert_allclose(damped_pinv(J.T, 0.1), np.linalg.solve(J @ J.T + 0.01 * np.eye(6), J), atol=1e-10)
+    A = rng.normal(size=(9, 9))
+    M = A @ A.T + 9 * np.eye(9)
+    JTp = dynamically_consistent_pinv_T(J, M)
+    np.testing.assert_allclose(JTp @ J.T, np.eye(6), atol=1e-10)
+    N = null_space_projector(J, M)
+    # (37): the projected torque produces no task-space acceleration, J M^-1 N tau = 0.
+    np.testing.assert_allclose(J @ np.linalg.solve(M, N @ rng.normal(size=9)), 0, atol=1e-10)
+
+
+def test_minimum_jerk_and_sine_are_smooth():
+    assert min_jerk(0.0) == (0.0, 0.0, 0.0) and min_jerk(1.0) == (1.0, 0.0, 0.0)
+    h, dh, _ = min_jerk(0.5)
+    assert h == pytest.approx(0.5) and dh == pytest.approx(1.875)
+    times, pts = np.array([1.0, 2.0]), np.array([[0, 0.05, 0], [0, 0.05, 0]])
+    p, v, a = waypoint_path(0.5, times, pts, "minimum_jerk")
+    assert p[1] == pytest.approx(0.025) and a[1] == pytest.approx(0.0, abs=1e-12)
+    p, _, _ = waypoint_path(0.999, times, pts, "step")
+    assert p[1] == 0.0
+    # Envelope ramps: finite differences of y match ydot, and acceleration is continuous.
+    ts = np.linspace(0.0, 22.0, 22001)
+    y = np.array([sine_with_envelope(t, 0.06, 1 / 3, 1.0, 5.0, 10.0, 5.0) for t in ts])
+    np.testing.assert_allclose(np.gradient(y[:, 0], ts), y[:, 1], atol=2e-4)
+    assert np.max(np.abs(np.diff(y[:, 2]))) < 1e-3  # no spikes at the ramp corners
+    assert np.max(np.abs(y[:, 0])) == pytest.approx(0.06, rel=1e-3)
+
+
+# --------------------------------------------------------------------------- the QP
+def _feet(y=0.113):
+    specs = [
+        ContactSpec(50.0, 0.4, (-0.07, 0.13), (-0.045, 0.045), np.array([1e-3] * 3 + [1.0] * 3), np.full(6, 1e3))
+        for _ in range(2)
+    ]
+    p_WE = np.array([[0.0, -y, 0.0], [0.0, y, 0.0]])
+    return specs, p_WE
+
+
+def _static_qp(p_WC, F_d=None, tau_rows=False):
+    specs, p_WE = _feet()
+    G = rotated_grasp_matrix(p_WC, p_WE)
+    W_c = np.array([0, 0, MG, 0, 0, 0])
+    Fd = np.zeros((2, 6)) if F_d is None else F_d
+    kw = {}
+    if tau_rows:
+        J = np.random.default_rng(0).normal(size=(12, 12)) * 0.3
+        kw = dict(J=J, ff=np.zeros(12), tau_offset=np.zeros(12), tau_max=np.full(12, 150.0))
+    return build_qp(G, W_c, np.full(6, 1e6), [np.eye(3)] * 2, np.ones((2, 6)), specs, Fd, Fd, **kw), G, W_c
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_symmetric_stance_splits_the_weight_evenly(backend):
+    qp, G, W_c = _static_qp(np.array([0.0, 0.0, 0.96]))
+    sol = WrenchQpSolver(backend, 12, qp.A.shape[0]).solve(qp)
+    assert sol.success
+    F = sol.x.reshape(2, 6)
+    assert F[0, 2] == pytest.approx(MG / 2, abs=1.0) and F[1, 2] == pytest.approx(MG / 2, abs=1.0)
+    np.testing.assert_allclose(G @ sol.x, W_c, atol=1.0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_qp_meets_hard_constraints_within_tolerance(backend, rng):
+    # Tolerances: DAQP and Clarabel are exact to ~1e-6; OSQP's eps 1e-6 gives <0.05 N.
+    tol = {"daqp": 1e-6, "clarabel": 1e-5, "osqp": 0.05}[backend]
+    solver = None
+    for _ in range(10):
+        p_WC = np.array([rng.uniform(-0.05, 0.1), rng.uniform(-0.2, 0.2), 0.96])  # some beyond a foot
+        qp, G, W_c = _static_qp(p_WC, tau_rows=True)
+        solver = solver or WrenchQpSolver(backend, 12, qp.A.shape[0])
+        sol = solver.solve(qp)
+        assert sol.success
+        assert max_violation(qp, sol.x) < tol
+
+
+def test_static_case_of_remark_4():
+    """Remark 4 / (21): at rest the balancing wrenches generate the whole CoM wrench
+    (delta_c = 0 up to the soft weighting) and, with the CoM between the feet, F_bal is
+    what the QP commands: sum f_z = m g, the moments about the CoM vanish."""
+    p_WC = np.array([0.02, 0.03, 0.96])
+    qp, G, W_c = _static_qp(p_WC)
+    sol = WrenchQpSolver("daqp", 12, qp.A.shape[0]).solve(qp)
+    F = sol.x.reshape(2, 6)
+    np.testing.assert_allclose(G @ sol.x, W_c, atol=0.05)  # Q_c >> Q_bal
+    assert F[:, 2].sum() == pytest.approx(MG, abs=0.05)
+    # The foot under the CoM carries more (weight shifted, as in section 5.1).
+    assert F[1, 2] > F[0, 2]

@@ -1,0 +1,108 @@
+"""robot.py: Drake's orderings and Jacobians mapped to the paper's CoM coordinates
+(identities of shared/notes/drake-mapping.md, on random states)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JacobianWrtVariable
+
+from toro_balance.core.spatial import grasp_block
+from toro_balance.diagram import TORO_END_EFFECTORS, add_toro
+from toro_balance.robot import RobotModel
+
+
+@pytest.fixture(scope="module")
+def toro():
+    plant = MultibodyPlant(0.0)
+    add_toro(plant)
+    plant.Finalize()
+    return plant, RobotModel(plant, list(TORO_END_EFFECTORS.values()))
+
+
+def _random_state(plant, rng):
+    x = np.zeros(plant.num_positions() + plant.num_velocities())
+    q = rng.normal(size=4)
+    x[0:4] = q / np.linalg.norm(q)
+    x[4:7] = rng.normal(size=3)
+    x[7 : plant.num_positions()] = rng.uniform(-0.6, 0.6, size=plant.num_positions() - 7)
+    x[plant.num_positions() :] = rng.normal(size=plant.num_velocities())
+    return x
+
+
+def test_com_jacobian_is_first_block_row_of_Tbar(toro, rng):
+    plant, model = toro
+    for _ in range(5):
+        x = _random_state(plant, rng)
+        k = model.update(x)
+        Jc = plant.CalcJacobianCenterOfMassTranslationalVelocity(
+            model.ctx, JacobianWrtVariable.kV, plant.world_frame(), plant.world_frame()
+        )[:, model.perm]
+        np.testing.assert_allclose(Jc[:, 0:3], np.eye(3), atol=1e-12)
+        # Tbar Tbar^-1 = I with Tbar = [[J_com P^T], [0, I, 0], [0, 0, I]]
+        Tbar = np.eye(6 + model.n)
+        Tbar[0:3] = Jc
+        np.testing.assert_allclose(Tbar @ k.Tbar_inv, np.eye(6 + model.n), atol=1e-12)
+
+
+def test_end_effector_velocities_in_com_coordinates(toro, rng):
+    """(12): v_i = G~_i^T v_c + J_i qdot against Drake's spatial velocities."""
+    plant, model = toro
+    for _ in range(5):
+        x = _random_state(plant, rng)
+        k = model.update(x)
+        v_c = np.concatenate((k.v_WC, k.w_WB))
+        for i, frame in enumerate(model.frames):
+            V = frame.CalcSpatialVelocityInWorld(model.ctx)
+            expected = np.concatenate((V.translational(), V.rotational()))
+            Gi = grasp_block(k.p_WE[i] - k.p_WC)
+            np.testing.assert_allclose(Gi.T @ v_c + k.J[6 * i : 6 * i + 6] @ k.v_joints, expected, atol=1e-10)
+            np.testing.assert_allclose(k.G[:, 6 * i : 6 * i + 6], Gi)
+
+
+def test_inertia_in_com_coordinates_has_the_block_structure_of_11(toro, rng):
+    plant, model = toro
+    for _ in range(5):
+        x = _random_state(plant, rng)
+        M = model.mass_matrix_com_coordinates(x)
+        m = plant.CalcTotalMass(model.ctx)
+        np.testing.assert_allclose(M[0:3, 0:3], m * np.eye(3), atol=1e-10)
+        np.testing.assert_allclose(M[0:3, 3:], 0.0, atol=1e-10)
+        np.testing.assert_allclose(M, M.T, atol=1e-10)
+        g = model.gravity_com_coordinates(x)
+        np.testing.assert_allclose(g[0:3], [0, 0, m * 9.81], atol=1e-9)
+        np.testing.assert_allclose(g[3:], 0.0, atol=1e-9)
+
+
+def test_feedforward_polarization_vs_bias_at_desired(toro, rng):
+    """Both Coriolis evaluations agree at rest (v = 0) and differ when moving."""
+    plant, model = toro
+    x = _random_state(plant, rng)
+    x_rest = x.copy()
+    x_rest[plant.num_positions() :] = 0.0
+    n_task = 6 + 6 * model.num_ee
+    v_d = rng.normal(size=n_task) * 0.1
+    a_d = rng.normal(size=n_task) * 0.1
+    ff_p = model.feedforward(x_rest, v_d, a_d, 1e-3, "polarization")
+    ff_b = model.feedforward(x_rest, v_d, a_d, 1e-3, "bias_at_desired")
+    # At v = 0: polarization gives C(q, 0) v_d = 0, the approximation C(q, v_d) v_d != 0.
+    diff = np.concatenate(ff_p) - np.concatenate(ff_b)
+    assert np.linalg.norm(diff) > 1e-6
+    x_d = x_rest.copy()
+    ff_p_at_d = model.feedforward(x_d, v_d, a_d, 1e-3, "polarization")
+    np.testing.assert_allclose(np.concatenate(ff_p_at_d), np.concatenate(ff_p))
+    # Linear in the desired acceleration when the desired velocity is zero.
+    z = np.zeros(n_task)
+    f1 = np.concatenate(model.feedforward(x, z, a_d, 1e-3))
+    f2 = np.concatenate(model.feedforward(x, z, 2 * a_d, 1e-3))
+    np.testing.assert_allclose(f2, 2 * f1, rtol=1e-9, atol=1e-9)
+
+
+def test_actuation_order_round_trip(toro):
+    plant, model = toro
+    tau = np.arange(model.n, dtype=float)
+    u = model.actuation_from_joint_torques(tau)
+    for k, idx in enumerate(plant.GetJointActuatorIndices()):
+        joint = plant.get_joint_actuator(idx).joint()
+        assert u[k] == tau[model.joint_index(joint.name())]
