@@ -17,12 +17,16 @@ from toro_balance.core.rotation import (
     matrix_to_quat,
     quat_to_matrix,
     quaternion_average,
+    split_vertical_horizontal,
     spring_potential,
     spring_torque,
-    split_vertical_horizontal,
 )
 from toro_balance.core.spatial import grasp_block, rotated_grasp_matrix, shift_wrench, skew
-from toro_balance.core.torque import damped_pinv, dynamically_consistent_pinv_T, null_space_projector
+from toro_balance.core.torque import (
+    damped_pinv,
+    dynamically_consistent_pinv_T,
+    null_space_projector,
+)
 from toro_balance.core.trajectory import min_jerk, sine_with_envelope, waypoint_path
 from toro_balance.core.wrench_qp import ContactSpec, build_qp, max_violation
 from toro_balance.solvers import BACKENDS, WrenchQpSolver
@@ -96,7 +100,9 @@ def test_spring_torque_is_minus_gradient_of_potential(rng):
 def test_spring_small_angle_is_a_linear_spring():
     Sigma = np.diag([200.0, 100.0, 100.0])
     theta = np.array([1e-4, -2e-4, 3e-4])
-    np.testing.assert_allclose(spring_torque(Sigma, axis_angle_to_matrix(theta)), -Sigma @ theta, rtol=1e-3)
+    np.testing.assert_allclose(
+        spring_torque(Sigma, axis_angle_to_matrix(theta)), -Sigma @ theta, rtol=1e-3
+    )
 
 
 def test_quaternion_average_of_rotations_about_one_axis_is_the_middle():
@@ -119,30 +125,42 @@ def test_vertical_horizontal_split_recomposes(rng):
 
 
 def test_contact_rows_accept_inside_and_reject_outside(rng):
-    C, d = contact_rows_local(50.0, 0.4, (-0.07, 0.13), (-0.045, 0.045))
+    """Every wrench that four corner forces inside the friction pyramid can produce is
+    accepted (the rows are necessary conditions of the rectangle's wrench cone)."""
+    x0, x1, y0, y1, mu = -0.07, 0.13, -0.045, 0.045, 0.4
+    C, d = contact_rows_local(50.0, mu, (x0, x1), (y0, y1))
+    corners = [np.array([x, y, 0.0]) for x in (x0, x1) for y in (y0, y1)]
     inside = []
-    for _ in range(200):
-        fz = rng.uniform(50, 800)
-        px, py = rng.uniform(-0.07, 0.13), rng.uniform(-0.045, 0.045)
-        ft = rng.uniform(-0.28, 0.28, size=2) * fz  # within 0.4 / sqrt(2) of the pyramid
-        F = np.array([ft[0], ft[1], fz, py * fz, -px * fz, rng.normal()])
+    for _ in range(500):
+        F = np.zeros(6)
+        for p in corners:
+            fz = rng.uniform(15.0, 200.0)
+            f = np.array([*(rng.uniform(-1, 1, size=2) * mu * fz), fz])
+            F[0:3] += f
+            F[3:6] += np.cross(p, f)
         inside.append(F)
         assert np.all(C @ F <= d + 1e-9)
-        np.testing.assert_allclose(cop_local(F), [px, py])
-    F0 = inside[0]
-    fz = F0[2]
+    # CoP (34) of a pure normal force at (px, py).
+    F = np.array([0, 0, 100.0, 0.02 * 100.0, -0.05 * 100.0, 0])
+    np.testing.assert_allclose(cop_local(F), [0.05, 0.02])
+    fz = 300.0
     bad = {
         "min_force": np.array([0, 0, 40.0, 0, 0, 0]),
-        "friction_+x": F0 + np.array([0.41 * fz, 0, 0, 0, 0, 0]) - np.array([F0[0], 0, 0, 0, 0, 0]),
+        "friction_+x": np.array([0.41 * fz, 0, fz, 0, 0, 0]),
+        "friction_-y": np.array([0, -0.41 * fz, fz, 0, 0, 0]),
         "cop_y_max": np.array([0, 0, fz, 0.046 * fz, 0, 0]),
         "cop_x_max": np.array([0, 0, fz, 0, -0.131 * fz, 0]),
         "cop_x_min": np.array([0, 0, fz, 0, 0.071 * fz, 0]),
+        "yaw": np.array([0, 0, fz, 0, -0.03 * fz, 1.05 * mu * 0.145 * fz]),  # CoP at the centre
     }
     for name, F in bad.items():
         assert np.any(C @ F > d + 1e-9), name
-    # Relaxed rows (activation 0) accept what the contact would not.
-    dr = relax(d, 0.0, 0.0, 0.0, 2000.0, 500.0)
+    # Relaxed rows (activation 0) accept what the contact would not; activation 1 is
+    # the model; half way the slack is gone and f_min ramps.
+    dr = relax(d, 50.0, 0.0, 0.0, 0.0, 2000.0, 500.0)
     assert np.all(C @ bad["min_force"] <= dr)
+    np.testing.assert_allclose(relax(d, 50.0, 1.0, 1.0, 1.0, 2000.0, 500.0), d)
+    assert relax(d, 50.0, 0.75, 1.0, 1.0, 2000.0, 500.0)[0] == pytest.approx(-25.0)
 
 
 def test_contact_rows_rotate_with_the_frame(rng):
@@ -155,7 +173,12 @@ def test_contact_rows_rotate_with_the_frame(rng):
 
 def test_impedance_sign_and_gains():
     """(19)/(20): a displacement +dx gives F = K dx (the expected external wrench)."""
-    K, D, S, B = np.array([600.0, 600, 600]), np.array([30.0, 30, 30]), np.array([15.0, 15, 15]), np.array([0.5, 0.5, 0.5])
+    K, D, S, B = (
+        np.array([600.0, 600, 600]),
+        np.array([30.0, 30, 30]),
+        np.array([15.0, 15, 15]),
+        np.array([0.5, 0.5, 0.5]),
+    )
     F = impedance_wrench(
         np.array([0.01, 0, 0]), np.zeros(3), np.array([0, 0.1, 0]), np.zeros(3),
         axis_angle_to_matrix(np.array([0, 0, 0.01])), np.eye(3), np.zeros(3), np.zeros(3),
@@ -168,7 +191,9 @@ def test_impedance_sign_and_gains():
 def test_damped_pinv_and_dynamically_consistent_inverse(rng):
     J = rng.normal(size=(6, 9))
     np.testing.assert_allclose(damped_pinv(J, 0.0), np.linalg.pinv(J), atol=1e-10)
-    np.testing.assert_allclose(damped_pinv(J.T, 0.1), np.linalg.solve(J @ J.T + 0.01 * np.eye(6), J), atol=1e-10)
+    np.testing.assert_allclose(
+        damped_pinv(J.T, 0.1), np.linalg.solve(J @ J.T + 0.01 * np.eye(6), J), atol=1e-10
+    )
     A = rng.normal(size=(9, 9))
     M = A @ A.T + 9 * np.eye(9)
     JTp = dynamically_consistent_pinv_T(J, M)
@@ -198,7 +223,14 @@ def test_minimum_jerk_and_sine_are_smooth():
 # --------------------------------------------------------------------------- the QP
 def _feet(y=0.113):
     specs = [
-        ContactSpec(50.0, 0.4, (-0.07, 0.13), (-0.045, 0.045), np.array([1e-3] * 3 + [1.0] * 3), np.full(6, 1e3))
+        ContactSpec(
+            50.0,
+            0.4,
+            (-0.07, 0.13),
+            (-0.045, 0.045),
+            np.array([1e-3] * 3 + [1.0] * 3),
+            np.full(6, 1e3),
+        )
         for _ in range(2)
     ]
     p_WE = np.array([[0.0, -y, 0.0], [0.0, y, 0.0]])
@@ -214,7 +246,11 @@ def _static_qp(p_WC, F_d=None, tau_rows=False):
     if tau_rows:
         J = np.random.default_rng(0).normal(size=(12, 12)) * 0.3
         kw = dict(J=J, ff=np.zeros(12), tau_offset=np.zeros(12), tau_max=np.full(12, 150.0))
-    return build_qp(G, W_c, np.full(6, 1e6), [np.eye(3)] * 2, np.ones((2, 6)), specs, Fd, Fd, **kw), G, W_c
+    return (
+        build_qp(G, W_c, np.full(6, 1e6), [np.eye(3)] * 2, np.ones((2, 6)), specs, Fd, Fd, **kw),
+        G,
+        W_c,
+    )
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -233,7 +269,9 @@ def test_qp_meets_hard_constraints_within_tolerance(backend, rng):
     tol = {"daqp": 1e-6, "clarabel": 1e-5, "osqp": 0.05}[backend]
     solver = None
     for _ in range(10):
-        p_WC = np.array([rng.uniform(-0.05, 0.1), rng.uniform(-0.2, 0.2), 0.96])  # some beyond a foot
+        p_WC = np.array(
+            [rng.uniform(-0.05, 0.1), rng.uniform(-0.2, 0.2), 0.96]
+        )  # some beyond a foot
         qp, G, W_c = _static_qp(p_WC, tau_rows=True)
         solver = solver or WrenchQpSolver(backend, 12, qp.A.shape[0])
         sol = solver.solve(qp)

@@ -57,7 +57,9 @@ def test_end_effector_velocities_in_com_coordinates(toro, rng):
             V = frame.CalcSpatialVelocityInWorld(model.ctx)
             expected = np.concatenate((V.translational(), V.rotational()))
             Gi = grasp_block(k.p_WE[i] - k.p_WC)
-            np.testing.assert_allclose(Gi.T @ v_c + k.J[6 * i : 6 * i + 6] @ k.v_joints, expected, atol=1e-10)
+            np.testing.assert_allclose(
+                Gi.T @ v_c + k.J[6 * i : 6 * i + 6] @ k.v_joints, expected, atol=1e-10
+            )
             np.testing.assert_allclose(k.G[:, 6 * i : 6 * i + 6], Gi)
 
 

@@ -20,10 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import BalancerConfig
+from .core.contact import ROWS_PER_CONTACT
 from .core.impedance import impedance_wrench
 from .core.rotation import quat_to_matrix
 from .core.spatial import block_rotation
-from .core.torque import null_space_projector, null_space_pd
+from .core.torque import null_space_pd, null_space_projector
 from .core.wrench_qp import ContactSpec, build_qp, residuals
 from .robot import RobotModel
 from .signals import ReferenceLayout
@@ -60,10 +61,11 @@ class BalancerAlgorithm:
             ContactSpec(
                 f_min=e.f_min,
                 mu=e.mu,
-                cop_x=(e.cop_x[0], e.cop_x[1]),
-                cop_y=(e.cop_y[0], e.cop_y[1]),
+                cop_x=(e.cop_x[0] + cfg.cop_margin, e.cop_x[1] - cfg.cop_margin),
+                cop_y=(e.cop_y[0] + cfg.cop_margin, e.cop_y[1] - cfg.cop_margin),
                 Q_bal=np.asarray(e.Q_bal, float),
                 Q_int=np.asarray(e.Q_int, float),
+                torsion=e.torsional_friction,
             )
             for e in ees
         ]
@@ -84,7 +86,7 @@ class BalancerAlgorithm:
         self.q0 = model.q_default.copy()
         self.K_null = np.full(model.n, cfg.K_null)
         self.D_null = np.full(model.n, cfg.D_null)
-        n_rows = 9 * model.num_ee + int(np.sum(np.isfinite(self.tau_max_rows)))
+        n_rows = ROWS_PER_CONTACT * model.num_ee + int(np.sum(np.isfinite(self.tau_max_rows)))
         self.solver = WrenchQpSolver(cfg.qp_solver, 6 * model.num_ee, n_rows)
 
     def tick(

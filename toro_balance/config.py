@@ -49,6 +49,7 @@ class EndEffectorConfig:
     mu: float = 0.4  # pyramid coefficient of (31)
     cop_x: list[float] = _vec(-0.07, 0.13)  # [m] rectangle S_i of (32)
     cop_y: list[float] = _vec(-0.045, 0.045)  # [m]
+    torsional_friction: bool = True  # |tz| <= mu r fz rows (an extension, core/contact.py)
     # Default task assignment per local wrench DoF: 1 = balancing, 0 = interaction.
     balance: list[float] = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
 
@@ -105,6 +106,11 @@ class BalancerConfig:
     torque_limit_scale: float = 1.0  # tau_max of (33) = scale * actuator effort limit
     assignment_blend_time: float = 0.5  # [s] a 0 -> 1 change of a task weight takes this long
     max_failed_solves: int = 20  # QP failures reusing the last solution before safe mode
+    # Safety margin [m] by which the QP shrinks every contact rectangle of Table 1 on
+    # each side (0 = the paper's rectangles). A CoP commanded exactly on the sole's edge
+    # leaves no room for the model errors of Remark 5: in simulation a lightly loaded
+    # foot then rolls over that edge under a lateral push.
+    cop_margin: float = 0.01
     relax_force: float = 2000.0  # [N] bound slack of (30)/(31) rows when not balancing
     relax_torque: float = 500.0  # [N m] bound slack of (32) rows when not balancing
 
@@ -417,6 +423,7 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
     need(b.K_null >= 0 and b.D_null >= 0, "K_null", "null-space gains must be >= 0")
     need(b.torque_limit_scale > 0, "torque_limit_scale", "must be > 0")
     need(b.max_failed_solves >= 0, "max_failed_solves", "must be >= 0")
+    need(b.cop_margin >= 0, "cop_margin", "must be >= 0")
     need(b.assignment_blend_time >= 0, "assignment_blend_time", "must be >= 0")
     need(len(b.end_effectors) >= 1, "end_effectors", "needs at least one end effector")
     names = [e.name for e in b.end_effectors]
@@ -444,6 +451,11 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
         for name in ("cop_x", "cop_y"):
             v = getattr(e, name)
             need(len(v) == 2 and v[0] < v[1], f"{sub}.{name}", "must be [min, max] with min < max")
+            need(
+                v[1] - v[0] > 2 * b.cop_margin,
+                f"{sub}.{name}",
+                f"rectangle narrower than twice cop_margin ({b.cop_margin} m)",
+            )
 
 
 def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:

@@ -72,7 +72,7 @@ class WrenchQpSolver:
             for name, value in (
                 ("eps_abs", osqp_eps),
                 ("eps_rel", osqp_eps),
-                ("polishing", 1),
+                ("polishing", 0),  # (it only prints "not needed" here)
                 ("max_iter", 20000),
                 ("adaptive_rho", 1),
             ):

@@ -7,7 +7,16 @@ wrench F~ = (fx, fy, fz, tx, ty, tz) [N, N m], taken about the frame origin, mus
 * (30) a minimum normal force:      fz >= f_min
 * (31) a four-sided friction pyramid: |fx| <= mu fz, |fy| <= mu fz
 * (32)/(34) the CoP inside the rectangle [x_min, x_max] x [y_min, y_max], with
-  p_x = -ty / fz and p_y = tx / fz:  x_min fz <= -ty <= x_max fz, y_min fz <= tx <= y_max fz.
+  p_x = -ty / fz and p_y = tx / fz:  x_min fz <= -ty <= x_max fz, y_min fz <= tx <= y_max fz;
+* an extension of the paper: the yaw-moment rows of the rectangle's contact wrench
+  cone (Caron, Pham, Nakamura, ICRA 2015, for four corner contacts with friction mu
+  and half-sizes X, Y about the rectangle's centre c; wrench taken about c):
+  tau_min <= tz <= tau_max with
+  tau_max = mu (X + Y) fz - |Y fx + mu tx| - |X fy + mu ty| and
+  tau_min = -mu (X + Y) fz + |Y fx - mu tx| + |X fy - mu ty| (8 linear rows). Without them
+  the QP may put a yaw moment on a lightly loaded foot whose CoP sits at a corner,
+  and the foot pivots about that corner (seen in simulation under lateral pushes).
+  ``torsion=False`` leaves the rows unbounded.
 
 Rows can be relaxed continuously (``activation`` < 1) for end effectors that are only
 partly assigned to balancing, so a task-assignment change never jumps the QP.
@@ -22,7 +31,7 @@ from .spatial import block_rotation
 
 FloatArray = NDArray[np.float64]
 
-ROWS_PER_CONTACT = 9
+ROWS_PER_CONTACT = 17
 ROW_NAMES = (
     "min_force",
     "friction_+x",
@@ -33,6 +42,8 @@ ROW_NAMES = (
     "cop_y_min",
     "cop_x_max",
     "cop_x_min",
+    *(f"yaw_max_{a}{b}" for a in "+-" for b in "+-"),
+    *(f"yaw_min_{a}{b}" for a in "+-" for b in "+-"),
 )
 
 
@@ -41,6 +52,7 @@ def contact_rows_local(
     mu: float,
     cop_x: tuple[float, float],
     cop_y: tuple[float, float],
+    torsion: bool = True,
 ) -> tuple[FloatArray, FloatArray]:
     """(C, d) with C F~ <= d for the rectangle contact, in the local frame.
 
@@ -48,48 +60,69 @@ def contact_rows_local(
         f_min: minimum normal force [N] (30).
         mu: friction pyramid coefficient (31).
         cop_x, cop_y: (min, max) extent of the rectangle [m] (32).
+        torsion: include the torsional friction rows (module docstring).
 
     Returns:
-        C (9, 6) and d (9,), rows named by ``ROW_NAMES``.
+        C (17, 6) and d (17,), rows named by ``ROW_NAMES``.
     """
     (x0, x1), (y0, y1) = cop_x, cop_y
-    C = np.array(
-        [
-            [0, 0, -1, 0, 0, 0],
-            [1, 0, -mu, 0, 0, 0],
-            [-1, 0, -mu, 0, 0, 0],
-            [0, 1, -mu, 0, 0, 0],
-            [0, -1, -mu, 0, 0, 0],
-            [0, 0, -y1, 1, 0, 0],  # tx <= y_max fz
-            [0, 0, y0, -1, 0, 0],  # tx >= y_min fz
-            [0, 0, -x1, 0, -1, 0],  # -ty <= x_max fz
-            [0, 0, x0, 0, 1, 0],  # -ty >= x_min fz
-        ],
-        dtype=np.float64,
-    )
+    C = np.zeros((ROWS_PER_CONTACT, 6))
+    C[0:9] = [
+        [0, 0, -1, 0, 0, 0],
+        [1, 0, -mu, 0, 0, 0],
+        [-1, 0, -mu, 0, 0, 0],
+        [0, 1, -mu, 0, 0, 0],
+        [0, -1, -mu, 0, 0, 0],
+        [0, 0, -y1, 1, 0, 0],  # tx <= y_max fz
+        [0, 0, y0, -1, 0, 0],  # tx >= y_min fz
+        [0, 0, -x1, 0, -1, 0],  # -ty <= x_max fz
+        [0, 0, x0, 0, 1, 0],  # -ty >= x_min fz
+    ]
+    # Yaw rows in the wrench about the centre c: (f, t - c x f) = S F~.
+    X, Y = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
+    cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    S = np.eye(6)
+    S[3:6, 0:3] = -np.array([[0.0, 0.0, cy], [0.0, 0.0, -cx], [-cy, cx, 0.0]])  # -skew(c)
+    k = 9
+    for a in (1.0, -1.0):
+        for b in (1.0, -1.0):
+            # tz + a (Y fx + mu tx) + b (X fy + mu ty) - mu (X + Y) fz <= 0
+            C[k] = np.array([a * Y, b * X, -mu * (X + Y), a * mu, b * mu, 1.0]) @ S
+            # -tz + a (Y fx - mu tx) + b (X fy - mu ty) - mu (X + Y) fz <= 0
+            C[k + 4] = np.array([a * Y, b * X, -mu * (X + Y), -a * mu, -b * mu, -1.0]) @ S
+            k += 1
     d = np.zeros(ROWS_PER_CONTACT)
     d[0] = -f_min
+    if not torsion:
+        d[9:17] = np.inf
     return C, d
 
 
 def relax(
     d: FloatArray,
+    f_min: float,
     normal: float,
     tangential: float,
     rotational: float,
     force_slack: float,
     torque_slack: float,
 ) -> FloatArray:
-    """Relax the bounds of rows from :func:`contact_rows_local` by activation in [0, 1].
+    """Bounds of the rows of :func:`contact_rows_local` for activations in [0, 1].
 
-    With activation 1 the rows are the contact model; with 0 they are pushed out by the
-    slack ([N] for the force rows (30)-(31), [N m] for the CoP rows (32)), which removes
-    them in practice while staying continuous in the activation.
+    Activation 1 is the contact model, 0 removes the rows in practice (pushed out by
+    the slack, [N] for (30)-(31), [N m] for (32) and the yaw rows). In between, the first
+    half of a blend pulls the slack in and the second half ramps the minimum normal
+    force from 0 to f_min, so the bound that can be active moves slowly through the
+    whole blend (a continuous assignment change never jumps the commanded wrench).
     """
     out = d.copy()
-    out[0] += (1.0 - normal) * force_slack
-    out[1:5] += (1.0 - tangential) * force_slack
-    out[5:9] += (1.0 - rotational) * torque_slack
+
+    def slack(c: float) -> float:
+        return max(0.0, 1.0 - 2.0 * c)
+
+    out[0] = -f_min * max(0.0, 2.0 * normal - 1.0) + force_slack * slack(normal)
+    out[1:5] += force_slack * slack(tangential)
+    out[5:] += torque_slack * slack(rotational)
     return out
 
 

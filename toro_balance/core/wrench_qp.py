@@ -40,6 +40,7 @@ class ContactSpec:
     cop_y: tuple[float, float]
     Q_bal: FloatArray  # (6,)
     Q_int: FloatArray  # (6,)
+    torsion: bool = True  # torsional friction rows (core.contact)
 
 
 @dataclass
@@ -63,10 +64,24 @@ class QpData:
         return self.g + self.H @ self.x_shift, self.lb - Ax, self.ub - Ax
 
 
+def task_weights(
+    w: FloatArray, Q_bal: FloatArray, Q_int: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Weights of the distribution task (27) and the impedance task (28) per local DoF.
+
+    w = 1 gives (Q_bal, 0), w = 0 gives (0, Q_int). In between the total weight moves
+    log-linearly from Q_int to Q_bal (their ratio is ~1e4-1e6 in Table 1, so a linear
+    blend would leave the impedance task dominant until the last per mille of the
+    blend and then switch within a tick), split between the tasks in proportion w.
+    """
+    total = np.exp((1.0 - w) * np.log(Q_int) + w * np.log(Q_bal))
+    return w * total, (1.0 - w) * total
+
+
 def contact_activation(w: FloatArray) -> tuple[float, float, float]:
     """(normal, tangential, rotational) activation of the contact rows from the
     assignment w = (fx, fy, fz, tx, ty, tz) in [0, 1]^6."""
-    return float(w[2]), float(min(w[0], w[1])), float(min(w[3], w[4]))
+    return float(w[2]), float(min(w[0], w[1])), float(min(w[3], w[4], w[5]))
 
 
 def build_qp(
@@ -113,12 +128,13 @@ def build_qp(
         s = slice(6 * i, 6 * i + 6)
         Rb = block_rotation(R_WE[i])
         w = weights[i]
-        Wb = (Rb * (w * spec.Q_bal)) @ Rb.T  # Rb diag(.) Rb^T
-        Wi = (Rb * ((1.0 - w) * spec.Q_int)) @ Rb.T
+        qb, qi = task_weights(w, spec.Q_bal, spec.Q_int)
+        Wb = (Rb * qb) @ Rb.T  # Rb diag(.) Rb^T
+        Wi = (Rb * qi) @ Rb.T
         H[s, s] += Wb + Wi
         g[s] -= Wb @ F_bal_target[i] + Wi @ F_int_target[i]
-        C, d = contact_rows_local(spec.f_min, spec.mu, spec.cop_x, spec.cop_y)
-        d = relax(d, *contact_activation(w), force_slack, torque_slack)
+        C, d = contact_rows_local(spec.f_min, spec.mu, spec.cop_x, spec.cop_y, spec.torsion)
+        d = relax(d, spec.f_min, *contact_activation(w), force_slack, torque_slack)
         Ci = np.zeros((ROWS_PER_CONTACT, nx))
         Ci[:, s] = rows_in_world(C, R_WE[i])
         A_rows.append(Ci)
