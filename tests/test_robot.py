@@ -108,3 +108,34 @@ def test_actuation_order_round_trip(toro):
     for k, idx in enumerate(plant.GetJointActuatorIndices()):
         joint = plant.get_joint_actuator(idx).joint()
         assert u[k] == tau[model.joint_index(joint.name())]
+
+
+def test_feedforward_equals_inverse_dynamics_on_a_square_robot(rng):
+    """On a robot whose task Jacobian is square (4 six-joint legs: 30 task DoFs, 30
+    velocities), Lambda vdot + mu v for the task motion of (vdot_D, v_D) mapped back
+    through calT^T equals M vdot_D + C v_D (Drake's inverse dynamics without gravity)."""
+    from pydrake.multibody.tree import MultibodyForces
+
+    from toro_balance.synthetic import add_legged_robot, nominal_posture
+
+    plant = MultibodyPlant(0.0)
+    plant.mutable_gravity_field().set_gravity_vector([0, 0, 0])
+    inst = add_legged_robot(plant, 4)
+    plant.Finalize()
+    nominal_posture(plant, inst, 4)
+    model = RobotModel(plant, [f"foot{k}_sole" for k in range(4)], "body")
+    x = np.concatenate((plant.GetDefaultPositions(), rng.normal(size=plant.num_velocities()) * 0.5))
+    model.set_state(x)
+    vdot = rng.normal(size=plant.num_velocities())
+    calT = model.task_jacobian()
+    assert calT.shape == (30, 30)
+    v = x[plant.num_positions() :]
+    v_task = calT @ v
+    a_task = calT @ vdot + model.task_bias(v)
+    model.set_state(x)
+    ff1, ff2 = model.feedforward(x, v_task, a_task, rho=0.0, coriolis="polarization")
+    h = np.concatenate((ff1, ff2))
+    ctx = plant.CreateDefaultContext()
+    plant.SetPositionsAndVelocities(ctx, x)
+    tau_id = plant.CalcInverseDynamics(ctx, vdot, MultibodyForces(plant))
+    np.testing.assert_allclose(calT.T @ h, tau_id, rtol=1e-6, atol=1e-6)

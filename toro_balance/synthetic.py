@@ -58,10 +58,12 @@ def add_legged_robot(
     if num_legs < 1:
         raise ValueError("num_legs must be >= 1")
     inst = plant.AddModelInstance(name)
+    geometry = plant.geometry_source_is_registered()  # a plant without SceneGraph: no shapes
     body = plant.AddRigidBody("body", inst, _box_inertia(body_mass, (0.5, 0.4, 0.12)))
-    plant.RegisterVisualGeometry(
-        body, RigidTransform(), Box(0.5, 0.4, 0.12), "body_visual", np.array([0.3, 0.4, 0.7, 1])
-    )
+    if geometry:
+        plant.RegisterVisualGeometry(
+            body, RigidTransform(), Box(0.5, 0.4, 0.12), "body_visual", np.array([0.3, 0.4, 0.7, 1])
+        )
     radius = 0.3
     link_mass = 1.0
     for k in range(num_legs):
@@ -147,37 +149,41 @@ def add_legged_robot(
                 f"foot{k}_sole", foot.body_frame(), RigidTransform([0, 0, -ANKLE_HEIGHT]), inst
             )
         )
-        plant.RegisterVisualGeometry(
-            foot,
-            RigidTransform([0, 0, -ANKLE_HEIGHT + 0.01]),
-            Box(0.12, 0.08, 0.02),
-            f"foot{k}_visual",
-            np.array([0.2, 0.2, 0.2, 1]),
-        )
-        plant.RegisterVisualGeometry(
-            shank,
-            RigidTransform([0, 0, -SHANK / 2]),
-            Box(0.04, 0.04, SHANK),
-            f"shank{k}_visual",
-            np.array([0.8, 0.8, 0.8, 1]),
-        )
-        plant.RegisterVisualGeometry(
-            thigh,
-            RigidTransform([0, 0, -THIGH / 2]),
-            Box(0.05, 0.05, THIGH),
-            f"thigh{k}_visual",
-            np.array([0.8, 0.8, 0.8, 1]),
-        )
+        if geometry:
+            plant.RegisterVisualGeometry(
+                foot,
+                RigidTransform([0, 0, -ANKLE_HEIGHT + 0.01]),
+                Box(0.12, 0.08, 0.02),
+                f"foot{k}_visual",
+                np.array([0.2, 0.2, 0.2, 1]),
+            )
+        if geometry:
+            plant.RegisterVisualGeometry(
+                shank,
+                RigidTransform([0, 0, -SHANK / 2]),
+                Box(0.04, 0.04, SHANK),
+                f"shank{k}_visual",
+                np.array([0.8, 0.8, 0.8, 1]),
+            )
+        if geometry:
+            plant.RegisterVisualGeometry(
+                thigh,
+                RigidTransform([0, 0, -THIGH / 2]),
+                Box(0.05, 0.05, THIGH),
+                f"thigh{k}_visual",
+                np.array([0.8, 0.8, 0.8, 1]),
+            )
         r = 0.005
         for cx in FOOT_X:
             for cy in FOOT_Y:
-                plant.RegisterCollisionGeometry(
-                    foot,
-                    RigidTransform([cx, cy, -ANKLE_HEIGHT + r]),
-                    Sphere(r),
-                    f"foot{k}_corner_{cx}_{cy}",
-                    _props(1.0, 1e6),
-                )
+                if geometry:
+                    plant.RegisterCollisionGeometry(
+                        foot,
+                        RigidTransform([cx, cy, -ANKLE_HEIGHT + r]),
+                        Sphere(r),
+                        f"foot{k}_corner_{cx}_{cy}",
+                        _props(1.0, 1e6),
+                    )
     for j in range(plant.num_joints()):
         joint = plant.get_joint(JointIndex(j))
         if joint.model_instance() == inst and joint.num_velocities() == 1:
@@ -215,7 +221,7 @@ def legged_balancer_config(num_legs: int) -> BalancerConfig:
     return BalancerConfig(
         base_body="body",
         K_c=[800.0, 800.0, 1500.0],
-        D_c=[80.0, 80.0, 60.0],
+        D_c=[150.0, 150.0, 100.0],  # damping ratio ~0.45 for 26-40 kg
         L_c=[150.0, 150.0, 100.0],
         B_c=[10.0, 10.0, 8.0],
         end_effectors=ees,
