@@ -164,8 +164,9 @@ def test_lateral_push_is_survived_with_feet_flat():
 @pytest.mark.slow
 def test_ankle_force_torque_equals_the_commanded_sole_wrench():
     """Static: the weld reaction at the ankle sensor equals the commanded sole wrench
-    shifted to the sensor frame, plus the weight of the sole plate below it (2 %)."""
-    st = _station("duration=1.0")
+    shifted to the sensor frame, plus the weight of the sole plate below it (2 %).
+    Noise-free: the estimator is bypassed so the command is not dithered by sensor noise."""
+    st = _station("duration=1.0", "estimator.enabled=false")
     sim = Simulator(st.diagram)
     sim.AdvanceTo(1.5)
     root = sim.get_context()
@@ -203,8 +204,9 @@ def test_ankle_force_torque_equals_the_commanded_sole_wrench():
 @pytest.mark.slow
 def test_task_switch_is_blended_without_torque_jumps():
     """Moving the right hand from interaction to balancing (its local z) while it is in
-    the air: the blend (0.5 s) bounds the torque change per 1 ms tick."""
-    st = _station("duration=2.0")
+    the air: the blend (0.5 s) bounds the torque change per 1 ms tick. (On the true
+    state: with sensor noise the torques dither by several N m per tick anyway.)"""
+    st = _station("duration=2.0", "estimator.enabled=false")
     sim = Simulator(st.diagram)
     root = sim.get_mutable_context()
     sim.AdvanceTo(0.5)

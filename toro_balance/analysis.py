@@ -111,6 +111,27 @@ def hip_error_deg(result: RunResult) -> tuple[np.ndarray, np.ndarray]:
     return ts[:n], err
 
 
+def estimator_errors(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(times, base position error [m], base orientation error [deg]) of the estimate
+    against the simulator's truth, or None without an estimator."""
+    if "estimated_state" not in result.logs:
+        return None
+    st = result.station
+    te, xe = result.logs["estimated_state"]
+    ts, xs = result.logs["state"]
+    n = min(len(te), len(ts))
+    plant = st.plant
+    base = plant.GetBodyByName("pelvis", st.robot)
+    qs = base.floating_positions_start()
+    # The controller plant holds only the robot; its base is at the same q indices
+    # when the robot is the plant's only model with DoFs (TORO scenes).
+    pos = np.linalg.norm(xe[:n, qs + 4 : qs + 7] - xs[:n, qs + 4 : qs + 7], axis=1)
+    qe = xe[:n, qs : qs + 4] / np.linalg.norm(xe[:n, qs : qs + 4], axis=1, keepdims=True)
+    qt = xs[:n, qs : qs + 4] / np.linalg.norm(xs[:n, qs : qs + 4], axis=1, keepdims=True)
+    dot = np.clip(np.abs(np.sum(qe * qt, axis=1)), 0.0, 1.0)
+    return ts[:n], pos, np.degrees(2.0 * np.arccos(dot))
+
+
 def _stat(x: np.ndarray, f: Callable[[np.ndarray], Any]) -> float | None:
     return float(f(x)) if x.size else None
 
@@ -146,6 +167,13 @@ def summarize(result: RunResult) -> dict[str, Any]:
             entry["cop_final"] = [float(-Fl[4] / Fl[2]), float(Fl[3] / Fl[2])]
         contacts[name] = entry
 
+    est_pos = est_rot = None
+    ee = estimator_errors(result)
+    if ee is not None:
+        te, pe, re_ = ee
+        est_pos = _stat(pe[te >= settle], np.max)
+        est_rot = _stat(re_[te >= settle], np.max)
+
     qp_failures = None
     tick = {"p50": None, "p99": None}
     if "diagnostics" in result.logs:
@@ -178,8 +206,8 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "com_error_rms_m": _stat(e[after], lambda x: np.sqrt(np.mean(x**2))),
         "com_error_final_m": _stat(e[last], np.mean),
         "hip_error_max_deg": _stat(hip[th >= settle], np.max),
-        "estimator_position_error_max_m": None,
-        "estimator_orientation_error_max_deg": None,
+        "estimator_position_error_max_m": est_pos,
+        "estimator_orientation_error_max_deg": est_rot,
         "qp_failures": qp_failures,
         "torque_limit_violations": violations,
         "contacts": contacts,

@@ -115,6 +115,50 @@ class BalancerConfig:
     relax_torque: float = 500.0  # [N m] bound slack of (32) rows when not balancing
 
 
+# ----------------------------------------------------------------------------- sensors
+@dc.dataclass
+class ImuConfig:
+    """IMU on the pelvis frame ``imu``: white noise, gyro bias random walk, yaw drift."""
+
+    orientation_noise_deg: float = 0.05  # [deg] std. dev. per sample, each axis
+    gyro_noise: float = 0.002  # [rad/s] std. dev. per sample
+    gyro_bias_walk: float = 1e-4  # [rad/s/sqrt(s)]
+    yaw_drift_rate: float = 0.0  # [rad/s] about the world's vertical
+
+
+@dc.dataclass
+class EncoderConfig:
+    position_noise: float = 2e-5  # [rad] std. dev. per sample
+    velocity_noise: float = 2e-3  # [rad/s]
+
+
+@dc.dataclass
+class FtConfig:
+    force_noise: float = 0.5  # [N]
+    torque_noise: float = 0.05  # [N m]
+
+
+@dc.dataclass
+class SensorsConfig:
+    """Sensor models (``sensors.*``); ``seed`` makes the noise reproducible."""
+
+    seed: int = 0
+    period: float = 0.001  # [s] sample period
+    imu: ImuConfig = dc.field(default_factory=ImuConfig)
+    encoders: EncoderConfig = dc.field(default_factory=EncoderConfig)
+    ft: FtConfig = dc.field(default_factory=FtConfig)
+
+
+@dc.dataclass
+class EstimatorConfig:
+    """BaseStateEstimator (section 4.2), Table 2 defaults. The contact weights alpha_i
+    come from the planner (feet 1 when balancing, hands 0). With ``enabled: false`` the
+    balancer gets the simulator's true state."""
+
+    enabled: bool = True
+    alpha_imu: float = 1.0
+
+
 # ----------------------------------------------------------------------------- planner
 @dc.dataclass
 class Waypoint:
@@ -239,6 +283,8 @@ class Scenario:
     scene: SceneConfig = dc.field(default_factory=SceneConfig)
     posture: PostureConfig = dc.field(default_factory=PostureConfig)
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
+    sensors: SensorsConfig = dc.field(default_factory=SensorsConfig)
+    estimator: EstimatorConfig = dc.field(default_factory=EstimatorConfig)
     planner: PlannerConfig = dc.field(default_factory=PlannerConfig)
     disturbances: DisturbancesConfig = dc.field(default_factory=DisturbancesConfig)
     analysis: AnalysisConfig = dc.field(default_factory=AnalysisConfig)
@@ -367,6 +413,19 @@ def validate_scenario(s: Scenario) -> None:
     need(c.type in ("balancer", "joint_pd"), "controller.type", "must be balancer or joint_pd")
     need(c.joint_pd.kp >= 0 and c.joint_pd.kd >= 0, "controller.joint_pd", "gains must be >= 0")
     validate_balancer(c.balancer, "controller.balancer")
+    need(0.0 <= s.estimator.alpha_imu <= 1.0, "estimator.alpha_imu", "must be in [0, 1]")
+    se = s.sensors
+    need(se.period > 0, "sensors.period", "must be > 0")
+    for key, value in (
+        ("imu.orientation_noise_deg", se.imu.orientation_noise_deg),
+        ("imu.gyro_noise", se.imu.gyro_noise),
+        ("imu.gyro_bias_walk", se.imu.gyro_bias_walk),
+        ("encoders.position_noise", se.encoders.position_noise),
+        ("encoders.velocity_noise", se.encoders.velocity_noise),
+        ("ft.force_noise", se.ft.force_noise),
+        ("ft.torque_noise", se.ft.torque_noise),
+    ):
+        need(value >= 0, f"sensors.{key}", f"must be >= 0, got {value}")
     need(s.analysis.settle_time >= 0, "analysis.settle_time", "must be >= 0")
     need(0 < s.analysis.fall_height_ratio < 1, "analysis.fall_height_ratio", "must be in (0, 1)")
     need(s.analysis.log_period > 0, "analysis.log_period", "must be > 0")

@@ -133,6 +133,74 @@ def initial_pose_of(
     )
 
 
+def make_toro_controller_plant(plant: MultibodyPlant, robot: ModelInstanceIndex) -> MultibodyPlant:
+    """The controller's own model of TORO: a plant holding only the robot, with the same
+    default state as ``robot`` in the simulated ``plant``."""
+    ctrl = MultibodyPlant(time_step=0.0)
+    add_toro(ctrl)
+    ctrl.Finalize()
+    ctrl.SetDefaultPositions(plant.GetDefaultPositions(robot))
+    return ctrl
+
+
+def _add_controller_stack(builder, plant, robot, scenario: Scenario, planner, init):
+    """Sensors -> BaseStateEstimator -> MultiContactBalancer -> plant, for TORO."""
+    from .systems.balancer import AddBalancingController
+    from .systems.estimator import BaseStateEstimator
+    from .systems.sensors import AnkleForceTorque, Imu, JointEncoders
+
+    cfg = scenario.controller.balancer
+    ctrl_plant = make_toro_controller_plant(plant, robot)
+    use_estimator = scenario.estimator.enabled
+    ports = AddBalancingController(
+        builder,
+        plant,
+        cfg,
+        model_instance=robot,
+        controller_plant=ctrl_plant,
+        planner=planner,
+        connect_state=not use_estimator,
+    )
+    se = scenario.sensors
+    ft = builder.AddNamedSystem(
+        "ankle_ft",
+        AnkleForceTorque(plant, ["r_ankle_ft_weld", "l_ankle_ft_weld"], se.ft, se.seed, se.period),
+    )
+    builder.Connect(plant.get_reaction_forces_output_port(), ft.GetInputPort("reaction_forces"))
+    sensor_ports = {"ft": ft.GetOutputPort("wrenches")}
+    estimator = None
+    if use_estimator:
+        imu = builder.AddNamedSystem("imu", Imu(plant, "imu", se.imu, se.seed, se.period))
+        joints = ports.balancer.model.joint_names()
+        enc = builder.AddNamedSystem(
+            "encoders", JointEncoders(plant, joints, se.encoders, se.seed, se.period, robot)
+        )
+        builder.Connect(plant.get_state_output_port(), imu.GetInputPort("plant_state"))
+        builder.Connect(plant.get_state_output_port(), enc.GetInputPort("plant_state"))
+        estimator = builder.AddNamedSystem(
+            "estimator",
+            BaseStateEstimator(
+                ctrl_plant,
+                scenario.estimator,
+                [e.frame for e in cfg.end_effectors],
+                init.X_WE,
+                cfg.base_body,
+                "imu",
+                se.period,
+            ),
+        )
+        builder.Connect(enc.GetOutputPort("joint_state"), estimator.GetInputPort("joint_state"))
+        builder.Connect(imu.GetOutputPort("imu"), estimator.GetInputPort("imu"))
+        builder.Connect(
+            planner.GetOutputPort("contact_weights"), estimator.GetInputPort("contact_weights")
+        )
+        builder.Connect(estimator.GetOutputPort("estimated_state"), ports.estimated_state)
+        sensor_ports.update(
+            imu=imu.GetOutputPort("imu"), joint_state=enc.GetOutputPort("joint_state")
+        )
+    return ports.balancer, estimator, sensor_ports
+
+
 @dataclass
 class Station:
     """A built scenario: the Diagram and named handles into it."""
@@ -144,6 +212,7 @@ class Station:
     planner: BalancePlanner
     balancer: Any | None
     monitor: ContactMonitor
+    estimator: Any | None = None
     loggers: dict[str, VectorLogSink] = field(default_factory=dict)
     ee_names: list[str] = field(default_factory=list)
     ee_frames: list[str] = field(default_factory=list)
@@ -215,13 +284,15 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
         builder.Connect(xd.get_output_port(), plant.get_desired_state_input_port(robot))
 
     balancer = None
+    estimator = None
+    sensor_ports: dict = {}
     if ctrl.type == "joint_pd":
         zero = builder.AddNamedSystem("zero_torque", ConstantVectorSource(np.zeros(len(act_q))))
         builder.Connect(zero.get_output_port(), plant.get_actuation_input_port(robot))
     else:
-        from .systems.balancer import add_balancer_for_toro
-
-        balancer = add_balancer_for_toro(builder, plant, robot, ctrl.balancer, planner)
+        balancer, estimator, sensor_ports = _add_controller_stack(
+            builder, plant, robot, scenario, planner, init
+        )
 
     pushes = builder.AddNamedSystem("pushes", PushSchedule(plant, scenario.disturbances.pushes))
     builder.Connect(pushes.get_output_port(), plant.get_applied_spatial_force_input_port())
@@ -242,6 +313,12 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
         "contact_wrenches": LogVectorOutput(monitor.GetOutputPort("contact_wrenches"), builder, dt),
         "illegal_contact": LogVectorOutput(monitor.GetOutputPort("illegal_contact"), builder, dt),
     }
+    if ctrl.type == "balancer" and estimator is not None:
+        loggers["estimated_state"] = LogVectorOutput(
+            estimator.GetOutputPort("estimated_state"), builder, dt
+        )
+    if ctrl.type == "balancer":
+        loggers["ankle_ft"] = LogVectorOutput(sensor_ports["ft"], builder, dt)
     if balancer is not None:
         loggers["wrench_command"] = LogVectorOutput(
             balancer.GetOutputPort("contact_wrench_command"), builder, dt
@@ -263,6 +340,7 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
         planner=planner,
         balancer=balancer,
         monitor=monitor,
+        estimator=estimator,
         loggers=loggers,
         ee_names=ee_names,
         ee_frames=ee_frames,

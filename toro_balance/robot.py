@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import JacobianWrtVariable, ModelInstanceIndex
+from pydrake.multibody.tree import JacobianWrtVariable, JointIndex, ModelInstanceIndex
 
 from .core.spatial import rotated_grasp_matrix, skew
 from .core.torque import damped_pinv
@@ -126,6 +126,15 @@ class RobotModel:
     @property
     def num_ee(self) -> int:
         return len(self.frames)
+
+    def joint_names(self) -> list[str]:
+        """Names of the 1-DoF joints in the paper's joint order."""
+        by_v = {}
+        for i in range(self.plant.num_joints()):
+            j = self.plant.get_joint(JointIndex(i))
+            if j.num_velocities() == 1:
+                by_v[j.velocity_start()] = j.name()
+        return [by_v[int(v)] for v in self.joint_v]
 
     def joint_index(self, name: str) -> int:
         """Index of a 1-DoF joint in the paper's joint order (q, qdot, tau)."""

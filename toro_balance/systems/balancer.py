@@ -285,25 +285,3 @@ def AddBalancingController(
         contact_wrench_command=balancer.GetOutputPort("contact_wrench_command"),
         diagnostics=balancer.GetOutputPort("diagnostics"),
     )
-
-
-def add_balancer_for_toro(
-    builder: DiagramBuilder,
-    plant: MultibodyPlant,
-    robot: ModelInstanceIndex,
-    config: BalancerConfig,
-    planner: object,
-) -> MultiContactBalancer:
-    """The balancer for TORO in a scenario: its own controller plant (TORO only, same
-    default posture), the plant's TORO state as the estimate (until an estimator
-    exists), actuation into the plant."""
-    from ..diagram import add_toro
-
-    ctrl = MultibodyPlant(time_step=0.0)
-    add_toro(ctrl)
-    ctrl.Finalize()
-    ctrl.SetDefaultPositions(plant.GetDefaultPositions(robot))
-    ports = AddBalancingController(
-        builder, plant, config, model_instance=robot, controller_plant=ctrl, planner=planner
-    )
-    return ports.balancer

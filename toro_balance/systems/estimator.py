@@ -1,0 +1,146 @@
+"""BaseStateEstimator: the floating base from leg kinematics and the IMU (section 4.2)."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
+
+from ..config import EstimatorConfig
+from ..core.estimation import estimate_base
+from ..core.rotation import matrix_to_quat, quat_to_matrix
+from ..robot import RobotModel
+
+
+class BaseStateEstimator(LeafSystem):
+    """Lag-free estimate of the full plant state from joint encoders, the IMU and the
+    end effectors' contact weights alpha_i (section 4.2, Fig. 7, Table 2 defaults).
+
+    The end effectors' world poses are captured at start (``initial_ee_poses``, the
+    world frame "arbitrarily fixed to the environment") and captured again, from the
+    current estimate of the other contacts and the IMU, when an end effector's weight
+    returns from 0 (repositioning); until then it is not used. The captured poses live
+    in the Context's discrete state, refreshed at ``period``.
+
+    .. pydrake_system::
+
+        name: BaseStateEstimator
+        input_ports:
+        - joint_state
+        - imu
+        - contact_weights
+        output_ports:
+        - estimated_state
+    """
+
+    def __init__(
+        self,
+        plant: MultibodyPlant,
+        config: EstimatorConfig,
+        ee_frames: list[str],
+        initial_ee_poses: list[RigidTransform],
+        base_body: str = "pelvis",
+        imu_frame: str = "imu",
+        period: float = 0.001,
+    ) -> None:
+        super().__init__()
+        self._model = RobotModel(plant, ee_frames, base_body)
+        self._cfg = config
+        self._plant = plant
+        self._ctx = plant.CreateDefaultContext()
+        n_ee = len(ee_frames)
+        self._n_ee = n_ee
+        X_BI = plant.GetFrameByName(imu_frame).CalcPose(self._ctx, self._model.base.body_frame())
+        self._R_BI = X_BI.rotation().matrix()
+        n = self._model.n
+        self._joint_in = self.DeclareVectorInputPort("joint_state", 2 * n)
+        self._imu_in = self.DeclareVectorInputPort("imu", 7)
+        self._alpha_in = self.DeclareVectorInputPort("contact_weights", n_ee)
+        # captured poses (quat 4 + p 3 per end effector) | valid flags
+        init = np.zeros(8 * n_ee)
+        for i, X in enumerate(initial_ee_poses):
+            init[7 * i : 7 * i + 4] = X.rotation().ToQuaternion().wxyz()
+            init[7 * i + 4 : 7 * i + 7] = X.translation()
+        init[7 * n_ee :] = 1.0
+        self._poses = self.DeclareDiscreteState(init)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._recapture)
+        nq, nv = plant.num_positions(), plant.num_velocities()
+        self.DeclareVectorOutputPort("estimated_state", nq + nv, self._calc)
+
+    def _relative(self, q: np.ndarray, qd: np.ndarray):
+        """End-effector poses and velocities relative to the base, in the base frame."""
+        m = self._model
+        x = np.zeros(m.nq + m.nv)
+        x[m.joint_q] = q
+        x[m.nq + m.joint_v] = qd
+        qs = m.base.floating_positions_start()
+        x[qs] = 1.0  # identity base quaternion, zero base velocity
+        self._plant.SetPositionsAndVelocities(self._ctx, x)
+        R, p, w, v = [], [], [], []
+        for f in m.frames:
+            X = f.CalcPoseInWorld(self._ctx)
+            V = f.CalcSpatialVelocityInWorld(self._ctx)
+            R.append(X.rotation().matrix())
+            p.append(X.translation())
+            w.append(V.rotational())
+            v.append(V.translational())
+        return x, R, p, w, v
+
+    def _estimate(self, context: Context, valid_mask: np.ndarray):
+        js = self._joint_in.Eval(context)
+        n = self._model.n
+        q, qd = js[:n], js[n:]
+        imu = self._imu_in.Eval(context)
+        alpha = np.clip(self._alpha_in.Eval(context), 0.0, None)
+        poses = context.get_discrete_state(self._poses).get_value()
+        x, R_BE, p_BE, w_BE, v_BE = self._relative(q, qd)
+        R_WE = [quat_to_matrix(poses[7 * i : 7 * i + 4]) for i in range(self._n_ee)]
+        p_WE = [poses[7 * i + 4 : 7 * i + 7] for i in range(self._n_ee)]
+        a = alpha * valid_mask
+        R_WI = quat_to_matrix(imu[0:4])
+        R_WB_imu = R_WI @ self._R_BI.T
+        w_WB_imu = R_WI @ imu[4:7]
+        if a.sum() <= 0.0:
+            # No contact to lean on: orientation and angular velocity from the IMU, the
+            # position held where the kinematics last put it is unknown -> keep origin.
+            est = None
+        else:
+            est = estimate_base(
+                a, self._cfg.alpha_imu, R_WE, p_WE, R_BE, p_BE, w_BE, v_BE, R_WB_imu, w_WB_imu
+            )
+        return x, est, R_BE, p_BE, R_WB_imu, w_WB_imu
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        valid = context.get_discrete_state(self._poses).get_value()[7 * self._n_ee :]
+        x, est, _, _, R_imu, w_imu = self._estimate(context, valid)
+        m = self._model
+        qs = m.base.floating_positions_start()
+        if est is None:
+            R, w, p, v = R_imu, w_imu, np.zeros(3), np.zeros(3)
+        else:
+            R, w, p, v = est.R_WB, est.w_WB, est.p_WB, est.v_WB
+        x[qs : qs + 4] = matrix_to_quat(R)
+        x[qs + 4 : qs + 7] = p
+        vs = m.nq + m.base.floating_velocities_start_in_v()
+        x[vs : vs + 3] = w
+        x[vs + 3 : vs + 6] = v
+        output.SetFromVector(x)
+
+    def _recapture(self, context: Context, discrete: DiscreteValues) -> EventStatus:
+        poses = context.get_discrete_state(self._poses).get_value().copy()
+        valid = poses[7 * self._n_ee :].copy()
+        alpha = self._alpha_in.Eval(context)
+        stale = (alpha > 0.0) & (valid < 0.5)
+        if np.any(stale):
+            _, est, R_BE, p_BE, _, _ = self._estimate(context, valid)
+            if est is not None:
+                for i in np.flatnonzero(stale):
+                    R = est.R_WB @ R_BE[i]
+                    poses[7 * i : 7 * i + 4] = matrix_to_quat(R)
+                    poses[7 * i + 4 : 7 * i + 7] = est.p_WB + est.R_WB @ p_BE[i]
+                    valid[i] = 1.0
+        valid[alpha <= 0.0] = 0.0
+        poses[7 * self._n_ee :] = valid
+        discrete.get_mutable_vector(self._poses).SetFromVector(poses)
+        return EventStatus.Succeeded()

@@ -1,0 +1,175 @@
+"""Simulated sensors: IMU, joint encoders and ankle force/torque sensors.
+
+Noise is white (Gaussian) per 1 kHz sample, drawn from a generator seeded by
+(seed, sensor, sample index), so a run is reproducible and the outputs are pure
+functions of time and state (no lag). The IMU's gyro bias is a random walk kept in the
+Context's discrete state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.math import SpatialForce
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import ModelInstanceIndex
+from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
+
+from ..config import EncoderConfig, FtConfig, ImuConfig
+from ..core.rotation import axis_angle_to_matrix, matrix_to_quat
+
+_IMU, _ENC, _FT, _BIAS = 1, 2, 3, 4
+
+
+def _normal(seed: int, stream: int, k: int, size: int) -> np.ndarray:
+    return np.random.default_rng([seed, stream, max(k, 0)]).standard_normal(size)
+
+
+class Imu(LeafSystem):
+    """IMU on a frame of the robot: orientation and angular velocity.
+
+    Output ``imu``: (quat_WI (w, x, y, z), w_I) - the frame's orientation in world,
+    disturbed by white orientation noise and a yaw drift about the world's vertical
+    (``yaw_drift_rate``, the paper's magnetometer trouble), and its angular velocity in
+    the IMU frame with white noise plus a random-walk bias.
+
+    .. pydrake_system::
+
+        name: Imu
+        input_ports:
+        - plant_state
+        output_ports:
+        - imu
+    """
+
+    def __init__(
+        self, plant: MultibodyPlant, frame: str, config: ImuConfig, seed: int, period: float
+    ) -> None:
+        super().__init__()
+        self._plant = plant
+        self._ctx = plant.CreateDefaultContext()
+        self._frame = plant.GetFrameByName(frame)
+        self._cfg = config
+        self._seed = seed
+        self._dt = period
+        self._state = self.DeclareVectorInputPort(
+            "plant_state", plant.num_positions() + plant.num_velocities()
+        )
+        self._bias = self.DeclareDiscreteState(3)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._walk)
+        self.DeclareVectorOutputPort("imu", 7, self._calc)
+
+    def _walk(self, context: Context, discrete: DiscreteValues) -> EventStatus:
+        k = int(round(context.get_time() / self._dt))
+        b = context.get_discrete_state(self._bias).get_value()
+        step = self._cfg.gyro_bias_walk * math.sqrt(self._dt) * _normal(self._seed, _BIAS, k, 3)
+        discrete.get_mutable_vector(self._bias).SetFromVector(b + step)
+        return EventStatus.Succeeded()
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        t = context.get_time()
+        k = int(round(t / self._dt))
+        self._plant.SetPositionsAndVelocities(self._ctx, self._state.Eval(context))
+        X = self._frame.CalcPoseInWorld(self._ctx)
+        R = X.rotation().matrix()
+        w_W = self._frame.CalcSpatialVelocityInWorld(self._ctx).rotational()
+        n = _normal(self._seed, _IMU, k, 6)
+        noise = axis_angle_to_matrix(math.radians(self._cfg.orientation_noise_deg) * n[0:3])
+        drift = axis_angle_to_matrix(np.array([0.0, 0.0, self._cfg.yaw_drift_rate * t]))
+        R_meas = drift @ R @ noise
+        bias = context.get_discrete_state(self._bias).get_value()
+        w_I = R.T @ w_W + self._cfg.gyro_noise * n[3:6] + bias
+        output.SetFromVector(np.concatenate((matrix_to_quat(R_meas), w_I)))
+
+
+class JointEncoders(LeafSystem):
+    """Joint positions and velocities of the named 1-DoF joints, with white noise.
+
+    Output ``joint_state``: (q, qdot) in the order of ``joint_names``.
+
+    .. pydrake_system::
+
+        name: JointEncoders
+        input_ports:
+        - plant_state
+        output_ports:
+        - joint_state
+    """
+
+    def __init__(
+        self,
+        plant: MultibodyPlant,
+        joint_names: list[str],
+        config: EncoderConfig,
+        seed: int,
+        period: float,
+        model_instance: ModelInstanceIndex | None = None,
+    ) -> None:
+        super().__init__()
+        args = () if model_instance is None else (model_instance,)
+        joints = [plant.GetJointByName(n, *args) for n in joint_names]
+        self._qi = np.array([j.position_start() for j in joints])
+        self._vi = np.array([plant.num_positions() + j.velocity_start() for j in joints])
+        self._cfg = config
+        self._seed = seed
+        self._dt = period
+        self._n = len(joints)
+        self._state = self.DeclareVectorInputPort(
+            "plant_state", plant.num_positions() + plant.num_velocities()
+        )
+        self.DeclareVectorOutputPort("joint_state", 2 * self._n, self._calc)
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        x = self._state.Eval(context)
+        k = int(round(context.get_time() / self._dt))
+        n = _normal(self._seed, _ENC, k, 2 * self._n)
+        q = x[self._qi] + self._cfg.position_noise * n[: self._n]
+        v = x[self._vi] + self._cfg.velocity_noise * n[self._n :]
+        output.SetFromVector(np.concatenate((q, v)))
+
+
+class AnkleForceTorque(LeafSystem):
+    """6-axis force/torque sensors read from weld-joint reactions.
+
+    Output ``wrenches``: per sensor (f, tau) [N, N m], the wrench that the part below the
+    sensor (sole plate and ground) applies to the foot, about and in the sensor frame
+    (the weld's joint frame), with white noise.
+
+    .. pydrake_system::
+
+        name: AnkleForceTorque
+        input_ports:
+        - reaction_forces
+        output_ports:
+        - wrenches
+    """
+
+    def __init__(
+        self, plant: MultibodyPlant, welds: list[str], config: FtConfig, seed: int, period: float
+    ) -> None:
+        super().__init__()
+        self._idx = [int(plant.GetJointByName(w).index()) for w in welds]
+        self._cfg = config
+        self._seed = seed
+        self._dt = period
+        self._in = self.DeclareAbstractInputPort(
+            "reaction_forces", AbstractValue.Make([SpatialForce()])
+        )
+        self.DeclareVectorOutputPort("wrenches", 6 * len(welds), self._calc)
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        reactions = self._in.Eval(context)
+        k = int(round(context.get_time() / self._dt))
+        n = _normal(self._seed, _FT, k, 6 * len(self._idx))
+        out = np.empty(6 * len(self._idx))
+        for j, idx in enumerate(self._idx):
+            F = reactions[idx]  # on the plate (child) by the foot, at and in the joint frame
+            out[6 * j : 6 * j + 3] = (
+                -F.translational() + self._cfg.force_noise * n[6 * j : 6 * j + 3]
+            )
+            out[6 * j + 3 : 6 * j + 6] = (
+                -F.rotational() + self._cfg.torque_noise * n[6 * j + 3 : 6 * j + 6]
+            )
+        output.SetFromVector(out)
