@@ -7,7 +7,7 @@ duration: 21.0
 controller:
   type: balancer
   balancer:
-    D_c: [270.0, 270.0, 0.0]  # see stand.yaml
+    D_c: [270.0, 270.0, 380.0]  # see stand.yaml
 planner:
   com_sine:
     amplitude: 0.06

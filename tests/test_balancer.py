@@ -144,7 +144,7 @@ def test_lateral_push_is_survived_with_feet_flat():
         assert np.all((px >= ee.cop_x[0] - 1e-6) & (px <= ee.cop_x[1] + 1e-6))
         assert np.all((py >= ee.cop_y[0] - 1e-6) & (py <= ee.cop_y[1] + 1e-6))
     # No sole tilts more than 1 deg.
-    plant, ctx = st.plant, st.plant.CreateDefaultContext()
+    plant, ctx = st.robot_plant, st.robot_plant.CreateDefaultContext()
     ts, xs = result.logs["state"]
     soles = [plant.GetFrameByName(f) for f in ("r_sole", "l_sole")]
     worst = 0.0

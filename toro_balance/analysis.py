@@ -84,14 +84,14 @@ def _window(times: np.ndarray, t0: float, t1: float) -> np.ndarray:
 def com_trajectory(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(times, measured CoM (n, 3), desired CoM (n, 3)) from the logs."""
     st = result.station
-    plant = st.plant
+    plant = st.robot_plant
     ctx = plant.CreateDefaultContext()
     ts, xs = result.logs["state"]
     nq = plant.num_positions()
     com = np.empty((len(ts), 3))
     for k, x in enumerate(xs):
         plant.SetPositions(ctx, x[:nq])
-        com[k] = plant.CalcCenterOfMassPositionInWorld(ctx, [st.robot])
+        com[k] = plant.CalcCenterOfMassPositionInWorld(ctx)
     tr, ref = result.logs["reference"]
     des = ref[:, 0:3]
     n = min(len(ts), len(tr))
@@ -102,10 +102,11 @@ def hip_error_deg(result: RunResult) -> tuple[np.ndarray, np.ndarray]:
     """(times, angle between measured and desired pelvis orientation [deg])."""
     ts, xs = result.logs["state"]
     _, ref = result.logs["reference"]
+    qs = result.station.robot_plant.GetBodyByName("pelvis").floating_positions_start()
     n = min(len(ts), len(ref))
     err = np.empty(n)
     for k in range(n):
-        q = xs[k, 0:4] / np.linalg.norm(xs[k, 0:4])
+        q = xs[k, qs : qs + 4] / np.linalg.norm(xs[k, qs : qs + 4])
         qd = ref[k, 9:13] / np.linalg.norm(ref[k, 9:13])
         err[k] = math.degrees(2.0 * math.acos(min(1.0, abs(float(q @ qd)))))
     return ts[:n], err
@@ -120,11 +121,10 @@ def estimator_errors(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndar
     te, xe = result.logs["estimated_state"]
     ts, xs = result.logs["state"]
     n = min(len(te), len(ts))
-    plant = st.plant
-    base = plant.GetBodyByName("pelvis", st.robot)
+    plant = st.robot_plant
+    base = plant.GetBodyByName("pelvis")
     qs = base.floating_positions_start()
-    # The controller plant holds only the robot; its base is at the same q indices
-    # when the robot is the plant's only model with DoFs (TORO scenes).
+    # Both logs hold the state of TORO alone (the controller plant's layout).
     pos = np.linalg.norm(xe[:n, qs + 4 : qs + 7] - xs[:n, qs + 4 : qs + 7], axis=1)
     qe = xe[:n, qs : qs + 4] / np.linalg.norm(xe[:n, qs : qs + 4], axis=1, keepdims=True)
     qt = xs[:n, qs : qs + 4] / np.linalg.norm(xs[:n, qs : qs + 4], axis=1, keepdims=True)

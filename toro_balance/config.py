@@ -186,6 +186,42 @@ class ComSine:
 
 
 @dc.dataclass
+class EeWaypoint:
+    """An end effector's position offset [m] (world, from its initial pose) at ``time``."""
+
+    time: float = 0.0
+    offset_W: list[float] = _vec(0.0, 0.0, 0.0)
+
+
+@dc.dataclass
+class WrenchWaypoint:
+    """Desired wrench F^d (f, tau) [N, N m] in world reached at ``time`` (ramped
+    minimum-jerk from the previous waypoint), added to the default distribution."""
+
+    time: float = 0.0
+    F_W: list[float] = _vec(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@dc.dataclass
+class AssignmentChange:
+    """From ``time`` on, blend the task assignment to ``balance`` over ``duration`` s."""
+
+    time: float = 0.0
+    balance: list[float] = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+    duration: float = 0.5
+
+
+@dc.dataclass
+class EeSchedule:
+    """Planner schedule of one end effector (by name, e.g. ``r_hand``)."""
+
+    name: str = ""
+    waypoints: list[EeWaypoint] = dc.field(default_factory=list)
+    wrenches: list[WrenchWaypoint] = dc.field(default_factory=list)
+    assignment: list[AssignmentChange] = dc.field(default_factory=list)
+
+
+@dc.dataclass
 class PlannerConfig:
     """BalancePlanner schedule."""
 
@@ -194,6 +230,7 @@ class PlannerConfig:
     com_interpolation: str = "minimum_jerk"
     com_waypoints: list[Waypoint] = dc.field(default_factory=list)
     com_sine: ComSine = dc.field(default_factory=ComSine)
+    end_effectors: list[EeSchedule] = dc.field(default_factory=list)
 
 
 # ----------------------------------------------------------------------------- scenario
@@ -214,12 +251,32 @@ class DisturbancesConfig:
 
 
 @dc.dataclass
+class BarConfig:
+    """Section 5.1: a fixed vertical bar touching ``hand``'s contact pad."""
+
+    enabled: bool = False
+    hand: str = "r_hand"
+
+
+@dc.dataclass
+class BoxConfig:
+    """Section 5.2: a table and a 12.2 kg box held by both hands (weld constraints)."""
+
+    enabled: bool = False
+
+
+@dc.dataclass
 class SceneConfig:
-    """The environment. ``ground``: "flat" (rigid floor)."""
+    """The environment. ``ground``: "flat" (a rigid floor) or "mats" (three layers of
+    gym mats, section 5.4: a compliant floor of ``mats_stiffness`` per contact point)."""
 
     ground: str = "flat"
     ground_friction: float = 0.8  # Coulomb coefficient between soles and floor
     ground_stiffness: float = 1e6  # [N/m] point-contact stiffness per contact point
+    mats_stiffness: float = 1e4  # [N/m] per contact point (8 sole corners: ~1 cm sink)
+    mats_dissipation: float = 20.0  # [s/m] Hunt-Crossley; relaxation time 0.02 s for SAP
+    support_bar: BarConfig = dc.field(default_factory=BarConfig)
+    box: BoxConfig = dc.field(default_factory=BoxConfig)
 
 
 @dc.dataclass
@@ -406,7 +463,9 @@ def validate_scenario(s: Scenario) -> None:
 
     need(s.duration > 0, "duration", f"must be > 0, got {s.duration}")
     need(s.plant.time_step > 0, "plant.time_step", "must be > 0 (a discrete plant)")
-    need(s.scene.ground in ("flat",), "scene.ground", f"unknown ground '{s.scene.ground}' (flat)")
+    need(s.scene.ground in ("flat", "mats"), "scene.ground", f"unknown ground '{s.scene.ground}' (flat, mats)")
+    need(s.scene.mats_stiffness > 0, "scene.mats_stiffness", "must be > 0")
+    need(s.scene.mats_dissipation >= 0, "scene.mats_dissipation", "must be >= 0")
     need(s.scene.ground_friction > 0, "scene.ground_friction", "must be > 0")
     need(s.scene.ground_stiffness > 0, "scene.ground_stiffness", "must be > 0")
     c = s.controller
@@ -439,6 +498,23 @@ def validate_scenario(s: Scenario) -> None:
         need(w.time >= 0, f"planner.com_waypoints[{i}].time", "must be >= 0")
     times = [w.time for w in s.planner.com_waypoints]
     need(times == sorted(times), "planner.com_waypoints", "times must be increasing")
+    names = [e.name for e in s.controller.balancer.end_effectors]
+    for i, sched in enumerate(s.planner.end_effectors):
+        key = f"planner.end_effectors[{i}]"
+        need(sched.name in names, f"{key}.name", f"unknown end effector '{sched.name}' ({', '.join(names)})")
+        for what, items, size, attr in (
+            ("waypoints", sched.waypoints, 3, "offset_W"),
+            ("wrenches", sched.wrenches, 6, "F_W"),
+            ("assignment", sched.assignment, 6, "balance"),
+        ):
+            times = [w.time for w in items]
+            need(times == sorted(times), f"{key}.{what}", "times must be increasing")
+            for j, w in enumerate(items):
+                need(len(getattr(w, attr)) == size, f"{key}.{what}[{j}].{attr}", f"needs {size} numbers")
+                need(w.time >= 0, f"{key}.{what}[{j}].time", "must be >= 0")
+        for j, a in enumerate(sched.assignment):
+            need(all(0 <= x <= 1 for x in a.balance), f"{key}.assignment[{j}].balance", "weights in [0, 1]")
+            need(a.duration >= 0, f"{key}.assignment[{j}].duration", "must be >= 0")
     cs = s.planner.com_sine
     need(len(cs.axis) == 3, "planner.com_sine.axis", "needs 3 numbers")
     need(cs.frequency > 0, "planner.com_sine.frequency", "must be > 0")

@@ -16,6 +16,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Ve
 
 from .config import ConfigError, PostureConfig, Scenario, SceneConfig
 from .resources import TORO_URL, register_package
+from .scenes import add_scene_objects, finalize_scene
 from .systems.disturbances import PushSchedule
 from .systems.monitor import ContactMonitor
 from .systems.planner import BalancePlanner, InitialPose
@@ -51,28 +52,38 @@ def _combined_partner(mu: float) -> float:
 
 
 def add_ground(plant: MultibodyPlant, scene: SceneConfig) -> None:
-    """A flat floor at z = 0 (the world's x-y plane)."""
+    """The floor's top face is z = 0: a rigid floor, or gym mats (a compliant floor)."""
     mu = _combined_partner(scene.ground_friction)
     props = ProximityProperties()
+    mats = scene.ground == "mats"
     # Series springs: k_robot k_ground / (k_robot + k_ground); the soles' own stiffness
     # is 1e6 N/m, so a ground stiffness far below it sets the combined value.
     AddContactMaterial(
-        dissipation=5.0,
-        point_stiffness=scene.ground_stiffness,
+        dissipation=scene.mats_dissipation if mats else 5.0,
+        point_stiffness=scene.mats_stiffness if mats else scene.ground_stiffness,
         friction=CoulombFriction(mu, mu),
         properties=props,
     )
-    props.AddProperty("material", "relaxation_time", 0.002)
+    props.AddProperty("material", "relaxation_time", 0.02 if mats else 0.002)
     # A thick box rather than a HalfSpace: Drake's deformable pipeline warns on half spaces.
     X = RigidTransform([0.0, 0.0, -0.25])
     plant.RegisterCollisionGeometry(plant.world_body(), X, Box(20.0, 20.0, 0.5), "ground", props)
+    color = np.array([0.2, 0.35, 0.6, 1.0]) if mats else np.array([0.55, 0.55, 0.5, 1.0])
+    size = (2.0, 2.0, 0.24) if mats else (6.0, 6.0, 0.01)
     plant.RegisterVisualGeometry(
-        plant.world_body(),
-        RigidTransform([0, 0, -0.005]),
-        Box(6.0, 6.0, 0.01),
-        "ground_visual",
-        np.array([0.55, 0.55, 0.5, 1.0]),
+        plant.world_body(), RigidTransform([0, 0, -size[2] / 2]), Box(*size), "ground_visual", color
     )
+
+
+def nominal_kinematics(posture: PostureConfig) -> tuple[RigidTransform, dict[str, RigidTransform]]:
+    """Pelvis pose and frame poses of TORO standing in ``posture`` (a scratch plant)."""
+    scratch = MultibodyPlant(time_step=0.0)
+    robot = add_toro(scratch)
+    scratch.Finalize()
+    X_WP = set_standing_posture(scratch, robot, posture)
+    ctx = scratch.CreateDefaultContext()
+    names = ["r_hand_contact", "l_hand_contact", "r_hand", "l_hand", "r_sole", "l_sole"]
+    return X_WP, {n: scratch.GetFrameByName(n).CalcPoseInWorld(ctx) for n in names}
 
 
 def set_standing_posture(
@@ -213,6 +224,8 @@ class Station:
     balancer: Any | None
     monitor: ContactMonitor
     estimator: Any | None = None
+    robot_plant: MultibodyPlant | None = None  # TORO alone: the logs' "state" is its state
+    scene: Any | None = None
     loggers: dict[str, VectorLogSink] = field(default_factory=dict)
     ee_names: list[str] = field(default_factory=list)
     ee_frames: list[str] = field(default_factory=list)
@@ -239,6 +252,13 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
     plant, scene_graph = AddMultibodyPlant(scenario.plant, builder)
     robot = add_toro(plant)
     add_ground(plant, scenario.scene)
+    _, frames0 = nominal_kinematics(scenario.posture)
+    scene = add_scene_objects(
+        plant,
+        scenario.scene,
+        {k: v for k, v in frames0.items() if k.endswith("_contact")},
+        {k: frames0[k] for k in ("r_hand", "l_hand")},
+    )
 
     ctrl = scenario.controller
     if ctrl.type == "joint_pd":
@@ -258,6 +278,8 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
             )
     plant.Finalize()
     X_WP0 = set_standing_posture(plant, robot, scenario.posture)
+    finalize_scene(plant, scene_graph, robot, scene)
+    robot_plant = make_toro_controller_plant(plant, robot)
 
     ee_cfg = ctrl.balancer.end_effectors
     ee_names = [e.name for e in ee_cfg]
@@ -268,7 +290,7 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
     init = initial_pose_of(plant, robot, ee_frames, ctrl.balancer.base_body)
 
     planner = builder.AddNamedSystem(
-        "planner", BalancePlanner(scenario.planner, init, [e.balance for e in ee_cfg])
+        "planner", BalancePlanner(scenario.planner, init, [e.balance for e in ee_cfg], ee_names)
     )
 
     # Desired state of the plant's PD actuators: the nominal posture.
@@ -301,13 +323,15 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
         "contact_monitor", ContactMonitor(plant, robot, ee_frames, TORO_CONTACT_BODIES)
     )
     builder.Connect(plant.get_state_output_port(), monitor.GetInputPort("plant_state"))
+    if ctrl.type == "balancer":
+        from .systems.balancer import MultiContactBalancer  # noqa: F401 (type of balancer)
     builder.Connect(
         plant.get_contact_results_output_port(), monitor.GetInputPort("contact_results")
     )
 
     dt = scenario.analysis.log_period
     loggers = {
-        "state": LogVectorOutput(plant.get_state_output_port(), builder, dt),
+        "state": LogVectorOutput(plant.get_state_output_port(robot), builder, dt),
         "actuation": LogVectorOutput(plant.get_net_actuation_output_port(), builder, dt),
         "reference": LogVectorOutput(planner.GetOutputPort("reference"), builder, dt),
         "contact_wrenches": LogVectorOutput(monitor.GetOutputPort("contact_wrenches"), builder, dt),
@@ -341,6 +365,8 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
         balancer=balancer,
         monitor=monitor,
         estimator=estimator,
+        robot_plant=robot_plant,
+        scene=scene,
         loggers=loggers,
         ee_names=ee_names,
         ee_frames=ee_frames,

@@ -9,7 +9,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from ..config import PlannerConfig
-from ..core.trajectory import sine_with_envelope, waypoint_path
+from ..core.trajectory import min_jerk, sine_with_envelope, waypoint_path
 from ..signals import ReferenceLayout
 
 G0 = np.array([0.0, 0.0, 9.81])
@@ -29,8 +29,13 @@ class BalancePlanner(LeafSystem):
     """Time-indexed references for the balancer (CoM waypoints / sinusoid, hip, end
     effectors), desired wrenches F^d, task assignment and contact weights alpha_i.
 
-    The default desired wrench distribution F_bal^d splits m g0 evenly over the end
-    effectors assigned fully to balancing (the paper's wrench distribution task).
+    All signals are continuous in time: positions follow minimum-jerk segments between
+    waypoints (zero velocity and acceleration at each), desired wrenches ramp
+    minimum-jerk between wrench waypoints, assignment changes blend minimum-jerk over
+    their duration. The default desired wrench distribution F_bal^d splits m g0 evenly
+    over the end effectors assigned fully to balancing (the paper's wrench distribution
+    task); scheduled wrenches add to it. Contact weights alpha_i (estimator, Table 2):
+    equal over the fully balancing end effectors, 0 for the others.
 
     .. pydrake_system::
 
@@ -46,13 +51,25 @@ class BalancePlanner(LeafSystem):
         config: PlannerConfig,
         initial: InitialPose,
         balance_weights: list[list[float]],
+        ee_names: list[str] | None = None,
     ) -> None:
         super().__init__()
+        ee_names = ee_names or [f"ee{i}" for i in range(len(initial.X_WE))]
         self._cfg = config
         self._init = initial
         self._num_ee = len(initial.X_WE)
         self._layout = ReferenceLayout(self._num_ee)
         self._weights = np.asarray(balance_weights, dtype=float).reshape(self._num_ee, 6)
+        self._sched: dict[int, tuple] = {}
+        for sched in config.end_effectors:
+            if sched.name not in ee_names:
+                raise ValueError(f"planner: unknown end effector '{sched.name}'")
+            i = ee_names.index(sched.name)
+            wt = np.array([w.time for w in sched.waypoints], float)
+            wp = np.array([w.offset_W for w in sched.waypoints], float).reshape(-1, 3)
+            ft = np.array([w.time for w in sched.wrenches], float)
+            fp = np.array([w.F_W for w in sched.wrenches], float).reshape(-1, 6)
+            self._sched[i] = (wt, wp, ft, fp, list(sched.assignment))
         wp = config.com_waypoints
         self._wp_times = np.array([w.time for w in wp], dtype=float)
         self._wp_points = np.array([w.offset_W for w in wp], dtype=float).reshape(-1, 3)
@@ -77,25 +94,45 @@ class BalancePlanner(LeafSystem):
         ax = self._sine_axis
         return self._init.p_WC + p + y * ax, v + yd * ax, a + ydd * ax
 
+    def weights(self, t: float) -> np.ndarray:
+        """Task assignment (Psi, 6) at ``t``: each change blends minimum-jerk."""
+        w = self._weights.copy()
+        for i, (_, _, _, _, changes) in self._sched.items():
+            for c in changes:
+                if t <= c.time:
+                    break
+                h = min_jerk((t - c.time) / c.duration)[0] if c.duration > 0 else 1.0
+                w[i] = w[i] + h * (np.asarray(c.balance, float) - w[i])
+        return w
+
     def _calc_reference(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
         x = self._layout.zeros()
         r = self._layout.unpack(x)
         r["com_p"][:], r["com_v"][:], r["com_a"][:] = self.com_reference(t)
         r["hip_q"][:] = self._init.quat_WB
-        full = np.all(self._weights >= 1.0, axis=1)
-        share = self._init.mass * G0 / max(int(full.sum()), 1)
+        w = self.weights(t)
+        full = np.clip(np.min(w, axis=1), 0.0, 1.0)  # how fully each one balances
+        share = self._init.mass * G0 / max(float(full.sum()), 1e-9)
         for i, X in enumerate(self._init.X_WE):
             r["ee_p"][i] = X.translation()
             r["ee_q"][i] = X.rotation().ToQuaternion().wxyz()
-            if full[i]:
-                r["F_d"][i, 0:3] = share
+            r["F_d"][i, 0:3] = full[i] * share
+            if i in self._sched:
+                wt, wp, ft, fp, _ = self._sched[i]
+                p, v, a = waypoint_path(t, wt, wp, "minimum_jerk")
+                r["ee_p"][i] += p
+                r["ee_v"][i] = v
+                r["ee_a"][i] = a
+                if len(ft):
+                    F, _, _ = waypoint_path(t, ft, fp, "minimum_jerk")
+                    r["F_d"][i] += F
         output.SetFromVector(x)
 
     def _calc_tasks(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._weights.reshape(-1))
+        output.SetFromVector(self.weights(context.get_time()).reshape(-1))
 
     def _calc_alpha(self, context: Context, output: BasicVector) -> None:
-        full = np.all(self._weights >= 1.0, axis=1).astype(float)
+        full = np.clip(np.min(self.weights(context.get_time()), axis=1), 0.0, 1.0)
         total = full.sum()
         output.SetFromVector(full / total if total > 0 else full)
