@@ -23,7 +23,6 @@ MG = 76.4 * 9.81
 RIGHT_FOOT_OUTER_EDGE_Y = -0.11295 - 0.045  # [m] sole centre line minus half width
 
 
-
 @pytest.mark.slow
 def test_redundancy_left():
     result, s = run_scenario("redundancy_left")
@@ -107,14 +106,18 @@ def test_tracking(amplitude, feedforward, falls, max_error, request):
 def test_tracking_feedforward_halves_the_error():
     errors = {}
     for ff in (True, False):
-        _, s = run_scenario("tracking", f"controller.balancer.feedforward={str(ff).lower()}", duration=9.0)
+        _, s = run_scenario(
+            "tracking", f"controller.balancer.feedforward={str(ff).lower()}", duration=9.0
+        )
         errors[ff] = s["com_error_max_m"]
     assert errors[False] >= 2.0 * errors[True]
 
 
 @pytest.mark.slow
 def test_mats_baseline_tips_over_without_a_kick():
-    _, s = run_scenario("mats_kick", "controller.type=joint_pd", "disturbances.pushes=[]", duration=5.0)
+    _, s = run_scenario(
+        "mats_kick", "controller.type=joint_pd", "disturbances.pushes=[]", duration=5.0
+    )
     assert s["fell"]
 
 
@@ -142,8 +145,22 @@ def test_every_scenario_runs_briefly_and_plots(name, tmp_path):
     png = tmp_path / f"{name}.png"
     out = tmp_path / f"{name}.json"
     p = subprocess.run(
-        [sys.executable, "-m", "toro_balance.cli", "run", name, "--duration", "0.3", "--plot", str(png), "--summary", str(out)],
-        capture_output=True, text=True, timeout=600,
+        [
+            sys.executable,
+            "-m",
+            "toro_balance.cli",
+            "run",
+            name,
+            "--duration",
+            "0.3",
+            "--plot",
+            str(png),
+            "--summary",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert p.returncode == 0, p.stderr
     assert png.stat().st_size > 10_000

@@ -15,6 +15,7 @@ Per tick, from the estimated state, the reference and the task assignment:
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,6 +89,15 @@ class BalancerAlgorithm:
         self.D_null = np.full(model.n, cfg.D_null)
         n_rows = ROWS_PER_CONTACT * model.num_ee + int(np.sum(np.isfinite(self.tau_max_rows)))
         self.solver = WrenchQpSolver(cfg.qp_solver, 6 * model.num_ee, n_rows)
+        # Benchmark instrumentation (scratch, overwritten each tick): seconds per stage,
+        # and an optional list that collects every QP (``toro-balance bench``).
+        self.timing = {
+            "plant_queries": 0.0,
+            "qp_assembly": 0.0,
+            "qp_solve": 0.0,
+            "torque_mapping": 0.0,
+        }
+        self.qp_recorder: list | None = None
 
     def tick(
         self,
@@ -103,6 +113,8 @@ class BalancerAlgorithm:
         ``F_fallback``: the wrench used if the QP fails (last valid solution).
         """
         m, cfg = self.model, self.cfg
+        t0 = time.perf_counter()
+        t0 = time.perf_counter()
         k = m.update(x)
         r = self.layout.unpack(ref)
         n_ee = m.num_ee
@@ -159,6 +171,8 @@ class BalancerAlgorithm:
         else:
             ff1, ff2 = np.zeros(6), np.zeros(6 * n_ee)
 
+        t1 = time.perf_counter()
+        t1 = time.perf_counter()
         W_c = ff1 + k.G @ ff2 + np.concatenate((k.mass * G0, np.zeros(3))) - F_c_imp
 
         # (37)-(39): null-space posture control about the nominal posture.
@@ -181,7 +195,15 @@ class BalancerAlgorithm:
             force_slack=cfg.relax_force,
             torque_slack=cfg.relax_torque,
         )
+        t2 = time.perf_counter()
+        if self.qp_recorder is not None:
+            self.qp_recorder.append(qp)
+        t2 = time.perf_counter()
+        if self.qp_recorder is not None:
+            self.qp_recorder.append(qp)
         sol = self.solver.solve(qp, F_warm)
+        t3 = time.perf_counter()
+        t3 = time.perf_counter()
         if sol.success:
             F = sol.x
         else:
@@ -194,6 +216,10 @@ class BalancerAlgorithm:
         dc, di = residuals(k.G, W_c, F, k.R_WE, weights, targets)
         F_local = np.concatenate(
             [block_rotation(k.R_WE[i].T) @ F[6 * i : 6 * i + 6] for i in range(n_ee)]
+        )
+        t4 = time.perf_counter()
+        self.timing.update(
+            plant_queries=t1 - t0, qp_assembly=t2 - t1, qp_solve=t3 - t2, torque_mapping=t4 - t3
         )
         return TickOutput(
             u=m.actuation_from_joint_torques(clamped),

@@ -145,7 +145,16 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--log", metavar="RUN.npz", help="write every logged signal")
     run.add_argument("--plot", metavar="FIG.png", help="draw the scenario's figure")
     run.add_argument("--require-up", action="store_true", help="exit 1 if the robot fell")
+    bench = sub.add_parser(
+        "bench", help="performance figures (controller tick, QP, real-time factor)"
+    )
+    bench.add_argument("--json", metavar="OUT.json", help="write the figures as JSON")
+    bench.add_argument("--quick", action="store_true", help="shorter runs (smoke test)")
     args = parser.parse_args(argv)
+    if args.command == "bench":
+        from .bench import main as bench_main
+
+        return bench_main(args.json, args.quick)
     if args.command == "list":
         return _cmd_list(args)
     if args.command == "run":

@@ -463,7 +463,11 @@ def validate_scenario(s: Scenario) -> None:
 
     need(s.duration > 0, "duration", f"must be > 0, got {s.duration}")
     need(s.plant.time_step > 0, "plant.time_step", "must be > 0 (a discrete plant)")
-    need(s.scene.ground in ("flat", "mats"), "scene.ground", f"unknown ground '{s.scene.ground}' (flat, mats)")
+    need(
+        s.scene.ground in ("flat", "mats"),
+        "scene.ground",
+        f"unknown ground '{s.scene.ground}' (flat, mats)",
+    )
     need(s.scene.mats_stiffness > 0, "scene.mats_stiffness", "must be > 0")
     need(s.scene.mats_dissipation >= 0, "scene.mats_dissipation", "must be >= 0")
     need(s.scene.ground_friction > 0, "scene.ground_friction", "must be > 0")
@@ -501,7 +505,11 @@ def validate_scenario(s: Scenario) -> None:
     names = [e.name for e in s.controller.balancer.end_effectors]
     for i, sched in enumerate(s.planner.end_effectors):
         key = f"planner.end_effectors[{i}]"
-        need(sched.name in names, f"{key}.name", f"unknown end effector '{sched.name}' ({', '.join(names)})")
+        need(
+            sched.name in names,
+            f"{key}.name",
+            f"unknown end effector '{sched.name}' ({', '.join(names)})",
+        )
         for what, items, size, attr in (
             ("waypoints", sched.waypoints, 3, "offset_W"),
             ("wrenches", sched.wrenches, 6, "F_W"),
@@ -510,10 +518,18 @@ def validate_scenario(s: Scenario) -> None:
             times = [w.time for w in items]
             need(times == sorted(times), f"{key}.{what}", "times must be increasing")
             for j, w in enumerate(items):
-                need(len(getattr(w, attr)) == size, f"{key}.{what}[{j}].{attr}", f"needs {size} numbers")
+                need(
+                    len(getattr(w, attr)) == size,
+                    f"{key}.{what}[{j}].{attr}",
+                    f"needs {size} numbers",
+                )
                 need(w.time >= 0, f"{key}.{what}[{j}].time", "must be >= 0")
         for j, a in enumerate(sched.assignment):
-            need(all(0 <= x <= 1 for x in a.balance), f"{key}.assignment[{j}].balance", "weights in [0, 1]")
+            need(
+                all(0 <= x <= 1 for x in a.balance),
+                f"{key}.assignment[{j}].balance",
+                "weights in [0, 1]",
+            )
             need(a.duration >= 0, f"{key}.assignment[{j}].duration", "must be >= 0")
     cs = s.planner.com_sine
     need(len(cs.axis) == 3, "planner.com_sine.axis", "needs 3 numbers")

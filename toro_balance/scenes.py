@@ -71,7 +71,9 @@ def add_scene_objects(
         X = X_W_hand_contact[f"{hand}_contact"]
         n = X.rotation().matrix()[:, 2]  # points into the hand, away from the bar
         if abs(n[2]) > 0.3:
-            raise ConfigError("'scene.support_bar': the hand's contact normal is not horizontal; check the posture")
+            raise ConfigError(
+                "'scene.support_bar': the hand's contact normal is not horizontal; check the posture"
+            )
         n = np.array([n[0], n[1], 0.0]) / np.linalg.norm(n[0:2])
         # The bar's face touches the pad: its axis lies BAR_HALF_THICKNESS behind the face.
         p = X.translation() - BAR_HALF_THICKNESS * n
@@ -95,7 +97,9 @@ def add_scene_objects(
             plant.world_frame(),
             plant.GetFrameByName("table", out.box),
             # The table (0.4 m deep) starts 5 cm behind the box's centre: clear of the knees.
-            RigidTransform([box_center[0] + 0.15, box_center[1], table_top - 0.5 * TABLE_TOP_THICKNESS]),
+            RigidTransform(
+                [box_center[0] + 0.15, box_center[1], table_top - 0.5 * TABLE_TOP_THICKNESS]
+            ),
         )
         X_WBox = RigidTransform(box_center)
         out.box_pose = X_WBox
@@ -107,7 +111,9 @@ def add_scene_objects(
     return out
 
 
-def finalize_scene(plant: MultibodyPlant, scene_graph, robot: ModelInstanceIndex, handles: SceneHandles) -> None:
+def finalize_scene(
+    plant: MultibodyPlant, scene_graph, robot: ModelInstanceIndex, handles: SceneHandles
+) -> None:
     """After Finalize: the box's default pose, and no box-robot collisions (the grip is
     the weld constraint; the forearms brushing the box would otherwise count as a fall)."""
     if handles.box is None or handles.box_pose is None:
@@ -117,5 +123,7 @@ def finalize_scene(plant: MultibodyPlant, scene_graph, robot: ModelInstanceIndex
     robot_geoms = []
     for b in plant.GetBodyIndices(robot):
         robot_geoms += plant.GetCollisionGeometriesForBody(plant.get_body(b))
-    decl = CollisionFilterDeclaration().ExcludeBetween(GeometrySet(box_geoms), GeometrySet(robot_geoms))
+    decl = CollisionFilterDeclaration().ExcludeBetween(
+        GeometrySet(box_geoms), GeometrySet(robot_geoms)
+    )
     scene_graph.collision_filter_manager().Apply(decl)

@@ -41,6 +41,15 @@ class ContactSpec:
     Q_bal: FloatArray  # (6,)
     Q_int: FloatArray  # (6,)
     torsion: bool = True  # torsional friction rows (core.contact)
+    _rows: tuple[FloatArray, FloatArray] | None = field(default=None, repr=False)
+
+    def rows(self) -> tuple[FloatArray, FloatArray]:
+        """(C, d) of the contact model in the local frame (computed once)."""
+        if self._rows is None:
+            self._rows = contact_rows_local(
+                self.f_min, self.mu, self.cop_x, self.cop_y, self.torsion
+            )
+        return self._rows
 
 
 @dataclass
@@ -133,7 +142,7 @@ def build_qp(
         Wi = (Rb * qi) @ Rb.T
         H[s, s] += Wb + Wi
         g[s] -= Wb @ F_bal_target[i] + Wi @ F_int_target[i]
-        C, d = contact_rows_local(spec.f_min, spec.mu, spec.cop_x, spec.cop_y, spec.torsion)
+        C, d = spec.rows()
         d = relax(d, spec.f_min, *contact_activation(w), force_slack, torque_slack)
         Ci = np.zeros((ROWS_PER_CONTACT, nx))
         Ci[:, s] = rows_in_world(C, R_WE[i])

@@ -86,6 +86,9 @@ class MultiContactBalancer(LeafSystem):
         self.DeclareStateOutputPort("actuation", self._u)
         self.DeclareStateOutputPort("contact_wrench_command", self._F)
         self.DeclareStateOutputPort("diagnostics", self._diag)
+        # Benchmark hook (``toro-balance bench``): when a list, each tick appends
+        # (tick time [s], stage timings) to it.
+        self.tick_recorder: list | None = None
         self.DeclarePeriodicDiscreteUpdateEvent(config.control_period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
 
@@ -154,6 +157,8 @@ class MultiContactBalancer(LeafSystem):
         diag[DIAG.index("torque_clamped_total")] += out.saturated
         diag[DIAG.WC : DIAG.WC + 6] = out.W_c
         diag[DIAG.index("tick_time_s")] = time.perf_counter() - t0
+        if self.tick_recorder is not None:
+            self.tick_recorder.append((diag[DIAG.index("tick_time_s")], dict(self._alg.timing)))
 
         mem[0 : 6 * n_ee] = F_last
         mem[6 * n_ee : 12 * n_ee] = w_eff.ravel()

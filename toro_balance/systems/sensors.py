@@ -23,8 +23,26 @@ from ..core.rotation import axis_angle_to_matrix, matrix_to_quat
 _IMU, _ENC, _FT, _BIAS = 1, 2, 3, 4
 
 
+_BITGEN = np.random.Philox(key=0)
+_GEN = np.random.Generator(_BITGEN)
+
+
 def _normal(seed: int, stream: int, k: int, size: int) -> np.ndarray:
-    return np.random.default_rng([seed, stream, max(k, 0)]).standard_normal(size)
+    """Standard normal samples for sample index ``k`` of (seed, stream): a counter-based
+    generator (Philox) whose state is set from (seed, stream, k) on every call, so the
+    draw does not depend on how often or in which order outputs are evaluated."""
+    _BITGEN.state = {
+        "bit_generator": "Philox",
+        "state": {
+            "counter": np.array([max(k, 0), 0, 0, 0], dtype=np.uint64),
+            "key": np.array([seed & 0xFFFFFFFFFFFFFFFF, stream], dtype=np.uint64),
+        },
+        "buffer": np.zeros(4, dtype=np.uint64),
+        "buffer_pos": 4,
+        "has_uint32": 0,
+        "uinteger": 0,
+    }
+    return _GEN.standard_normal(size)
 
 
 class Imu(LeafSystem):

@@ -1,0 +1,34 @@
+"""`toro-balance bench` runs and writes complete JSON (times are never asserted)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.mark.slow
+def test_bench_quick_writes_complete_json(tmp_path):
+    out = tmp_path / "bench.json"
+    p = subprocess.run(
+        [sys.executable, "-m", "toro_balance.cli", "bench", "--quick", "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert p.returncode == 0, p.stderr
+    b = json.loads(out.read_text())
+    tick = b["controller_tick_us"]
+    assert {"p50", "p99", "max", "breakdown"} <= tick.keys()
+    assert set(tick["breakdown"]) == {"plant_queries", "qp_assembly", "qp_solve", "torque_mapping"}
+    assert all(v > 0 for v in tick["breakdown"].values())
+    for backend in ("daqp", "osqp", "clarabel"):
+        q = b["qp"][backend]
+        assert {"p50_us", "p99_us", "max_error_N", "max_violation_N"} <= q.keys()
+        # Accuracy is a property, not a time: every back end within 1 N of the
+        # reference with at most 0.5 N violation (design.md section 8).
+        assert q["max_error_N"] < 1.0 and q["max_violation_N"] <= 0.5
+    assert set(b["real_time_factor"]) == {"stand", "tracking"}
+    assert set(b["scaling"]["contacts"]) == {"2", "4", "6", "8"}

@@ -1,0 +1,176 @@
+"""``toro-balance bench``: controller tick, QP back ends, real-time factors, scaling.
+
+Wall-clock figures on the machine it runs on; the README reports one run and how to
+reproduce it. Nothing here is asserted by the tests except that it runs and the JSON is
+complete.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+from .config import load_scenario
+from .core.wrench_qp import max_violation
+from .diagram import build_diagram
+from .resources import scenario_path
+from .solvers import BACKENDS, WrenchQpSolver
+
+
+def _pct(x: list[float]) -> dict[str, float]:
+    a = np.asarray(x) * 1e6
+    return {
+        "p50": float(np.percentile(a, 50)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }
+
+
+def _instrumented_run(
+    name: str, duration: float, overrides: list[str] | None = None, record: bool = False
+):
+    scenario = load_scenario(scenario_path(name), (overrides or []) + [f"duration={duration}"])
+    st = build_diagram(scenario)
+    alg = st.balancer.algorithm
+    if record:
+        alg.qp_recorder = []
+    st.balancer.tick_recorder = []
+    sim = Simulator(st.diagram)
+    sim.Initialize()
+    t0 = time.perf_counter()
+    sim.AdvanceTo(duration)
+    wall = time.perf_counter() - t0
+    rec = st.balancer.tick_recorder[1:]  # skip the initialization tick
+    ticks = [r[0] for r in rec]
+    stages = {k: [r[1][k] for r in rec] for k in alg.timing}
+    return st, ticks, stages, wall, alg.qp_recorder
+
+
+def bench(quick: bool = False) -> dict[str, Any]:
+    """Run every benchmark; ``quick`` shortens them (for the test suite)."""
+    out: dict[str, Any] = {
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "python": platform.python_version(),
+        },
+    }
+    # 1. Controller tick (sensors + estimator + balancer incl. the QP) while standing.
+    n_ticks = 500 if quick else 5000
+    st, ticks, stages, wall, _ = _tick_run("stand", n_ticks / 1000.0)
+    breakdown = {k: _pct(v)["p50"] for k, v in stages.items()}
+    out["controller_tick_us"] = {**_pct(ticks), "ticks": len(ticks), "breakdown": breakdown}
+
+    # 2. The QP alone, on QPs recorded from box_lift and tracking.
+    qps = []
+    per = 150 if quick else 1100
+    for name in ("box_lift", "tracking"):
+        _, _, _, _, rec = _instrumented_run(name, per / 1000.0, record=True)
+        qps += rec
+    ref = WrenchQpSolver("clarabel", qps[0].A.shape[1], qps[0].A.shape[0])
+    refs = [ref.solve(q).x for q in qps]
+    out["qp"] = {
+        "instances": len(qps),
+        "reference": "clarabel, static regularization 1e-12, tolerances 1e-12",
+    }
+    for backend in BACKENDS:
+        solver = WrenchQpSolver(backend, qps[0].A.shape[1], qps[0].A.shape[0])
+        times, errs, viols, x0 = [], [], [], None
+        for q, r in zip(qps, refs, strict=True):
+            sol = solver.solve(q, x0)
+            x0 = sol.x
+            times.append(sol.solve_time_s)
+            errs.append(float(np.max(np.abs((sol.x - r).reshape(-1, 6)[:, 0:3]))))
+            viols.append(max_violation(q, sol.x))
+        p = _pct(times)
+        out["qp"][backend] = {
+            "p50_us": p["p50"],
+            "p99_us": p["p99"],
+            "max_error_N": max(errs),
+            "max_violation_N": max(viols),
+        }
+
+    # 3. Closed-loop real-time factors.
+    dur = 1.0 if quick else 5.0
+    out["real_time_factor"] = {}
+    for name in ("stand", "tracking"):
+        scenario = load_scenario(scenario_path(name), [f"duration={dur}"])
+        station = build_diagram(scenario)
+        sim = Simulator(station.diagram)
+        sim.Initialize()
+        t0 = time.perf_counter()
+        sim.AdvanceTo(dur)
+        out["real_time_factor"][name] = dur / (time.perf_counter() - t0)
+
+    # 4. Tick against the number of balancing end effectors (synthetic robot).
+    out["scaling"] = {"contacts": {}}
+    for legs in (2, 4, 6, 8):
+        out["scaling"]["contacts"][str(legs)] = _legged_tick_p50(legs, 200 if quick else 1000)
+    return out
+
+
+def _tick_run(name, duration):
+    return _instrumented_run(name, duration)
+
+
+def _legged_tick_p50(num_legs: int, n_ticks: int) -> float:
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.framework import DiagramBuilder
+
+    from .config import SceneConfig
+    from .diagram import add_ground
+    from .synthetic import add_legged_robot, legged_balancer_config, nominal_posture
+    from .systems.balancer import AddBalancingController
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(
+        MultibodyPlantConfig(
+            time_step=0.001, discrete_contact_approximation="sap", contact_model="point"
+        ),
+        builder,
+    )
+    robot = add_legged_robot(plant, num_legs)
+    add_ground(plant, SceneConfig())
+    plant.Finalize()
+    nominal_posture(plant, robot, num_legs)
+    ports = AddBalancingController(builder, plant, legged_balancer_config(num_legs))
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    ports.balancer.tick_recorder = []
+    sim.AdvanceTo(n_ticks * 0.001)
+    ticks = [r[0] for r in ports.balancer.tick_recorder[5:]]
+    return float(np.percentile(np.asarray(ticks) * 1e6, 50))
+
+
+def main(json_path: str | None, quick: bool = False) -> int:
+    result = bench(quick)
+    text = json.dumps(result, indent=2)
+    if json_path:
+        Path(json_path).write_text(text + "\n")
+    tick = result["controller_tick_us"]
+    print(
+        f"controller tick: p50 {tick['p50']:.0f} us, p99 {tick['p99']:.0f} us, max {tick['max']:.0f} us "
+        f"({tick['ticks']} ticks); breakdown p50 "
+        + ", ".join(f"{k} {v:.0f} us" for k, v in tick["breakdown"].items())
+    )
+    for b in BACKENDS:
+        q = result["qp"][b]
+        print(
+            f"QP {b:8s}: p50 {q['p50_us']:.0f} us, p99 {q['p99_us']:.0f} us, max error {q['max_error_N']:.3g} N, "
+            f"max violation {q['max_violation_N']:.3g} N ({result['qp']['instances']} QPs)"
+        )
+    print(
+        "real-time factor: "
+        + ", ".join(f"{k} {v:.2f}x" for k, v in result["real_time_factor"].items())
+    )
+    print(
+        "tick p50 vs balancing contacts: "
+        + ", ".join(f"{k}: {v:.0f} us" for k, v in result["scaling"]["contacts"].items())
+    )
+    return 0
