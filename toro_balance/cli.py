@@ -111,14 +111,40 @@ def _cmd_run(args: argparse.Namespace) -> int:
         scenario = load_scenario(path, overrides)
         if not scenario.description:
             scenario.description = Path(path).stem
-        station = build_diagram(scenario)
+        meshcat = None
+        if args.meshcat or args.html:
+            from pydrake.geometry import Meshcat, MeshcatParams
+
+            meshcat = Meshcat(MeshcatParams(port=args.port)) if args.port else Meshcat()
+        station = build_diagram(scenario, meshcat=meshcat, interactive=args.meshcat)
     except (ConfigError, LookupError) as e:
         return _fail(str(e))
+    except RuntimeError as e:  # e.g. no free Meshcat port
+        return _fail(str(e).splitlines()[0])
     progress = _progress(sys.stderr) if sys.stderr.isatty() else None
-    print(f"running {scenario.description} for {scenario.duration:g} s")
-    result = simulate(station, scenario.duration, progress=progress)
+    if args.meshcat:
+        print(f"Meshcat: {meshcat.web_url()}  (open it in a browser; Ctrl-C stops)", flush=True)
+    print(f"running {scenario.description} for {scenario.duration:g} s", flush=True)
+    if args.html:
+        meshcat.StartRecording(set_visualizations_while_recording=bool(args.meshcat))
+    try:
+        result = simulate(
+            station,
+            scenario.duration,
+            progress=progress,
+            realtime_rate=1.0 if args.meshcat else 0.0,
+            stop_on_fall=not args.meshcat,
+        )
+    except KeyboardInterrupt:
+        sys.stderr.write("\ninterrupted\n")
+        return 130
     if progress is not None:
         sys.stderr.write("\n")
+    if args.html:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+        Path(args.html).write_text(meshcat.StaticHtml())
+        print(f"replay written to {args.html}")
     summary = summarize(result)
     summary["scenario"] = Path(path).stem
     print_summary(summary)
@@ -145,6 +171,15 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--log", metavar="RUN.npz", help="write every logged signal")
     run.add_argument("--plot", metavar="FIG.png", help="draw the scenario's figure")
     run.add_argument("--require-up", action="store_true", help="exit 1 if the robot fell")
+    run.add_argument(
+        "--meshcat",
+        action="store_true",
+        help="watch live in Meshcat (real time, sliders, push button)",
+    )
+    run.add_argument("--html", metavar="REPLAY.html", help="write a self-contained Meshcat replay")
+    run.add_argument(
+        "--port", type=int, default=None, help="Meshcat port (default: first free from 7000)"
+    )
     bench = sub.add_parser(
         "bench", help="performance figures (controller tick, QP, real-time factor)"
     )

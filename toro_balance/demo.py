@@ -1,8 +1,8 @@
 """The demo: every scenario in ``diagrams/`` headless, into one output folder.
 
 ``python -m toro_balance.demo [--out out/demo] [--duration S]`` writes, per scenario,
-``NAME.json`` (summary), ``NAME.png`` (the paper-style figure) and, where Meshcat is
-available, ``NAME.html`` (a self-contained replay), then prints a short table.
+``NAME.json`` (summary), ``NAME.png`` (the paper-style figure) and ``NAME.html`` (a
+self-contained Meshcat replay), then prints a short table.
 """
 
 from __future__ import annotations
@@ -12,6 +12,8 @@ import json
 import sys
 import time
 from pathlib import Path
+
+from pydrake.geometry import Meshcat, MeshcatParams
 
 from .analysis import simulate, summarize
 from .config import load_scenario
@@ -25,6 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="out/demo")
     ap.add_argument("--duration", type=float, default=None, help="cap each scenario's duration [s]")
     ap.add_argument("--only", nargs="*", default=None, help="scenario names (default: all)")
+    ap.add_argument("--no-replay", action="store_true", help="skip the Meshcat replays")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -35,8 +38,15 @@ def main(argv: list[str] | None = None) -> int:
             scenario.duration = min(scenario.duration, args.duration)
         t0 = time.perf_counter()
         print(f"[{name}] {scenario.description} ({scenario.duration:g} s)", flush=True)
-        station = build_diagram(scenario)
+        meshcat = Meshcat(MeshcatParams(port=0)) if not args.no_replay else None
+        station = build_diagram(scenario, meshcat=meshcat)
+        if meshcat is not None:
+            meshcat.StartRecording(set_visualizations_while_recording=False)
         result = simulate(station, scenario.duration)
+        if meshcat is not None:
+            meshcat.StopRecording()
+            meshcat.PublishRecording()
+            (out / f"{name}.html").write_text(meshcat.StaticHtml())
         summary = summarize(result)
         summary["scenario"] = name
         (out / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -240,10 +240,16 @@ def _servo_joints(scenario: Scenario) -> list[str]:
     return list(c.balancer.servo_joints) if c.type == "balancer" else []
 
 
-def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
+def build_diagram(
+    scenario: Scenario, meshcat: Meshcat | None = None, interactive: bool = False
+) -> Station:
     """Build the Diagram of ``scenario``: plant + scene graph, TORO in its posture on
     the ground, planner, controller (balancer or the joint-PD baseline), pushes,
     contact monitor and loggers.
+
+    With ``meshcat``: the robot and measured contact forces (Drake's default
+    visualization) and the balancer's layers (``systems/visualization.py``). With
+    ``interactive`` as well: CoM offset sliders and a push button on the page.
 
     Raises:
         ConfigError: for scenario values that only the model can check (joint names...).
@@ -289,8 +295,16 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
             raise ConfigError(f"'controller.balancer.end_effectors[{i}].frame': no frame '{f}'")
     init = initial_pose_of(plant, robot, ee_frames, ctrl.balancer.base_body)
 
+    interactive = interactive and meshcat is not None
     planner = builder.AddNamedSystem(
-        "planner", BalancePlanner(scenario.planner, init, [e.balance for e in ee_cfg], ee_names)
+        "planner",
+        BalancePlanner(
+            scenario.planner,
+            init,
+            [e.balance for e in ee_cfg],
+            ee_names,
+            com_offset_input=interactive,
+        ),
     )
 
     # Desired state of the plant's PD actuators: the nominal posture.
@@ -317,7 +331,22 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
         )
 
     pushes = builder.AddNamedSystem("pushes", PushSchedule(plant, scenario.disturbances.pushes))
-    builder.Connect(pushes.get_output_port(), plant.get_applied_spatial_force_input_port())
+    if interactive:
+        from pydrake.multibody.plant import ExternallyAppliedSpatialForceMultiplexer
+
+        from .systems.visualization import MeshcatCommands
+
+        commands = builder.AddNamedSystem(
+            "meshcat_commands",
+            MeshcatCommands(meshcat, plant.GetBodyByName("pelvis", robot).index()),
+        )
+        mux = builder.AddNamedSystem("push_mux", ExternallyAppliedSpatialForceMultiplexer(2))
+        builder.Connect(pushes.get_output_port(), mux.get_input_port(0))
+        builder.Connect(commands.GetOutputPort("applied_spatial_force"), mux.get_input_port(1))
+        builder.Connect(mux.get_output_port(), plant.get_applied_spatial_force_input_port())
+        builder.Connect(commands.GetOutputPort("com_offset"), planner.GetInputPort("com_offset"))
+    else:
+        builder.Connect(pushes.get_output_port(), plant.get_applied_spatial_force_input_port())
 
     monitor = builder.AddNamedSystem(
         "contact_monitor", ContactMonitor(plant, robot, ee_frames, TORO_CONTACT_BODIES)
@@ -352,7 +381,22 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
     if meshcat is not None:
         from pydrake.visualization import AddDefaultVisualization
 
+        from .systems.visualization import BalanceVisualizer
+
         AddDefaultVisualization(builder, meshcat=meshcat)
+        if balancer is not None:
+            vis = builder.AddNamedSystem(
+                "balance_visualizer", BalanceVisualizer(meshcat, robot_plant, ee_cfg)
+            )
+            builder.Connect(plant.get_state_output_port(robot), vis.GetInputPort("robot_state"))
+            builder.Connect(planner.GetOutputPort("reference"), vis.GetInputPort("reference"))
+            builder.Connect(
+                balancer.GetOutputPort("contact_wrench_command"),
+                vis.GetInputPort("contact_wrench_command"),
+            )
+            builder.Connect(
+                planner.GetOutputPort("task_assignment"), vis.GetInputPort("task_assignment")
+            )
 
     diagram = builder.Build()
     diagram.set_name(f"toro_balance[{scenario.description or 'scenario'}]")

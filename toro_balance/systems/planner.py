@@ -52,6 +52,7 @@ class BalancePlanner(LeafSystem):
         initial: InitialPose,
         balance_weights: list[list[float]],
         ee_names: list[str] | None = None,
+        com_offset_input: bool = False,
     ) -> None:
         super().__init__()
         ee_names = ee_names or [f"ee{i}" for i in range(len(initial.X_WE))]
@@ -76,6 +77,8 @@ class BalancePlanner(LeafSystem):
         axis = np.asarray(config.com_sine.axis, dtype=float)
         n = np.linalg.norm(axis)
         self._sine_axis = axis / n if n > 0 else axis
+        # Optional input ``com_offset`` (3) [m] added to the desired CoM (Meshcat sliders).
+        self._offset_in = self.DeclareVectorInputPort("com_offset", 3) if com_offset_input else None
         self.DeclareVectorOutputPort("reference", self._layout.size, self._calc_reference)
         self.DeclareVectorOutputPort("task_assignment", 6 * self._num_ee, self._calc_tasks)
         self.DeclareVectorOutputPort("contact_weights", self._num_ee, self._calc_alpha)
@@ -110,6 +113,8 @@ class BalancePlanner(LeafSystem):
         x = self._layout.zeros()
         r = self._layout.unpack(x)
         r["com_p"][:], r["com_v"][:], r["com_a"][:] = self.com_reference(t)
+        if self._offset_in is not None:
+            r["com_p"][:] += self._offset_in.Eval(context)
         r["hip_q"][:] = self._init.quat_WB
         w = self.weights(t)
         full = np.clip(np.min(w, axis=1), 0.0, 1.0)  # how fully each one balances

@@ -1,0 +1,146 @@
+"""Meshcat: live page, scene paths of the balancer's layers, self-contained replays,
+and a real browser rendering a replay."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+import urllib.request
+
+import numpy as np
+import pytest
+from conftest import ROOT
+from pydrake.geometry import Meshcat, MeshcatParams
+
+from toro_balance.analysis import simulate
+from toro_balance.config import load_scenario
+from toro_balance.diagram import build_diagram
+from toro_balance.resources import scenario_path
+
+LAYERS = [
+    "/toro_balance/com",
+    "/toro_balance/com_desired",
+    "/toro_balance/wrench_cmd/r_foot",
+    "/toro_balance/wrench_cmd/l_foot",
+    "/toro_balance/cop/r_foot",
+    "/toro_balance/cop/l_foot",
+    "/toro_balance/support_polygon",
+]
+
+
+@pytest.fixture(scope="module")
+def replay(tmp_path_factory):
+    meshcat = Meshcat(MeshcatParams(port=0))
+    st = build_diagram(
+        load_scenario(scenario_path("stand"), ["duration=0.3"]), meshcat=meshcat, interactive=True
+    )
+    meshcat.StartRecording()
+    status = urllib.request.urlopen(meshcat.web_url(), timeout=10).status  # served while built
+    simulate(st, 0.3)
+    paths = {p: meshcat.HasPath(p) for p in LAYERS}
+    sliders = meshcat.GetSliderNames()
+    buttons = meshcat.GetButtonNames()
+    meshcat.StopRecording()
+    meshcat.PublishRecording()
+    html = tmp_path_factory.mktemp("replay") / "stand.html"
+    html.write_text(meshcat.StaticHtml())
+    return status, paths, sliders, buttons, html
+
+
+def test_page_is_served_and_layers_exist(replay):
+    status, paths, sliders, buttons, _ = replay
+    assert status == 200
+    assert all(paths.values()), paths
+    assert "CoM offset y [m]" in sliders and "push impulse [N s]" in sliders
+    assert "Push" in buttons
+
+
+def test_replay_is_self_contained(replay):
+    text = replay[4].read_text()
+    # No script, stylesheet, model or module fetched from the network.
+    assert not re.search(r"<script[^>]+src=[\"']https?://", text)
+    assert not re.search(r"<link[^>]+href=[\"']https?://", text)
+    assert not re.search(r"import[^;]*from\s+[\"']https?://", text)
+    assert not re.search(r"fetch\([\"']https?://", text)
+    assert "animation" in text.lower()
+
+
+def test_cli_writes_a_replay(tmp_path):
+    out = tmp_path / "r.html"
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "toro_balance.cli",
+            "run",
+            "stand",
+            "--duration",
+            "0.2",
+            "--html",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    assert out.stat().st_size > 100_000
+
+
+def _chromium() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def test_headless_chromium_renders_the_robot(replay, tmp_path):
+    browser = _chromium()
+    if browser is None:
+        pytest.skip(
+            "chromium is not installed here (.ci/run installs Debian's chromium; apt failed or was skipped)"
+        )
+    shot = tmp_path / "shot.png"
+    cmd = [
+        browser,
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--use-gl=swiftshader",
+        "--enable-unsafe-swiftshader",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        f"--user-data-dir={tmp_path / 'profile'}",
+        "--window-size=800,600",
+        "--virtual-time-budget=8000",
+        f"--screenshot={shot}",
+        replay[4].as_uri(),
+    ]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    assert shot.exists(), p.stderr[-2000:]
+    from matplotlib import image
+
+    img = image.imread(str(shot))[:, :, :3]
+    # A rendered 3D canvas: many distinct colours (not a blank page), and a region in
+    # the middle (where the robot stands) that differs from the background colour.
+    colours = np.unique((img * 255).astype(np.uint8).reshape(-1, 3), axis=0)
+    assert len(colours) > 50
+    h, w, _ = img.shape
+    centre = img[h // 4 : 3 * h // 4, 2 * w // 5 : 3 * w // 5]
+    corner = img[5:40, 5:40].reshape(-1, 3).mean(axis=0)
+    assert np.abs(centre - corner).sum(axis=2).max() > 0.3
+
+
+def test_live_example_is_importable():
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "live_meshcat.py"), "--help"],
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 0 and "meshcat" in p.stdout.lower()
