@@ -115,7 +115,8 @@ def test_raw_step_responds_like_the_designed_impedance():
 def test_smooth_shift_with_feedforward_is_tracked_within_5mm():
     result, s = run_scenario(
         "stand",
-        "planner.com_waypoints=[{time: 1.5, offset_W: [0, 0.05, 0]}]",
+        # a 1 s minimum-jerk shift, from t = 0.5 s to 1.5 s
+        "planner.com_waypoints=[{time: 0.5, offset_W: [0, 0, 0]}, {time: 1.5, offset_W: [0, 0.05, 0]}]",
         "controller.balancer.feedforward=true",
         duration=3.0,
     )

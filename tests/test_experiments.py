@@ -85,7 +85,7 @@ def test_box_lift():
         (0.08, True, False, 0.007),  # ... and holds with it
     ],
 )
-def test_tracking(amplitude, feedforward, falls, max_error, request):
+def test_tracking(amplitude, feedforward, falls, max_error):
     duration = 9.0 if falls else 21.0
     result, s = run_scenario(
         "tracking",
@@ -99,7 +99,6 @@ def test_tracking(amplitude, feedforward, falls, max_error, request):
     assert not s["fell"]
     if max_error is not None:
         assert s["com_error_max_m"] < max_error
-    request.config.cache.set(f"tracking/{amplitude}/{feedforward}", s["com_error_max_m"])
 
 
 @pytest.mark.slow

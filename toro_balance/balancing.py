@@ -114,7 +114,6 @@ class BalancerAlgorithm:
         """
         m, cfg = self.model, self.cfg
         t0 = time.perf_counter()
-        t0 = time.perf_counter()
         k = m.update(x)
         r = self.layout.unpack(ref)
         n_ee = m.num_ee
@@ -172,7 +171,6 @@ class BalancerAlgorithm:
             ff1, ff2 = np.zeros(6), np.zeros(6 * n_ee)
 
         t1 = time.perf_counter()
-        t1 = time.perf_counter()
         W_c = ff1 + k.G @ ff2 + np.concatenate((k.mass * G0, np.zeros(3))) - F_c_imp
 
         # (37)-(39): null-space posture control about the nominal posture.
@@ -195,14 +193,10 @@ class BalancerAlgorithm:
             force_slack=cfg.relax_force,
             torque_slack=cfg.relax_torque,
         )
-        t2 = time.perf_counter()
         if self.qp_recorder is not None:
             self.qp_recorder.append(qp)
         t2 = time.perf_counter()
-        if self.qp_recorder is not None:
-            self.qp_recorder.append(qp)
         sol = self.solver.solve(qp, F_warm)
-        t3 = time.perf_counter()
         t3 = time.perf_counter()
         if sol.success:
             F = sol.x
