@@ -55,16 +55,29 @@ def test_ports_and_isolated_evaluation():
     assert np.abs(F[2:]).max() < 1.0
     diag = bal.GetOutputPort("diagnostics").Eval(ctx)
     assert diag[DIAG.index("qp_status")] == 0.0
-    # A NaN in the state holds the last valid torques and raises the flag.
+    # A NaN in the reference: safe mode holds the last valid torques, decaying with
+    # safe_mode_decay (0.2 s), plus joint damping (zero here: the state is at rest).
     u_before = bal.GetOutputPort("actuation").Eval(ctx).copy()
-    bad = x.copy()
-    bad[10] = np.nan
-    bal.GetInputPort("estimated_state").FixValue(ctx, bad)
-    sim.AdvanceTo(0.006)
+    ref = st.planner.GetOutputPort("reference").Eval(planner_ctx).copy()
+    ref[0] = np.nan
+    bal.GetInputPort("reference").FixValue(ctx, ref)
+    t_fault = ctx.get_time() + 0.001  # the first tick that sees the NaN
+    sim.AdvanceTo(0.010)
     u_after = bal.GetOutputPort("actuation").Eval(ctx)
     assert np.all(np.isfinite(u_after))
-    np.testing.assert_array_equal(u_after, u_before)
-    assert bal.GetOutputPort("diagnostics").Eval(ctx)[DIAG.index("nan_input")] == 1.0
+    decay = np.exp(-(ctx.get_time() - t_fault) / 0.2)
+    np.testing.assert_allclose(u_after, u_before * decay, rtol=0.02, atol=1e-6)
+    d = bal.GetOutputPort("diagnostics").Eval(ctx)
+    assert d[DIAG.index("nan_input")] == 1.0 and d[DIAG.index("safe_mode")] == 1.0
+    # A valid input again resumes control at once.
+    ref[0] = st.planner.GetOutputPort("reference").Eval(planner_ctx)[0]
+    bal.GetInputPort("reference").FixValue(ctx, ref)
+    sim.AdvanceTo(0.012)
+    d = bal.GetOutputPort("diagnostics").Eval(ctx)
+    assert d[DIAG.index("nan_input")] == 0.0 and d[DIAG.index("safe_mode")] == 0.0
+    np.testing.assert_allclose(
+        bal.GetOutputPort("actuation").Eval(ctx), u_before, rtol=1e-3, atol=1e-3
+    )
 
 
 @pytest.mark.slow

@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.multibody.tree import BodyIndex, SpatialInertia
 
 from .config import BalancerConfig
 from .core.contact import ROWS_PER_CONTACT
@@ -48,6 +49,26 @@ class TickOutput:
     saturated: int  # joints clamped at their limit this tick
 
 
+def apply_model_error(model: RobotModel, mass_scale: float, com_offset: np.ndarray) -> None:
+    """Scale the controller model's masses and inertias and shift its base COM, in the
+    model's own context (the simulated plant is untouched)."""
+    plant, ctx = model.plant, model.ctx
+    for i in range(plant.num_bodies()):
+        body = plant.get_body(BodyIndex(i))
+        if body.index() == plant.world_body().index():
+            continue
+        M = body.default_spatial_inertia()
+        com = M.get_com() + (com_offset if body.index() == model.base.index() else 0.0)
+        G = M.get_unit_inertia()
+        Mnew = SpatialInertia(M.get_mass() * mass_scale, M.get_com(), G)
+        if body.index() == model.base.index():
+            # Move the COM keeping the rotational inertia about it.
+            G_c = G.ShiftToCenterOfMass(M.get_com())
+            Mnew = SpatialInertia(M.get_mass() * mass_scale, com, G_c.ShiftFromCenterOfMass(-com))
+        body.SetSpatialInertiaInBodyFrame(ctx, Mnew)
+    model.mass = plant.CalcTotalMass(ctx)
+
+
 class BalancerAlgorithm:
     """The controller's math for one robot model and configuration."""
 
@@ -56,6 +77,8 @@ class BalancerAlgorithm:
             raise ValueError("one EndEffectorConfig per end-effector frame is needed")
         self.model = model
         self.cfg = cfg
+        if cfg.model_mass_scale != 1.0 or any(cfg.model_com_offset):
+            apply_model_error(model, cfg.model_mass_scale, np.asarray(cfg.model_com_offset, float))
         self.layout = ReferenceLayout(model.num_ee)
         ees = cfg.end_effectors
         self.specs = [

@@ -8,6 +8,7 @@ unknown keys, wrong types and out-of-range values are rejected with a
 
 import dataclasses as dc
 import math
+import re
 import types
 import typing
 from pathlib import Path
@@ -111,6 +112,13 @@ class BalancerConfig:
     # leaves no room for the model errors of Remark 5: in simulation a lightly loaded
     # foot then rolls over that edge under a lateral push.
     cop_margin: float = 0.01
+    # Model error of the controller's own plant (fault studies): every link mass and
+    # inertia scaled by model_mass_scale, the base body's COM moved by model_com_offset
+    # [m] (in its frame). 1.0 / zero = the simulated robot's model.
+    model_mass_scale: float = 1.0
+    model_com_offset: list[float] = _vec(0.0, 0.0, 0.0)
+    safe_mode_decay: float = 0.2  # [s] safe mode: last valid torques decay with this time constant
+    safe_mode_damping: float = 2.0  # [N m s/rad] ... plus joint damping
     relax_force: float = 2000.0  # [N] bound slack of (30)/(31) rows when not balancing
     relax_torque: float = 500.0  # [N m] bound slack of (32) rows when not balancing
 
@@ -410,9 +418,27 @@ def _check(schema: Any, data: Any, key: str) -> None:
     raise ConfigError(f"'{where}': unsupported schema type {_type_name(schema)}")
 
 
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader, with YAML 1.2 floats: ``6e-5`` is a number, not a string."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""",
+        re.X,
+    ),
+    list("-+0123456789."),
+)
+
+
 def _parse_yaml(text: str, source: str) -> Any:
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
@@ -575,6 +601,17 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
     need(b.torque_limit_scale > 0, "torque_limit_scale", "must be > 0")
     need(b.max_failed_solves >= 0, "max_failed_solves", "must be >= 0")
     need(b.cop_margin >= 0, "cop_margin", "must be >= 0")
+    need(
+        0.2 <= b.model_mass_scale <= 5.0,
+        "model_mass_scale",
+        f"must be in [0.2, 5], got {b.model_mass_scale}",
+    )
+    need(len(b.model_com_offset) == 3, "model_com_offset", "needs 3 numbers")
+    need(
+        b.safe_mode_decay > 0 and b.safe_mode_damping >= 0,
+        "safe_mode_decay",
+        "must be > 0 (damping >= 0)",
+    )
     need(b.assignment_blend_time >= 0, "assignment_blend_time", "must be >= 0")
     need(len(b.end_effectors) >= 1, "end_effectors", "needs at least one end effector")
     names = [e.name for e in b.end_effectors]

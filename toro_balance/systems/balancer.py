@@ -36,8 +36,10 @@ class MultiContactBalancer(LeafSystem):
     lives in the Context's discrete state.
 
     Safe behaviour: a failed QP reuses the last valid solution (``fallback`` flag); after
-    ``max_failed_solves`` failures in a row, or on a non-finite input, the torques of the
-    last valid tick are held (``safe_mode`` / ``nan_input`` flags). Outputs are never NaN.
+    ``max_failed_solves`` failures in a row, or at once on a non-finite input, the safe
+    mode outputs the last valid torques decaying with ``safe_mode_decay`` plus joint
+    damping (``safe_mode`` / ``nan_input`` flags); control resumes with the next valid
+    tick. Outputs are never NaN.
     Torques are clamped to the actuator limits (``torque_saturated`` counts the joints).
 
     .. pydrake_system::
@@ -81,8 +83,11 @@ class MultiContactBalancer(LeafSystem):
         self._u = self.DeclareDiscreteState(nu)
         self._F = self.DeclareDiscreteState(6 * n_ee)
         self._diag = self.DeclareDiscreteState(DIAG.size)
-        # memory: F_last_valid (6 Psi) | weights (6 Psi) | fail streak | initialized
-        self._mem = self.DeclareDiscreteState(12 * n_ee + 2)
+        # memory: F_last_valid (6 Psi) | weights (6 Psi) | fail streak | initialized |
+        # time the current fault began (-1: none) | last valid actuation (nu)
+        mem0 = np.zeros(12 * n_ee + 3 + nu)
+        mem0[12 * n_ee + 2] = -1.0
+        self._mem = self.DeclareDiscreteState(mem0)
         self.DeclareStateOutputPort("actuation", self._u)
         self.DeclareStateOutputPort("contact_wrench_command", self._F)
         self.DeclareStateOutputPort("diagnostics", self._diag)
@@ -100,6 +105,15 @@ class MultiContactBalancer(LeafSystem):
     def algorithm(self) -> BalancerAlgorithm:
         return self._alg
 
+    def _safe_torques(self, x: np.ndarray, u_valid: np.ndarray, elapsed: float) -> np.ndarray:
+        """Safe mode: last valid torques decaying with ``safe_mode_decay`` plus joint
+        damping ``-safe_mode_damping qdot`` (where qdot is finite), clamped."""
+        m = self._model
+        qd = np.nan_to_num(x[m.nq + m.joint_v], nan=0.0, posinf=0.0, neginf=0.0)
+        u = u_valid * np.exp(-elapsed / self._cfg.safe_mode_decay)
+        u = u + m.actuation_from_joint_torques(-self._cfg.safe_mode_damping * qd)
+        return np.clip(u, -m.u_limit, m.u_limit)
+
     def _update(self, context: Context, discrete: DiscreteValues) -> EventStatus:
         t0 = time.perf_counter()
         n_ee = self._n_ee
@@ -107,8 +121,10 @@ class MultiContactBalancer(LeafSystem):
         F_last = mem[0 : 6 * n_ee]
         w_eff = mem[6 * n_ee : 12 * n_ee].reshape(n_ee, 6)
         streak, initialized = mem[12 * n_ee], mem[12 * n_ee + 1] > 0.5
+        t_fault = mem[12 * n_ee + 2]
+        u_valid = mem[12 * n_ee + 3 :]
         diag = context.get_discrete_state(self._diag).get_value().copy()
-        u_prev = context.get_discrete_state(self._u).get_value().copy()
+        t = context.get_time()
 
         x = self._state_in.Eval(context)
         ref = self._ref_in.Eval(context)
@@ -118,10 +134,18 @@ class MultiContactBalancer(LeafSystem):
         )
         diag[DIAG.index("nan_input")] = 0.0 if finite else 1.0
         if not finite:
-            # Hold the last valid torques; flag it. (The next valid input resumes control.)
+            # Safe output: the last valid torques, decaying, plus joint damping where the
+            # velocities are finite; flagged. The next valid input resumes control.
+            if t_fault < 0:
+                t_fault = t
+            u = self._safe_torques(x, u_valid, t - t_fault)
             diag[DIAG.index("qp_status")] = 2.0
+            diag[DIAG.index("safe_mode")] = 1.0
             diag[DIAG.index("tick_time_s")] = time.perf_counter() - t0
+            mem[12 * n_ee + 2] = t_fault
+            discrete.get_mutable_vector(self._u).SetFromVector(u)
             discrete.get_mutable_vector(self._diag).SetFromVector(diag)
+            discrete.get_mutable_vector(self._mem).SetFromVector(mem)
             return EventStatus.Succeeded()
 
         # Blend assignment changes continuously: at most dt / blend_time per tick.
@@ -139,13 +163,19 @@ class MultiContactBalancer(LeafSystem):
             streak = 0.0
             F_last = out.F_world
             u = out.u
+            u_valid = out.u
             status = 0.0
+            t_fault = -1.0
         else:
             streak += 1.0
             diag[DIAG.index("qp_failures_total")] += 1.0
             status = 1.0
-            u = out.u if streak <= self._cfg.max_failed_solves else u_prev
+            u = out.u  # computed from the last valid solution (fallback)
         safe = streak > self._cfg.max_failed_solves
+        if safe:
+            if t_fault < 0:
+                t_fault = t
+            u = self._safe_torques(x, u_valid, t - t_fault)
         diag[DIAG.index("qp_status")] = status
         diag[DIAG.index("qp_iterations")] = out.qp_iterations
         diag[DIAG.index("qp_solve_time_s")] = out.qp_time_s
@@ -164,6 +194,8 @@ class MultiContactBalancer(LeafSystem):
         mem[6 * n_ee : 12 * n_ee] = w_eff.ravel()
         mem[12 * n_ee] = streak
         mem[12 * n_ee + 1] = 1.0
+        mem[12 * n_ee + 2] = t_fault
+        mem[12 * n_ee + 3 :] = u_valid
         discrete.get_mutable_vector(self._u).SetFromVector(u)
         discrete.get_mutable_vector(self._F).SetFromVector(out.F_local)
         discrete.get_mutable_vector(self._diag).SetFromVector(diag)
