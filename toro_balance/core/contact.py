@@ -67,17 +67,19 @@ def contact_rows_local(
     """
     (x0, x1), (y0, y1) = cop_x, cop_y
     C = np.zeros((ROWS_PER_CONTACT, 6))
-    C[0:9] = [
-        [0, 0, -1, 0, 0, 0],
-        [1, 0, -mu, 0, 0, 0],
-        [-1, 0, -mu, 0, 0, 0],
-        [0, 1, -mu, 0, 0, 0],
-        [0, -1, -mu, 0, 0, 0],
-        [0, 0, -y1, 1, 0, 0],  # tx <= y_max fz
-        [0, 0, y0, -1, 0, 0],  # tx >= y_min fz
-        [0, 0, -x1, 0, -1, 0],  # -ty <= x_max fz
-        [0, 0, x0, 0, 1, 0],  # -ty >= x_min fz
-    ]
+    C[0:9] = np.array(
+        [
+            [0, 0, -1, 0, 0, 0],
+            [1, 0, -mu, 0, 0, 0],
+            [-1, 0, -mu, 0, 0, 0],
+            [0, 1, -mu, 0, 0, 0],
+            [0, -1, -mu, 0, 0, 0],
+            [0, 0, -y1, 1, 0, 0],  # tx <= y_max fz
+            [0, 0, y0, -1, 0, 0],  # tx >= y_min fz
+            [0, 0, -x1, 0, -1, 0],  # -ty <= x_max fz
+            [0, 0, x0, 0, 1, 0],  # -ty >= x_min fz
+        ]
+    )
     # Yaw rows in the wrench about the centre c: (f, t - c x f) = S F~.
     X, Y = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)

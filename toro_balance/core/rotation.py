@@ -52,7 +52,7 @@ def matrix_to_quat(R: FloatArray) -> FloatArray:
         q = np.array(
             [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
         )
-    q = q / np.linalg.norm(q)
+    q = np.asarray(q / np.linalg.norm(q), dtype=np.float64)
     return -q if q[0] < 0 else q
 
 
@@ -99,7 +99,7 @@ def spring_torque(Sigma: FloatArray, R: FloatArray) -> FloatArray:
     q = matrix_to_quat(R)
     eta, ev = q[0], q[1:4]
     Sev = Sigma @ ev
-    return -2.0 * R @ (eta * Sev - cross(ev, Sev))
+    return np.asarray(-2.0 * R @ (eta * Sev - cross(ev, Sev)), dtype=np.float64)
 
 
 def quaternion_average(quats: FloatArray, weights: FloatArray) -> FloatArray:

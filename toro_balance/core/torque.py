@@ -13,8 +13,10 @@ def damped_pinv(J: FloatArray, rho: float) -> FloatArray:
     (the same matrix; the smaller system when J is wide)."""
     m, n = J.shape
     if m <= n:
-        return J.T @ np.linalg.solve(J @ J.T + rho * rho * np.eye(m), np.eye(m))
-    return np.linalg.solve(J.T @ J + rho * rho * np.eye(n), J.T)
+        out = J.T @ np.linalg.solve(J @ J.T + rho * rho * np.eye(m), np.eye(m))
+    else:
+        out = np.linalg.solve(J.T @ J + rho * rho * np.eye(n), J.T)
+    return np.asarray(out, dtype=np.float64)
 
 
 def torque_mapping(J: FloatArray, ff: FloatArray, F_opt: FloatArray) -> FloatArray:
