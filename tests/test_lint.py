@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 
@@ -11,8 +10,7 @@ from conftest import ROOT
 
 
 def test_ruff_is_clean():
-    ruff = shutil.which("ruff") or str(ROOT / ".venv" / "bin" / "ruff")
-    p = subprocess.run([ruff, "check", str(ROOT)], capture_output=True, text=True)
+    p = subprocess.run([sys.executable, "-m", "ruff", "check", str(ROOT)], capture_output=True, text=True)
     assert p.returncode == 0, p.stdout + p.stderr
 
 
