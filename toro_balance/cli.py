@@ -185,7 +185,34 @@ def main(argv: list[str] | None = None) -> int:
     )
     bench.add_argument("--json", metavar="OUT.json", help="write the figures as JSON")
     bench.add_argument("--quick", action="store_true", help="shorter runs (smoke test)")
+    sweep = sub.add_parser(
+        "sweep", help="parameter sweeps (pushes: largest survived push per direction)"
+    )
+    sweep.add_argument("what", choices=["pushes"])
+    sweep.add_argument("--scenario", default="stand")
+    sweep.add_argument("--directions", type=int, default=8)
+    sweep.add_argument("--steps", type=int, default=6, help="bisection steps per direction")
+    sweep.add_argument("--set", action="append", metavar="KEY=YAML")
+    sweep.add_argument(
+        "--scheduler", metavar="ADDRESS", help="a running Dask scheduler (default: a local cluster)"
+    )
+    sweep.add_argument("--workers", type=int, default=2, help="local cluster worker processes")
+    sweep.add_argument("--json", metavar="OUT.json")
+    sweep.add_argument("--plot", metavar="POLAR.png")
     args = parser.parse_args(argv)
+    if args.command == "sweep":
+        from .sweep import main as sweep_main
+
+        if args.directions < 1 or args.steps < 1 or args.workers < 1:
+            return _fail("--directions, --steps and --workers must be >= 1")
+        try:
+            from .config import load_scenario
+            from .resources import scenario_path
+
+            load_scenario(scenario_path(args.scenario), args.set or [])
+        except (ConfigError, LookupError) as e:
+            return _fail(str(e))
+        return sweep_main(args)
     if args.command == "bench":
         from .bench import main as bench_main
 

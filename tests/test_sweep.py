@@ -1,0 +1,65 @@
+"""`toro-balance sweep pushes`: a tiny sweep (two directions, two bisection steps)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from toro_balance.sweep import capture_point_bound
+
+
+def test_capture_point_bound_is_physical():
+    # Lateral: the outer sole edge is ~0.16 m from the CoM, omega0 = sqrt(9.81 / 0.96):
+    # 76.4 kg * 3.2 1/s * ~0.15 m ~ 36 N s; forward (toes 0.1 m ahead) less, backward least.
+    side = capture_point_bound("stand", 90.0)
+    assert 25.0 < side < 45.0
+    assert capture_point_bound("stand", 0.0) < side
+    assert capture_point_bound("stand", 180.0) < capture_point_bound("stand", 0.0)
+    assert capture_point_bound("stand", 270.0) == pytest.approx(side, rel=0.1)
+
+
+@pytest.mark.slow
+def test_tiny_sweep_on_a_local_dask_cluster(tmp_path):
+    out = tmp_path / "sweep.json"
+    png = tmp_path / "polar.png"
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "toro_balance.cli",
+            "sweep",
+            "pushes",
+            "--directions",
+            "2",
+            "--steps",
+            "2",
+            "--json",
+            str(out),
+            "--plot",
+            str(png),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    r = json.loads(out.read_text())
+    assert [d["angle_deg"] for d in r["directions"]] == [0.0, 180.0]
+    for d in r["directions"]:
+        assert {"max_impulse_Ns", "bound_Ns", "ratio"} <= d.keys()
+        # Two bisection steps from [0, 1.5 bound] land on 0, 0.375, 0.75 or 1.125 bound.
+        assert any(abs(d["ratio"] - x) < 1e-9 for x in (0.0, 0.375, 0.75, 1.125))
+    assert r["ratio_min"] == min(d["ratio"] for d in r["directions"])
+    assert png.stat().st_size > 5000
+
+
+def test_sweep_bad_input_exits_2():
+    p = subprocess.run(
+        [sys.executable, "-m", "toro_balance.cli", "sweep", "pushes", "--steps", "0"],
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 2 and "must be >= 1" in p.stderr

@@ -1,0 +1,192 @@
+"""``toro-balance sweep pushes``: the largest survived push per direction, against the
+ankle-strategy capture-point bound computed from the model.
+
+For each horizontal direction d, a push of impulse J at the pelvis (over
+``push_duration``) is survived when the robot has not fallen ``settle`` seconds later;
+bisection on J finds the largest survived impulse. The bound: with the support polygon
+of both soles, where one foot must keep f_min, the CoP can reach at most
+p_max(d) = (f_min e_near + (m g - f_min) e_far) / (m g) along d (e_i the rectangle's
+farthest point of foot i along d); a CoM starting at rest over c with velocity v is
+capturable by the ankle strategy while c + v / omega0 stays within p_max, so
+J_bound = m omega0 (p_max - d . c) with omega0 = sqrt(g / z_com).
+
+Runs are independent simulations executed in parallel on Dask distributed: an embedded
+``LocalCluster`` by default, or ``--scheduler ADDRESS`` to use a running cluster.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+G = 9.81
+
+
+def capture_point_bound(
+    scenario_name: str, angle_deg: float, overrides: list[str] | None = None
+) -> float:
+    """J_bound [N s] of the module docstring for the direction ``angle_deg`` from +x."""
+    from .config import load_scenario
+    from .diagram import nominal_kinematics
+    from .resources import scenario_path
+
+    scenario = load_scenario(scenario_path(scenario_name), overrides or [])
+    _, frames = nominal_kinematics(scenario.posture)
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from .diagram import add_toro, set_standing_posture
+
+    plant = MultibodyPlant(0.0)
+    add_toro(plant)
+    plant.Finalize()
+    set_standing_posture(plant, plant.GetModelInstanceByName("toro"), scenario.posture)
+    ctx = plant.CreateDefaultContext()
+    com = plant.CalcCenterOfMassPositionInWorld(ctx)
+    m = plant.CalcTotalMass(ctx)
+    d = np.array([math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg)), 0.0])
+    feet = [e for e in scenario.controller.balancer.end_effectors if e.name.endswith("foot")]
+    extremes = []
+    f_min = max(e.f_min for e in feet)
+    for e in feet:
+        X = frames[e.frame]
+        pts = [X @ np.array([x, y, 0.0]) for x in e.cop_x for y in e.cop_y]
+        extremes.append(max(float(d @ p) for p in pts))
+    e_far, e_near = max(extremes), min(extremes)
+    p_max = (f_min * e_near + (m * G - f_min) * e_far) / (m * G)
+    omega0 = math.sqrt(G / com[2])
+    return float(m * omega0 * (p_max - d @ com))
+
+
+def survives(
+    scenario_name: str,
+    angle_deg: float,
+    impulse: float,
+    push_duration: float,
+    settle: float,
+    overrides: list[str],
+) -> bool:
+    """One simulation: does the robot stay up after the push?"""
+    from .analysis import simulate
+    from .config import load_scenario
+    from .diagram import build_diagram
+    from .resources import scenario_path
+
+    f = impulse / push_duration
+    fx, fy = f * math.cos(math.radians(angle_deg)), f * math.sin(math.radians(angle_deg))
+    start = 0.5
+    push = f"disturbances.pushes=[{{body: pelvis, start_time: {start}, duration: {push_duration}, force_W: [{fx}, {fy}, 0.0]}}]"
+    scenario = load_scenario(
+        scenario_path(scenario_name),
+        [*overrides, push, f"duration={start + push_duration + settle}"],
+    )
+    result = simulate(build_diagram(scenario), scenario.duration)
+    return not result.fell
+
+
+def sweep_pushes(
+    scenario_name: str = "stand",
+    directions: int = 8,
+    steps: int = 6,
+    push_duration: float = 0.05,
+    settle: float = 2.5,
+    overrides: list[str] | None = None,
+    scheduler: str | None = None,
+    workers: int = 2,
+) -> dict[str, Any]:
+    """Bisect the survived impulse in ``directions`` directions, in parallel on Dask."""
+    from dask.distributed import Client, LocalCluster
+
+    overrides = list(overrides or [])
+    angles = [360.0 * k / directions for k in range(directions)]
+    bounds = {a: capture_point_bound(scenario_name, a, overrides) for a in angles}
+    lo = {a: 0.0 for a in angles}
+    hi = {a: 1.5 * bounds[a] for a in angles}
+    cluster = None
+    if scheduler:
+        client = Client(scheduler)
+    else:
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        )
+        client = Client(cluster)
+    try:
+        for _ in range(steps):
+            mids = {a: 0.5 * (lo[a] + hi[a]) for a in angles}
+            futures = {
+                a: client.submit(
+                    survives,
+                    scenario_name,
+                    a,
+                    mids[a],
+                    push_duration,
+                    settle,
+                    overrides,
+                    pure=False,
+                )
+                for a in angles
+            }
+            for a, fut in futures.items():
+                if fut.result():
+                    lo[a] = mids[a]
+                else:
+                    hi[a] = mids[a]
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    rows = [
+        {"angle_deg": a, "max_impulse_Ns": lo[a], "bound_Ns": bounds[a], "ratio": lo[a] / bounds[a]}
+        for a in angles
+    ]
+    return {
+        "scenario": scenario_name,
+        "push_duration_s": push_duration,
+        "bisection_steps": steps,
+        "directions": rows,
+        "ratio_min": min(r["ratio"] for r in rows),
+    }
+
+
+def plot_sweep(result: dict[str, Any], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = result["directions"]
+    th = np.radians([r["angle_deg"] for r in rows] + [rows[0]["angle_deg"]])
+    got = [r["max_impulse_Ns"] for r in rows] + [rows[0]["max_impulse_Ns"]]
+    bound = [r["bound_Ns"] for r in rows] + [rows[0]["bound_Ns"]]
+    fig = plt.figure(figsize=(5, 5))
+    ax = fig.add_subplot(projection="polar")
+    ax.plot(th, bound, "k--", label="capture-point bound")
+    ax.plot(th, got, "r-o", label="largest survived")
+    ax.set_title("pelvis push impulse [N s]")
+    ax.legend(loc="lower right", fontsize=7)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def main(args) -> int:
+    result = sweep_pushes(
+        args.scenario,
+        args.directions,
+        args.steps,
+        overrides=args.set or [],
+        scheduler=args.scheduler,
+        workers=args.workers,
+    )
+    for r in result["directions"]:
+        print(
+            f"{r['angle_deg']:6.1f} deg: survived {r['max_impulse_Ns']:6.1f} N s, bound {r['bound_Ns']:6.1f} N s, ratio {r['ratio']:.2f}"
+        )
+    print(f"ratio_min {result['ratio_min']:.2f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+    if args.plot:
+        plot_sweep(result, args.plot)
+    return 0
