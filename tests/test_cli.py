@@ -33,6 +33,29 @@ def test_list_names_every_scenario():
         (["run", "stand", "--set", "posture.joints.r_knee=-1.0"], "posture.joints.r_knee"),
         (["run", "stand", "--set", "posture.joints.r_kne=0.1"], "no joint 'r_kne'"),
         (["run", "stand", "--frobnicate"], "unrecognized arguments"),
+        (
+            [
+                "run",
+                "stand",
+                "--set",
+                "controller.balancer.end_effectors=[{name: r_foot, frame: r_sole, f_min: 400}, {name: l_foot, frame: l_sole, f_min: 400}]",
+            ],
+            "not below the robot's weight",
+        ),
+        (
+            [
+                "run",
+                "stand",
+                "--set",
+                "controller.balancer.end_effectors=[{name: r_foot, frame: r_soul}]",
+            ],
+            "no frame 'r_soul'",
+        ),
+        (["run", "stand", "--set", "scene.ground=ice"], "'scene.ground'"),
+        (
+            ["run", "stand", "--set", "sensors.imu.gyro_noise=-1"],
+            "'sensors.imu.gyro_noise': must be >= 0",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_one_line(args, needle):

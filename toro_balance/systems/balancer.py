@@ -70,6 +70,13 @@ class MultiContactBalancer(LeafSystem):
             self._alg = BalancerAlgorithm(self._model, config)
         except ValueError as e:
             raise ConfigError(f"balancer: {e}") from None
+        weight = self._model.mass * 9.81
+        f_min_total = sum(e.f_min for e in config.end_effectors if min(e.balance) >= 1.0)
+        if f_min_total >= weight:
+            raise ConfigError(
+                f"balancer: the balancing end effectors' f_min add up to {f_min_total:.0f} N, "
+                f"not below the robot's weight {weight:.0f} N"
+            )
         self._cfg = config
         n_ee = self._model.num_ee
         self._n_ee = n_ee
