@@ -7,7 +7,6 @@ import re
 import shutil
 import subprocess
 import sys
-import urllib.request
 
 import numpy as np
 import pytest
@@ -37,8 +36,13 @@ def replay(tmp_path_factory):
         load_scenario(scenario_path("stand"), ["duration=0.3"]), meshcat=meshcat, interactive=True
     )
     meshcat.StartRecording()
-    status = urllib.request.urlopen(meshcat.web_url(), timeout=10).status  # served while built
-    simulate(st, 0.3)
+    # Another process fetches the page while the scenario runs (the simulation holds
+    # this process's GIL).
+    code = f"import urllib.request, time; time.sleep(0.2); print(urllib.request.urlopen({meshcat.web_url()!r}, timeout=20).status)"
+    fetch = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    simulate(st, 0.6)
+    out, _ = fetch.communicate(timeout=60)
+    status = int(out.strip() or 0)
     paths = {p: meshcat.HasPath(p) for p in LAYERS}
     sliders = meshcat.GetSliderNames()
     buttons = meshcat.GetButtonNames()
