@@ -12,30 +12,14 @@ from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from toro_balance.config import ConfigError, Push, SceneConfig
-from toro_balance.diagram import add_ground, add_toro
-from toro_balance.synthetic import add_legged_robot, legged_balancer_config, nominal_posture
+from toro_balance.config import ConfigError, Push
+from toro_balance.diagram import add_toro
+from toro_balance.synthetic import add_legged_robot, build_legged_diagram, legged_balancer_config
 from toro_balance.systems.balancer import AddBalancingController
-from toro_balance.systems.disturbances import PushSchedule
 
 
 def _legged(num_legs: int, push: Push | None = None):
-    builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlant(
-        MultibodyPlantConfig(
-            time_step=0.001, discrete_contact_approximation="sap", contact_model="point"
-        ),
-        builder,
-    )
-    robot = add_legged_robot(plant, num_legs)
-    add_ground(plant, SceneConfig())
-    plant.Finalize()
-    nominal_posture(plant, robot, num_legs)
-    ports = AddBalancingController(builder, plant, legged_balancer_config(num_legs))
-    if push is not None:
-        p = builder.AddSystem(PushSchedule(plant, [push]))
-        builder.Connect(p.get_output_port(), plant.get_applied_spatial_force_input_port())
-    return builder.Build(), plant, ports
+    return build_legged_diagram(num_legs, [push] if push is not None else None)
 
 
 @pytest.mark.parametrize("num_legs", [2, 4, 6])

@@ -120,27 +120,9 @@ def _tick_run(name, duration):
 
 
 def _legged_tick_p50(num_legs: int, n_ticks: int) -> float:
-    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
-    from pydrake.systems.framework import DiagramBuilder
+    from .synthetic import build_legged_diagram
 
-    from .config import SceneConfig
-    from .diagram import add_ground
-    from .synthetic import add_legged_robot, legged_balancer_config, nominal_posture
-    from .systems.balancer import AddBalancingController
-
-    builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlant(
-        MultibodyPlantConfig(
-            time_step=0.001, discrete_contact_approximation="sap", contact_model="point"
-        ),
-        builder,
-    )
-    robot = add_legged_robot(plant, num_legs)
-    add_ground(plant, SceneConfig())
-    plant.Finalize()
-    nominal_posture(plant, robot, num_legs)
-    ports = AddBalancingController(builder, plant, legged_balancer_config(num_legs))
-    diagram = builder.Build()
+    diagram, _, ports = build_legged_diagram(num_legs)
     sim = Simulator(diagram)
     ports.balancer.tick_recorder = []
     sim.AdvanceTo(n_ticks * 0.001)

@@ -229,3 +229,36 @@ def legged_balancer_config(num_legs: int) -> BalancerConfig:
         K_null=5.0,
         D_null=0.5,
     )
+
+
+def build_legged_diagram(num_legs: int = 4, pushes: list | None = None):
+    """A complete diagram: the synthetic robot on a rigid floor, balanced through
+    ``AddBalancingController`` alone, with optional scheduled pushes.
+
+    Returns:
+        (diagram, plant, BalancerPorts).
+    """
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.framework import DiagramBuilder
+
+    from .config import SceneConfig
+    from .diagram import add_ground
+    from .systems.balancer import AddBalancingController
+    from .systems.disturbances import PushSchedule
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(
+        MultibodyPlantConfig(
+            time_step=0.001, discrete_contact_approximation="sap", contact_model="point"
+        ),
+        builder,
+    )
+    robot = add_legged_robot(plant, num_legs)
+    add_ground(plant, SceneConfig())
+    plant.Finalize()
+    nominal_posture(plant, robot, num_legs)
+    ports = AddBalancingController(builder, plant, legged_balancer_config(num_legs))
+    if pushes:
+        push = builder.AddSystem(PushSchedule(plant, pushes))
+        builder.Connect(push.get_output_port(), plant.get_applied_spatial_force_input_port())
+    return builder.Build(), plant, ports
