@@ -58,7 +58,7 @@ def test_override_nested_and_list(tmp_path):
         ("controller.balancer.qp_solver=qpoases", "qp_solver"),
         ("disturbances.pushes=[{bdy: pelvis}]", "unknown key 'disturbances.pushes[0].bdy'"),
         ("disturbances.pushes=[{force_W: [1, 2]}]", "force_W': needs 3"),
-        ("controller.feedforward=true", "unknown key 'controller.feedforward'"),
+        ("controller.feedforward=sometimes", "'controller.feedforward': expected true or false"),
         ("controller.balancer.feedforward=maybe", "expected true or false"),
         ("duration", "expects dotted.key=VALUE"),
         ("duration=[1, 2", "malformed YAML"),
@@ -69,6 +69,12 @@ def test_bad_overrides_name_the_key(override, needle):
         load_scenario(scenario_path("stand"), [override])
     assert needle in str(e.value)
     assert "\n" not in str(e.value)
+
+
+def test_feedforward_shorthand():
+    s = load_scenario(scenario_path("tracking"), ["controller.feedforward=false"])
+    assert s.controller.balancer.feedforward is False
+    assert load_scenario(scenario_path("tracking")).controller.balancer.feedforward is True
 
 
 def test_malformed_file_reports_file_and_line(tmp_path):

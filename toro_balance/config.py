@@ -321,6 +321,9 @@ class ControllerConfig:
     """``type``: "balancer" (the paper's controller) or "joint_pd" (baseline)."""
 
     type: str = "balancer"
+    # Shorthand for balancer.feedforward (section 5.3: the feed-forward of (25) and (35)
+    # on or off); when set it wins.
+    feedforward: bool | None = None
     balancer: BalancerConfig = dc.field(default_factory=BalancerConfig)
     joint_pd: JointPdConfig = dc.field(default_factory=JointPdConfig)
 
@@ -677,6 +680,8 @@ def scenario_from_data(data: dict, source: str = "<data>") -> Scenario:
         scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(data))
     except (RuntimeError, ValueError) as e:  # pragma: no cover - _check catches these first
         raise ConfigError(f"{source}: {str(e).splitlines()[0]}") from None
+    if scenario.controller.feedforward is not None:
+        scenario.controller.balancer.feedforward = scenario.controller.feedforward
     try:
         validate_scenario(scenario)
     except ConfigError as e:
