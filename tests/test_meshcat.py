@@ -122,11 +122,19 @@ def test_headless_chromium_renders_the_robot(replay, tmp_path):
         "--disable-sync",
         f"--user-data-dir={tmp_path / 'profile'}",
         "--window-size=800,600",
-        "--virtual-time-budget=8000",
+        "--virtual-time-budget=5000",
+        "--timeout=30000",
         f"--screenshot={shot}",
         replay[4].as_uri(),
     ]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    p = None
+    for _ in range(2):  # a loaded machine can stall chromium's first start: one retry
+        try:
+            p = subprocess.run(cmd, capture_output=True, text=True, timeout=150)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    assert p is not None, "headless chromium did not finish twice in 150 s"
     assert shot.exists(), p.stderr[-2000:]
     from matplotlib import image
 
