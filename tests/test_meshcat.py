@@ -156,3 +156,38 @@ def test_live_example_is_importable():
         text=True,
     )
     assert p.returncode == 0 and "meshcat" in p.stdout.lower()
+
+
+def test_live_mode_prints_the_url_and_ctrl_c_exits_cleanly():
+    import signal
+    import time
+
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "toro_balance.cli",
+            "run",
+            "stand",
+            "--meshcat",
+            "--port",
+            "0",
+            "--duration",
+            "30",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    lines = []
+    for line in p.stdout:  # wait until the simulation runs
+        lines.append(line)
+        if line.startswith("running"):
+            break
+    time.sleep(1.0)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    out = "".join(lines) + out
+    assert "Meshcat: http://" in out
+    assert p.returncode == 130
+    assert "interrupted" in err and "Traceback" not in err

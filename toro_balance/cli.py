@@ -115,7 +115,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if args.meshcat or args.html:
             from pydrake.geometry import Meshcat, MeshcatParams
 
-            meshcat = Meshcat(MeshcatParams(port=args.port)) if args.port else Meshcat()
+            meshcat = Meshcat(MeshcatParams(port=args.port)) if args.port is not None else Meshcat()
         station = build_diagram(scenario, meshcat=meshcat, interactive=args.meshcat)
     except (ConfigError, LookupError) as e:
         return _fail(str(e))
