@@ -63,7 +63,7 @@ def bench(quick: bool = False) -> dict[str, Any]:
     }
     # 1. Controller tick (sensors + estimator + balancer incl. the QP) while standing.
     n_ticks = 500 if quick else 5000
-    st, ticks, stages, wall, _ = _tick_run("stand", n_ticks / 1000.0)
+    st, ticks, stages, wall, _ = _instrumented_run("stand", n_ticks / 1000.0)
     breakdown = {k: _pct(v)["p50"] for k, v in stages.items()}
     out["controller_tick_us"] = {**_pct(ticks), "ticks": len(ticks), "breakdown": breakdown}
 
@@ -113,10 +113,6 @@ def bench(quick: bool = False) -> dict[str, Any]:
     for legs in (2, 4, 6, 8):
         out["scaling"]["contacts"][str(legs)] = _legged_tick_p50(legs, 200 if quick else 1000)
     return out
-
-
-def _tick_run(name, duration):
-    return _instrumented_run(name, duration)
 
 
 def _legged_tick_p50(num_legs: int, n_ticks: int) -> float:

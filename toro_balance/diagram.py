@@ -352,8 +352,6 @@ def build_diagram(
         "contact_monitor", ContactMonitor(plant, robot, ee_frames, TORO_CONTACT_BODIES)
     )
     builder.Connect(plant.get_state_output_port(), monitor.GetInputPort("plant_state"))
-    if ctrl.type == "balancer":
-        from .systems.balancer import MultiContactBalancer  # noqa: F401 (type of balancer)
     builder.Connect(
         plant.get_contact_results_output_port(), monitor.GetInputPort("contact_results")
     )

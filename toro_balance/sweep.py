@@ -26,35 +26,45 @@ import numpy as np
 G = 9.81
 
 
-def capture_point_bound(
-    scenario_name: str, angle_deg: float, overrides: list[str] | None = None
-) -> float:
-    """J_bound [N s] of the module docstring for the direction ``angle_deg`` from +x."""
+def support_geometry(scenario_name: str, overrides: list[str] | None = None) -> dict[str, Any]:
+    """CoM, mass, the feet's rectangle corners (world) and f_min of the scenario's
+    nominal posture (one scratch plant)."""
+    from pydrake.multibody.plant import MultibodyPlant
+
     from .config import load_scenario
-    from .diagram import nominal_kinematics
+    from .diagram import add_toro, set_standing_posture
     from .resources import scenario_path
 
     scenario = load_scenario(scenario_path(scenario_name), overrides or [])
-    _, frames = nominal_kinematics(scenario.posture)
-    from pydrake.multibody.plant import MultibodyPlant
-
-    from .diagram import add_toro, set_standing_posture
-
     plant = MultibodyPlant(0.0)
-    add_toro(plant)
+    robot = add_toro(plant)
     plant.Finalize()
-    set_standing_posture(plant, plant.GetModelInstanceByName("toro"), scenario.posture)
+    set_standing_posture(plant, robot, scenario.posture)
     ctx = plant.CreateDefaultContext()
-    com = plant.CalcCenterOfMassPositionInWorld(ctx)
-    m = plant.CalcTotalMass(ctx)
-    d = np.array([math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg)), 0.0])
     feet = [e for e in scenario.controller.balancer.end_effectors if e.name.endswith("foot")]
-    extremes = []
-    f_min = max(e.f_min for e in feet)
+    corners = []
     for e in feet:
-        X = frames[e.frame]
-        pts = [X @ np.array([x, y, 0.0]) for x in e.cop_x for y in e.cop_y]
-        extremes.append(max(float(d @ p) for p in pts))
+        X = plant.GetFrameByName(e.frame).CalcPoseInWorld(ctx)
+        corners.append([X @ np.array([x, y, 0.0]) for x in e.cop_x for y in e.cop_y])
+    return {
+        "com": plant.CalcCenterOfMassPositionInWorld(ctx),
+        "mass": plant.CalcTotalMass(ctx),
+        "corners": corners,
+        "f_min": max(e.f_min for e in feet),
+    }
+
+
+def capture_point_bound(
+    scenario_name: str,
+    angle_deg: float,
+    overrides: list[str] | None = None,
+    geometry: dict | None = None,
+) -> float:
+    """J_bound [N s] of the module docstring for the direction ``angle_deg`` from +x."""
+    geo = geometry or support_geometry(scenario_name, overrides)
+    com, m, f_min = geo["com"], geo["mass"], geo["f_min"]
+    d = np.array([math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg)), 0.0])
+    extremes = [max(float(d @ p) for p in pts) for pts in geo["corners"]]
     e_far, e_near = max(extremes), min(extremes)
     p_max = (f_min * e_near + (m * G - f_min) * e_far) / (m * G)
     omega0 = math.sqrt(G / com[2])
@@ -102,7 +112,8 @@ def sweep_pushes(
 
     overrides = list(overrides or [])
     angles = [360.0 * k / directions for k in range(directions)]
-    bounds = {a: capture_point_bound(scenario_name, a, overrides) for a in angles}
+    geometry = support_geometry(scenario_name, overrides)
+    bounds = {a: capture_point_bound(scenario_name, a, overrides, geometry) for a in angles}
     lo = {a: 0.0 for a in angles}
     hi = {a: 1.5 * bounds[a] for a in angles}
     cluster = None

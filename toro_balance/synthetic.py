@@ -150,29 +150,18 @@ def add_legged_robot(
             )
         )
         if geometry:
-            plant.RegisterVisualGeometry(
-                foot,
-                RigidTransform([0, 0, -ANKLE_HEIGHT + 0.01]),
-                Box(0.12, 0.08, 0.02),
-                f"foot{k}_visual",
-                np.array([0.2, 0.2, 0.2, 1]),
-            )
-        if geometry:
-            plant.RegisterVisualGeometry(
-                shank,
-                RigidTransform([0, 0, -SHANK / 2]),
-                Box(0.04, 0.04, SHANK),
-                f"shank{k}_visual",
-                np.array([0.8, 0.8, 0.8, 1]),
-            )
-        if geometry:
-            plant.RegisterVisualGeometry(
-                thigh,
-                RigidTransform([0, 0, -THIGH / 2]),
-                Box(0.05, 0.05, THIGH),
-                f"thigh{k}_visual",
-                np.array([0.8, 0.8, 0.8, 1]),
-            )
+            for link, z, size, gray in (
+                (foot, -ANKLE_HEIGHT + 0.01, (0.12, 0.08, 0.02), 0.2),
+                (shank, -SHANK / 2, (0.04, 0.04, SHANK), 0.8),
+                (thigh, -THIGH / 2, (0.05, 0.05, THIGH), 0.8),
+            ):
+                plant.RegisterVisualGeometry(
+                    link,
+                    RigidTransform([0, 0, z]),
+                    Box(*size),
+                    f"{link.name()}_visual",
+                    np.array([gray, gray, gray, 1.0]),
+                )
         r = 0.005
         for cx in FOOT_X:
             for cy in FOOT_Y:
