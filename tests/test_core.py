@@ -11,24 +11,40 @@ from pydrake.math import RotationMatrix
 from pydrake.multibody.math import SpatialForce
 
 from toro_balance.core.contact import contact_rows_local, cop_local, relax, rows_in_world
-from toro_balance.core.impedance import impedance_wrench
+from toro_balance.core.impedance import impedance_wrench, impedance_wrenches
 from toro_balance.core.rotation import (
     axis_angle_to_matrix,
+    matrices_to_quats,
     matrix_to_quat,
     quat_to_matrix,
     quaternion_average,
+    quats_to_matrices,
     split_vertical_horizontal,
     spring_potential,
     spring_torque,
+    spring_torques,
 )
-from toro_balance.core.spatial import grasp_block, rotated_grasp_matrix, shift_wrench, skew
+from toro_balance.core.spatial import (
+    block_rotation,
+    grasp_block,
+    rotated_grasp_matrix,
+    shift_wrench,
+    skew,
+)
 from toro_balance.core.torque import (
     damped_pinv,
     dynamically_consistent_pinv_T,
     null_space_projector,
+    null_space_torque,
 )
 from toro_balance.core.trajectory import min_jerk, sine_with_envelope, waypoint_path
-from toro_balance.core.wrench_qp import ContactSpec, build_qp, max_violation
+from toro_balance.core.wrench_qp import (
+    ContactSpec,
+    WrenchQpBuilder,
+    build_qp,
+    max_violation,
+    task_weights,
+)
 from toro_balance.solvers import BACKENDS, WrenchQpSolver
 
 MG = 76.4 * 9.81
@@ -291,3 +307,98 @@ def test_static_case_of_remark_4():
     assert F[:, 2].sum() == pytest.approx(MG, abs=0.05)
     # The foot under the CoM carries more (weight shifted, as in section 5.1).
     assert F[1, 2] > F[0, 2]
+
+
+# ------------------------------------------------------------------ batched forms (tick)
+
+
+def _random_rotations(rng, n):
+    R = [quat_to_matrix(rng.normal(size=4)) for _ in range(n)]
+    R += [np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])]
+    return np.array(R)
+
+
+def test_batched_rotation_helpers_equal_the_single_ones(rng):
+    R = _random_rotations(rng, 60)
+    Q = matrices_to_quats(R)
+    for Ri, qi in zip(R, Q, strict=True):
+        np.testing.assert_allclose(qi, matrix_to_quat(Ri), atol=1e-12)
+    np.testing.assert_allclose(quats_to_matrices(Q), R, atol=1e-12)
+    # small errors take the vectorized trace branch
+    small = np.array([axis_angle_to_matrix(0.2 * rng.normal(size=3)) for _ in range(8)])
+    for Ri, qi in zip(small, matrices_to_quats(small), strict=True):
+        np.testing.assert_allclose(qi, matrix_to_quat(Ri), atol=1e-12)
+    S = rng.uniform(1.0, 300.0, size=(len(R), 3))
+    for Si, Ri, ti in zip(S, R, spring_torques(S, R), strict=True):
+        np.testing.assert_allclose(ti, spring_torque(np.diag(Si), Ri), atol=1e-9)
+
+
+def test_batched_impedance_equals_the_single_one(rng):
+    k = 5
+    p, pd, v, vd, w, wd = (rng.normal(size=(k, 3)) for _ in range(6))
+    R, Rd = _random_rotations(rng, k)[:k], _random_rotations(rng, k)[:k]
+    K, D, L, B = (rng.uniform(1.0, 600.0, size=(k, 3)) for _ in range(4))
+    for in_world in (False, True):
+        out = impedance_wrenches(p, pd, v, vd, R, Rd, w, wd, K, D, L, B, in_world)
+        for i in range(k):
+            ref = impedance_wrench(
+                p[i],
+                pd[i],
+                v[i],
+                vd[i],
+                R[i],
+                Rd[i],
+                w[i],
+                wd[i],
+                K[i],
+                D[i],
+                L[i],
+                B[i],
+                gains_in_desired_frame=not in_world,
+            )
+            np.testing.assert_allclose(out[i], ref, atol=1e-9)
+
+
+def test_null_space_torque_equals_the_projector(rng):
+    J = rng.normal(size=(24, 27))
+    A = rng.normal(size=(27, 27))
+    M = A @ A.T + 27.0 * np.eye(27)
+    tau0 = rng.normal(size=27)
+    for rho in (0.0, 0.05):
+        np.testing.assert_allclose(
+            null_space_torque(J, M, tau0, rho), null_space_projector(J, M, rho) @ tau0, atol=1e-9
+        )
+
+
+def test_qp_builder_reuses_its_caches_correctly(rng):
+    """One builder over changing assignments and frames gives what a fresh build gives."""
+    specs = [
+        ContactSpec(
+            50.0,
+            0.4,
+            (-0.06, 0.12),
+            (-0.035, 0.035),
+            np.r_[[1e-3] * 3, [1.0] * 3],
+            np.full(6, 1e3),
+            torsion=i % 2 == 0,
+        )
+        for i in range(3)
+    ]
+    builder = WrenchQpBuilder(specs)
+    for _ in range(4):
+        G = rotated_grasp_matrix(rng.normal(size=3), rng.normal(size=(3, 3)))
+        R = _random_rotations(rng, 3)[:3]
+        w = rng.uniform(0.0, 1.0, size=(3, 6))
+        Fb, Fi = rng.normal(size=(3, 6)), rng.normal(size=(3, 6))
+        J = rng.normal(size=(18, 10))
+        tau_max = np.where(rng.uniform(size=10) < 0.3, np.inf, 80.0)
+        args = (G, rng.normal(size=6) * 100, np.full(6, 1e6), R, w)
+        a = builder.build(*args, Fb, Fi, J=J, tau_max=tau_max)
+        b = WrenchQpBuilder(specs).build(*args, Fb, Fi, J=J, tau_max=tau_max)
+        for name in ("H", "g", "A", "lb", "ub", "x_shift"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        # and the per-block definition of (27)/(28): H_ii = Rb diag(qb + qi) Rb^T + (G^T Qc G)_ii
+        qb, qi = task_weights(w[1], specs[1].Q_bal, specs[1].Q_int)
+        Rb = block_rotation(R[1])
+        Hii = Rb @ np.diag(qb + qi) @ Rb.T + (G.T @ np.diag(np.full(6, 1e6)) @ G)[6:12, 6:12]
+        np.testing.assert_allclose(a.H[6:12, 6:12], Hii, rtol=1e-12, atol=1e-6)

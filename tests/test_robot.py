@@ -44,6 +44,8 @@ def test_com_jacobian_is_first_block_row_of_Tbar(toro, rng):
         Tbar = np.eye(6 + model.n)
         Tbar[0:3] = Jc
         np.testing.assert_allclose(Tbar @ k.Tbar_inv, np.eye(6 + model.n), atol=1e-12)
+        # update() reads J_com off the mass matrix (momentum conjugate to v_WB = m v_com)
+        np.testing.assert_allclose(k.J_com[:, model.perm], Jc, atol=1e-12)
 
 
 def test_end_effector_velocities_in_com_coordinates(toro, rng):

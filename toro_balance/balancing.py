@@ -23,11 +23,10 @@ from pydrake.multibody.tree import BodyIndex, SpatialInertia
 
 from .config import BalancerConfig
 from .core.contact import ROWS_PER_CONTACT
-from .core.impedance import impedance_wrench
-from .core.rotation import quat_to_matrix
-from .core.spatial import block_rotation
-from .core.torque import null_space_pd, null_space_projector
-from .core.wrench_qp import ContactSpec, build_qp, residuals
+from .core.impedance import impedance_wrench, impedance_wrenches
+from .core.rotation import quat_to_matrix, quats_to_matrices
+from .core.torque import null_space_pd, null_space_torque
+from .core.wrench_qp import ContactSpec, WrenchQpBuilder, residuals
 from .robot import RobotModel
 from .signals import ReferenceLayout
 from .solvers import WrenchQpSolver
@@ -93,10 +92,10 @@ class BalancerAlgorithm:
             )
             for e in ees
         ]
-        self.K = [np.asarray(e.K, float) for e in ees]
-        self.D = [np.asarray(e.D, float) for e in ees]
-        self.L = [np.asarray(e.L, float) for e in ees]
-        self.B = [np.asarray(e.B, float) for e in ees]
+        self.K = np.array([e.K for e in ees], dtype=float).reshape(-1, 3)
+        self.D = np.array([e.D for e in ees], dtype=float).reshape(-1, 3)
+        self.L = np.array([e.L for e in ees], dtype=float).reshape(-1, 3)
+        self.B = np.array([e.B for e in ees], dtype=float).reshape(-1, 3)
         self.K_c = np.asarray(cfg.K_c, float)
         self.D_c = np.asarray(cfg.D_c, float)
         self.L_c = np.asarray(cfg.L_c, float)
@@ -112,6 +111,8 @@ class BalancerAlgorithm:
         self.D_null = np.full(model.n, cfg.D_null)
         n_rows = ROWS_PER_CONTACT * model.num_ee + int(np.sum(np.isfinite(self.tau_max_rows)))
         self.solver = WrenchQpSolver(cfg.qp_solver, 6 * model.num_ee, n_rows)
+        self.qp_builder = WrenchQpBuilder(self.specs, cfg.relax_force, cfg.relax_torque)
+        self._mg = np.concatenate((model.mass * G0, np.zeros(3)))
         # Benchmark instrumentation (scratch, overwritten each tick): seconds per stage,
         # and an optional list that collects every QP (``toro-balance bench``).
         self.timing = {
@@ -159,25 +160,20 @@ class BalancerAlgorithm:
             gains_in_desired_frame=False,
         )
         # (20) for every end effector (section 4.1), plus the desired wrench F^d.
-        targets = np.empty((n_ee, 6))
-        for i in range(n_ee):
-            R_des = quat_to_matrix(r["ee_q"][i])
-            F_imp = impedance_wrench(
-                k.p_WE[i],
-                r["ee_p"][i],
-                k.V_WE[i, 0:3],
-                r["ee_v"][i],
-                k.R_WE[i],
-                R_des,
-                k.V_WE[i, 3:6],
-                r["ee_w"][i],
-                self.K[i],
-                self.D[i],
-                self.L[i],
-                self.B[i],
-                gains_in_desired_frame=True,
-            )
-            targets[i] = r["F_d"][i] + F_imp
+        targets = r["F_d"] + impedance_wrenches(
+            k.p_WE,
+            r["ee_p"],
+            k.V_WE[:, 0:3],
+            r["ee_v"],
+            k.R_WE,
+            quats_to_matrices(r["ee_q"]),
+            k.V_WE[:, 3:6],
+            r["ee_w"],
+            self.K,
+            self.D,
+            self.L,
+            self.B,
+        )
 
         if cfg.feedforward:
             v_d = np.concatenate(
@@ -187,34 +183,37 @@ class BalancerAlgorithm:
                 (r["com_a"], r["hip_wd"], np.hstack((r["ee_a"], r["ee_wd"])).ravel())
             )
             if np.any(v_d) or np.any(a_d):
-                ff1, ff2 = m.feedforward(x, v_d, a_d, cfg.pinv_damping, cfg.coriolis_feedforward)
+                ff1, ff2 = m.feedforward(
+                    x, v_d, a_d, cfg.pinv_damping, cfg.coriolis_feedforward, kin=k
+                )
             else:  # regulation: Lambda 0 + mu 0 = 0
                 ff1, ff2 = np.zeros(6), np.zeros(6 * n_ee)
         else:
             ff1, ff2 = np.zeros(6), np.zeros(6 * n_ee)
 
         t1 = time.perf_counter()
-        W_c = ff1 + k.G @ ff2 + np.concatenate((k.mass * G0, np.zeros(3))) - F_c_imp
+        W_c = ff1 + k.G @ ff2 + self._mg - F_c_imp
 
         # (37)-(39): null-space posture control about the nominal posture.
-        N = null_space_projector(k.J, k.M22, cfg.pinv_damping)
-        tau_null = N @ null_space_pd(k.q_joints, self.q0, k.v_joints, self.K_null, self.D_null)
+        tau_null = null_space_torque(
+            k.J,
+            k.M22,
+            null_space_pd(k.q_joints, self.q0, k.v_joints, self.K_null, self.D_null),
+            cfg.pinv_damping,
+        )
 
-        qp = build_qp(
+        qp = self.qp_builder.build(
             k.G,
             W_c,
             self.Q_c,
             k.R_WE,
             weights,
-            self.specs,
             targets,
             targets,
             J=k.J,
             ff=ff2,
             tau_offset=tau_null,
             tau_max=self.tau_max_rows,
-            force_slack=cfg.relax_force,
-            torque_slack=cfg.relax_torque,
         )
         if self.qp_recorder is not None:
             self.qp_recorder.append(qp)
@@ -228,12 +227,11 @@ class BalancerAlgorithm:
 
         tau = k.J.T @ (ff2 - F) + tau_null  # (35) + (37)
         tau[self.servo] = 0.0
-        clamped = np.clip(tau, -self.tau_max, self.tau_max)
+        clamped = np.minimum(np.maximum(tau, -self.tau_max), self.tau_max)
         saturated = int(np.sum(np.abs(clamped - tau) > 1e-9))
         dc, di = residuals(k.G, W_c, F, k.R_WE, weights, targets)
-        F_local = np.concatenate(
-            [block_rotation(k.R_WE[i].T) @ F[6 * i : 6 * i + 6] for i in range(n_ee)]
-        )
+        RT = np.swapaxes(k.R_WE, 1, 2)
+        F_local = (RT[:, None] @ F.reshape(n_ee, 2, 3, 1)).reshape(-1)
         t4 = time.perf_counter()
         self.timing.update(
             plant_queries=t1 - t0, qp_assembly=t2 - t1, qp_solve=t3 - t2, torque_mapping=t4 - t3

@@ -44,7 +44,7 @@ class Kinematics:
     p_WC: np.ndarray
     v_WC: np.ndarray
     p_WE: np.ndarray  # (Psi, 3)
-    R_WE: list[np.ndarray]
+    R_WE: np.ndarray  # (Psi, 3, 3)
     V_WE: np.ndarray  # (Psi, 6) twists (xdot, w)
     G: np.ndarray  # (6, 6 Psi) rotated grasp matrix (7)
     J: np.ndarray  # (6 Psi, n) Jacobian in CoM coordinates (12)
@@ -52,6 +52,9 @@ class Kinematics:
     M22: np.ndarray  # (n, n) joint block of M (11)
     q_joints: np.ndarray  # (n,)
     v_joints: np.ndarray  # (n,)
+    J_D: np.ndarray  # (6 Psi, nv) frame Jacobians, Drake's row (w, v) and column order
+    J_com: np.ndarray  # (3, nv) CoM Jacobian, Drake's column order
+    M_D: np.ndarray  # (nv, nv) mass matrix, Drake's order
 
 
 class RobotModel:
@@ -121,6 +124,15 @@ class RobotModel:
             if cols.size:
                 self.tau_limit[j] = limits[cols[0]]
         self.q_default = plant.GetDefaultPositions()[self.joint_q].copy()
+        # Scratch and index arrays for update() (built once, no per-tick lookups).
+        k = len(self.frames)
+        self._row_perm = np.concatenate(
+            [[6 * i + 3, 6 * i + 4, 6 * i + 5, 6 * i, 6 * i + 1, 6 * i + 2] for i in range(k)]
+        ).astype(int)
+        self._perm_ix = np.ix_(self.perm, self.perm)
+        self._T_q = np.zeros((6 + self.n, self.n))
+        self._T_q[6:] = np.eye(self.n)
+        self._zero3 = np.zeros(3)
         self.mass = plant.CalcTotalMass(self.ctx)
 
     @property
@@ -150,42 +162,51 @@ class RobotModel:
         self.plant.SetPositionsAndVelocities(self.ctx, x)
 
     def update(self, x: np.ndarray) -> Kinematics:
-        """Compute all paper quantities at the plant state ``x`` (a copy of q, v)."""
+        """Compute all paper quantities at the plant state ``x`` (a copy of q, v).
+
+        One pass of plant queries (pose, frame Jacobians, mass matrix), the rest batched
+        in numpy. The CoM Jacobian is read off the mass matrix: the generalized momentum
+        conjugate to the base's world-frame translational velocity is the total linear
+        momentum, so ``M_D[v_WB rows] = m J_com`` (a test checks it against Drake's
+        ``CalcJacobianCenterOfMassTranslationalVelocity``).
+        """
         plant, ctx, W = self.plant, self.ctx, self.W
         plant.SetPositionsAndVelocities(ctx, x)
         v = x[self.nq :]
         X_WB = self.base.EvalPoseInWorld(ctx)
         p_WB = X_WB.translation()
         p_WC = plant.CalcCenterOfMassPositionInWorld(ctx)
-        J_com = plant.CalcJacobianCenterOfMassTranslationalVelocity(
-            ctx, JacobianWrtVariable.kV, W, W
-        )
-        JcomP = J_com[:, self.perm]
-        J_bc = JcomP[:, 6:]
-        n = self.n
-        Tbar_inv = np.eye(6 + n)
-        Tbar_inv[0:3, 3:6] = skew(p_WC - p_WB)
-        Tbar_inv[0:3, 6:] = -J_bc
-        k = self.num_ee
+        M_D = plant.CalcMassMatrix(ctx)
+        mass = self.mass
+        J_com = M_D[self.v_idx] / mass
+        k = len(self.frames)
         p_WE = np.empty((k, 3))
-        R_WE = []
-        V_WE = np.empty((k, 6))
-        J = np.empty((6 * k, n))
+        R_WE = np.empty((k, 3, 3))
+        J_D = np.empty((6 * k, self.nv))  # rows (w, v) per frame, Drake's order
+        zero = self._zero3
         for i, frame in enumerate(self.frames):
             X = frame.CalcPoseInWorld(ctx)
             p_WE[i] = X.translation()
-            R_WE.append(X.rotation().matrix())
-            Jd = plant.CalcJacobianSpatialVelocity(
-                ctx, JacobianWrtVariable.kV, frame, np.zeros(3), W, W
+            R_WE[i] = X.rotation().matrix()
+            J_D[6 * i : 6 * i + 6] = plant.CalcJacobianSpatialVelocity(
+                ctx, JacobianWrtVariable.kV, frame, zero, W, W
             )
-            Jfull = np.vstack((Jd[3:6], Jd[0:3]))[:, self.perm]
-            V_WE[i] = Jfull @ v[self.perm]
-            J[6 * i : 6 * i + 6] = (Jfull @ Tbar_inv)[:, 6:]
-        M_D = plant.CalcMassMatrix(ctx)
-        Mbar = M_D[np.ix_(self.perm, self.perm)]
-        M = Tbar_inv.T @ Mbar @ Tbar_inv
+        # Paper order: rows (v, w) per frame, columns nu = (v_WB, w_WB, qdot).
+        Jn = J_D[self._row_perm][:, self.perm]
+        V_WE = (J_D[self._row_perm] @ v).reshape(k, 6)
+        J_bc = J_com[:, self.joint_v]
+        # Tbar^-1 = [[I, (x_c - x_b)^, -J_bc], [0, I, 0], [0, 0, I]] (10); only its
+        # joint columns T_q = [-J_bc; 0; I] are needed for J (12) and M22 (11).
+        T_q = self._T_q
+        T_q[0:3] = -J_bc
+        J = Jn[:, 6:] - Jn[:, 0:3] @ J_bc
+        Mbar = M_D[self._perm_ix]
+        M22 = T_q.T @ Mbar @ T_q
+        Tbar_inv = np.eye(6 + self.n)
+        Tbar_inv[0:3, 3:6] = skew(p_WC - p_WB)
+        Tbar_inv[0:3, 6:] = -J_bc
         return Kinematics(
-            mass=self.mass,
+            mass=mass,
             p_WB=p_WB,
             R_WB=X_WB.rotation().matrix(),
             w_WB=v[self.w_idx].copy(),
@@ -197,9 +218,12 @@ class RobotModel:
             G=rotated_grasp_matrix(p_WC, p_WE),
             J=J,
             Tbar_inv=Tbar_inv,
-            M22=M[6:, 6:],
+            M22=M22,
             q_joints=x[self.joint_q].copy(),
             v_joints=v[self.joint_v].copy(),
+            J_D=J_D,
+            J_com=J_com,
+            M_D=M_D,
         )
 
     # ------------------------------------------------------------------ extras for tests
@@ -258,6 +282,7 @@ class RobotModel:
         vdot_task_d: np.ndarray,
         rho: float,
         coriolis: str = "polarization",
+        kin: Kinematics | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """(ff_1, ff_2): the CoM rows (6,) and end-effector rows (6 Psi,) of
         Lambda vdot_d + mu v_d, used in (25)/(29) and (33)/(35).
@@ -268,11 +293,21 @@ class RobotModel:
                 (xdot_c, w_c, v_1, ..., v_Psi) (6 + 6 Psi,), twists (linear, angular).
             rho: damping of the pseudo-inverse (36).
             coriolis: "polarization" or "bias_at_desired" (module docstring).
+            kin: ``update(x)``'s result, to reuse its Jacobians and mass matrix.
         """
         plant, ctx = self.plant, self.ctx
         plant.SetPositionsAndVelocities(ctx, x)
         v = x[self.nq :].copy()
-        calT = self.task_jacobian()
+        if kin is None:
+            calT = self.task_jacobian()
+            M_D = None
+        else:  # the same rows from update()'s queries at this x
+            calT = np.empty((6 + 6 * self.num_ee, self.nv))
+            calT[0:3] = kin.J_com
+            calT[3:6] = 0.0
+            calT[3:6, self.w_idx] = np.eye(3)
+            calT[6:] = kin.J_D[self._row_perm]
+            M_D = kin.M_D
         Tp = damped_pinv(calT, rho)
         vD_d = Tp @ v_task_d
         vdD_d = Tp @ (vdot_task_d - self.task_bias(vD_d))
@@ -286,7 +321,8 @@ class RobotModel:
             plant.SetVelocities(ctx, vD_d)
             Cw = plant.CalcBiasTerm(ctx)
         plant.SetVelocities(ctx, v)
-        M_D = plant.CalcMassMatrix(ctx)
+        if M_D is None:
+            M_D = plant.CalcMassMatrix(ctx)
         h = Tp.T @ (M_D @ vdD_d + Cw)
         return h[0:6], h[6:]
 

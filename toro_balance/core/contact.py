@@ -102,10 +102,10 @@ def contact_rows_local(
 
 def relax(
     d: FloatArray,
-    f_min: float,
-    normal: float,
-    tangential: float,
-    rotational: float,
+    f_min: FloatArray | float,
+    normal: FloatArray | float,
+    tangential: FloatArray | float,
+    rotational: FloatArray | float,
     force_slack: float,
     torque_slack: float,
 ) -> FloatArray:
@@ -116,15 +116,18 @@ def relax(
     half of a blend pulls the slack in and the second half ramps the minimum normal
     force from 0 to f_min, so the bound that can be active moves slowly through the
     whole blend (a continuous assignment change never jumps the commanded wrench).
+
+    Broadcasts: ``d`` may be (..., 17) with ``f_min`` and the activations of shape (...).
     """
-    out = d.copy()
+    out = np.array(d, dtype=np.float64, copy=True)
 
-    def slack(c: float) -> float:
-        return max(0.0, 1.0 - 2.0 * c)
+    def slack(c: FloatArray | float) -> FloatArray:
+        return np.maximum(0.0, 1.0 - 2.0 * np.asarray(c, dtype=np.float64))
 
-    out[0] = -f_min * max(0.0, 2.0 * normal - 1.0) + force_slack * slack(normal)
-    out[1:5] += force_slack * slack(tangential)
-    out[5:] += torque_slack * slack(rotational)
+    out[..., 0] = -np.asarray(f_min) * np.maximum(0.0, 2.0 * np.asarray(normal) - 1.0)
+    out[..., 0] += force_slack * slack(normal)
+    out[..., 1:5] += force_slack * slack(tangential)[..., None]
+    out[..., 5:] += torque_slack * slack(rotational)[..., None]
     return out
 
 

@@ -14,7 +14,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .rotation import matrix_to_quat, quat_to_matrix, quaternion_average, split_vertical_horizontal
+from .rotation import (
+    matrices_to_quats,
+    matrix_to_quat,
+    quat_to_matrix,
+    quaternion_average,
+    split_vertical_horizontal,
+)
 from .spatial import cross
 
 FloatArray = NDArray[np.float64]
@@ -59,10 +65,10 @@ def estimate_base(
     total = float(alpha.sum())
     if total <= 0.0:
         raise ValueError("estimate_base: at least one contact weight must be positive")
-    a = alpha / total
-    used = [i for i in range(len(a)) if a[i] > 0.0]
-    quats = np.array([matrix_to_quat(R_WE[i] @ R_BE[i].T) for i in used])
-    R_kin = quat_to_matrix(quaternion_average(quats, a[used]))
+    used = np.flatnonzero(alpha > 0.0)
+    a = alpha[used] / total
+    R_kin_i = np.asarray(R_WE)[used] @ np.swapaxes(np.asarray(R_BE)[used], 1, 2)
+    R_kin = quat_to_matrix(quaternion_average(matrices_to_quats(R_kin_i), a))
     R_ver_kin, R_hor_kin = split_vertical_horizontal(R_kin)
     _, R_hor_imu = split_vertical_horizontal(R_WB_imu)
     q_hor = quaternion_average(
@@ -71,15 +77,10 @@ def estimate_base(
     )
     R_b = quat_to_matrix(q_hor) @ R_ver_kin
 
-    w_kin = np.zeros(3)
-    p_b = np.zeros(3)
-    for i in used:
-        w_kin += a[i] * (-(R_b @ w_BE[i]))
-        p_b += a[i] * (p_WE[i] - R_b @ p_BE[i])
+    # Steps 2-4 are linear in the per-contact terms: average them first.
+    w_kin = -(R_b @ (a @ np.asarray(w_BE)[used]))
     w_b = alpha_imu * np.asarray(w_WB_imu, dtype=np.float64) + (1.0 - alpha_imu) * w_kin
-
-    v_b = np.zeros(3)
-    for i in used:
-        r = R_b @ p_BE[i]
-        v_b += a[i] * (-cross(w_b, r) - R_b @ v_BE[i])
+    p_b = a @ np.asarray(p_WE)[used] - R_b @ (a @ np.asarray(p_BE)[used])
+    r = R_b @ (a @ np.asarray(p_BE)[used])
+    v_b = -cross(w_b, r) - R_b @ (a @ np.asarray(v_BE)[used])
     return BaseEstimate(R_WB=R_b, w_WB=w_b, p_WB=p_b, v_WB=v_b)

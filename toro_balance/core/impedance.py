@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .rotation import spring_torque
+from .rotation import spring_torques
 
 FloatArray = NDArray[np.float64]
 
@@ -39,19 +39,68 @@ def impedance_wrench(
         w, w_des: angular velocity and desired [rad/s] (world).
         K, D: (3,) translational stiffness [N/m] and damping [N s/m].
         Sigma, B: (3,) rotational stiffness [N m/rad] and damping [N m s/rad].
-        gains_in_desired_frame: the diagonal gains act along the desired frame's axes
-            (end effectors) rather than the world's (the CoM translation of (19)).
+        gains_in_desired_frame: the diagonal translational gains act along the desired
+            frame's axes (end effectors) rather than the world's (the CoM of (19)); the
+            rotational gains always act along the desired frame's axes.
     Returns:
         (6,) wrench (f, tau) [N, N m] in world.
     """
-    dR = R_des.T @ R
-    # tau_r of (46) is expressed in the desired frame; rotate to world.
-    tau_r = R_des @ spring_torque(np.diag(Sigma), dR)
-    # Diagonal gains along the axes of Rg: Rg diag(K) Rg^T dx = Rg (K * (Rg^T dx)).
-    dw = R_des @ (B * (R_des.T @ (w - w_des)))
-    if gains_in_desired_frame:
-        f = R_des @ (K * (R_des.T @ (p - p_des)) + D * (R_des.T @ (v - v_des)))
-    else:
-        f = K * (p - p_des) + D * (v - v_des)
-    tau = -tau_r + dw
-    return np.concatenate((f, tau))
+
+    def row(a: FloatArray) -> FloatArray:
+        return np.asarray(a, dtype=np.float64)[None]
+
+    out: FloatArray = impedance_wrenches(
+        row(p),
+        row(p_des),
+        row(v),
+        row(v_des),
+        row(R),
+        row(R_des),
+        row(w),
+        row(w_des),
+        row(K),
+        row(D),
+        row(Sigma),
+        row(B),
+        translation_in_world=not gains_in_desired_frame,
+    )
+    return np.asarray(out[0], dtype=np.float64)
+
+
+def impedance_wrenches(
+    p: FloatArray,
+    p_des: FloatArray,
+    v: FloatArray,
+    v_des: FloatArray,
+    R: FloatArray,
+    R_des: FloatArray,
+    w: FloatArray,
+    w_des: FloatArray,
+    K: FloatArray,
+    D: FloatArray,
+    Sigma: FloatArray,
+    B: FloatArray,
+    translation_in_world: bool = False,
+) -> FloatArray:
+    """:func:`impedance_wrench` for k frames at once: every argument gets a leading
+    axis k ((k, 3) vectors and gains, (k, 3, 3) rotations). Returns (k, 6) wrenches in
+    world. Deviations follow (17): dR = R_d^T R; the spring torque tau_r (46) is
+    expressed in the desired frame and rotated to world.
+    """
+    RdT = np.swapaxes(R_des, 1, 2)
+    tau_r = spring_torques(Sigma, RdT @ R)
+    out = np.empty((p.shape[0], 6))
+    if translation_in_world:
+        out[:, 0:3] = K * (p - p_des) + D * (v - v_des)
+        loc_w = (RdT @ (w - w_des)[:, :, None])[:, :, 0]
+        out[:, 3:6] = (R_des @ (B * loc_w - tau_r)[:, :, None])[:, :, 0]
+        return out
+    # Deviations (dx, dv, dw) as the columns of (k, 3, 3), rotated into the desired frames.
+    loc = RdT @ np.stack((p - p_des, v - v_des, w - w_des), axis=2)
+    out_loc = np.empty((p.shape[0], 3, 2))
+    out_loc[:, :, 0] = K * loc[:, :, 0] + D * loc[:, :, 1]
+    out_loc[:, :, 1] = B * loc[:, :, 2] - tau_r
+    W = R_des @ out_loc
+    out[:, 0:3] = W[:, :, 0]
+    out[:, 3:6] = W[:, :, 1]
+    return out

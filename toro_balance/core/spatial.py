@@ -46,16 +46,26 @@ def grasp_block(r_ci: FloatArray) -> FloatArray:
 
 
 def rotated_grasp_matrix(p_WC: FloatArray, p_WE: FloatArray) -> FloatArray:
-    """Rotated grasp matrix G~ of (7) for end effectors at rows of ``p_WE`` (Psi, 3).
+    """Rotated grasp matrix G~ of (7) for end effectors at rows of ``p_WE`` (Psi, 3):
+    the blocks :func:`grasp_block` side by side.
 
     Returns:
         (6, 6 Psi) matrix with sum_i G~_i F_i = total wrench about the CoM ``p_WC``.
     """
     n = p_WE.shape[0]
-    G = np.zeros((6, 6 * n))
-    for i in range(n):
-        G[:, 6 * i : 6 * i + 6] = grasp_block(p_WE[i] - p_WC)
-    return G
+    r = (p_WE - p_WC).T  # (3, Psi)
+    G = np.zeros((6, 6, n))  # G[:, :, i] is block i
+    G[_I6, _I6] = 1.0
+    G[3, 1] = -r[2]
+    G[3, 2] = r[1]
+    G[4, 0] = r[2]
+    G[4, 2] = -r[0]
+    G[5, 0] = -r[1]
+    G[5, 1] = r[0]
+    return G.transpose(0, 2, 1).reshape(6, 6 * n)
+
+
+_I6 = np.arange(6)
 
 
 def shift_wrench(F: FloatArray, p_from_to: FloatArray) -> FloatArray:

@@ -42,3 +42,15 @@ def null_space_pd(
 ) -> FloatArray:
     """tau_Null^imp = -K (q - q0) - D qdot of (39), diagonal gains (n,)."""
     return -K * (q - q0) - D * qdot
+
+
+def null_space_torque(
+    J: FloatArray, M22: FloatArray, tau0: FloatArray, rho: float = 0.0
+) -> FloatArray:
+    """N tau0 of (37) without forming N: tau0 - J^T (J M22^-1 J^T + rho^2 I)^-1 J M22^-1 tau0
+    (equals ``null_space_projector(J, M22, rho) @ tau0``)."""
+    m = J.shape[0]
+    y = np.linalg.solve(M22, np.column_stack((J.T, tau0)))  # M22^-1 [J^T, tau0]
+    Lam = J @ y[:, :m]
+    Lam[np.diag_indices(m)] += rho * rho
+    return tau0 - J.T @ np.linalg.solve(Lam, J @ y[:, m])

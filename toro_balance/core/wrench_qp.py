@@ -24,8 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .contact import ROWS_PER_CONTACT, contact_rows_local, relax, rows_in_world
-from .spatial import block_rotation
+from .contact import ROWS_PER_CONTACT, contact_rows_local, relax
 
 FloatArray = NDArray[np.float64]
 
@@ -87,17 +86,139 @@ def task_weights(
     return w * total, (1.0 - w) * total
 
 
-def contact_activation(w: FloatArray) -> tuple[float, float, float]:
+def contact_activation(w: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(normal, tangential, rotational) activation of the contact rows from the
-    assignment w = (fx, fy, fz, tx, ty, tz) in [0, 1]^6."""
-    return float(w[2]), float(min(w[0], w[1])), float(min(w[3], w[4], w[5]))
+    assignment w = (fx, fy, fz, tx, ty, tz) in [0, 1]^6 (or (Psi, 6): one per row)."""
+    w = np.asarray(w, dtype=np.float64)
+    return w[..., 2], np.minimum(w[..., 0], w[..., 1]), np.min(w[..., 3:6], axis=-1)
+
+
+class WrenchQpBuilder:
+    """Assembles the QP (26)-(33) for a fixed set of contact specs, every tick.
+
+    Everything that does not change between ticks (the local contact rows, the weights
+    and their log-linear blends, index maps into H and A) is built once; a tick only
+    rotates the blocks into the current contact frames, batched over the end effectors.
+    """
+
+    def __init__(
+        self,
+        specs: list[ContactSpec],
+        force_slack: float = 2000.0,
+        torque_slack: float = 500.0,
+    ) -> None:
+        self.specs = specs
+        k = len(specs)
+        self.k = k
+        self.force_slack = force_slack
+        self.torque_slack = torque_slack
+        rows = [sp.rows() for sp in specs]
+        self.C = np.stack([r[0] for r in rows])  # (k, 17, 6)
+        self.d = np.stack([r[1] for r in rows])  # (k, 17)
+        self.f_min = np.array([sp.f_min for sp in specs])
+        self.Q_bal = np.stack([sp.Q_bal for sp in specs])
+        self.Q_int = np.stack([sp.Q_int for sp in specs])
+        # Fancy indices of the diagonal 3x3 blocks of H and the contact blocks of A.
+        base = 6 * np.arange(k)[:, None, None]
+        i3 = np.arange(3)
+        self._Ht = (base + i3[None, :, None], base + i3[None, None, :])
+        self._Hr = (base + 3 + i3[None, :, None], base + 3 + i3[None, None, :])
+        r17 = (
+            ROWS_PER_CONTACT * np.arange(k)[:, None, None]
+            + np.arange(ROWS_PER_CONTACT)[None, :, None]
+        )
+        self._At = (r17, base + i3[None, None, :])
+        self._Ar = (r17, base + 3 + i3[None, None, :])
+        self._w_key: bytes | None = None
+        self._tau_key: bytes | None = None
+        self._keep = np.zeros(0, dtype=bool)
+        self._n_keep = 0
+        self._w_cache: tuple[FloatArray, FloatArray, FloatArray] | None = None
+
+    def _keep_rows(self, tau_max: FloatArray) -> FloatArray:
+        """Joints with a finite positive limit get a row of (33) (cached per limits)."""
+        key = tau_max.tobytes()
+        if key != self._tau_key:
+            self._tau_key = key
+            self._keep = np.isfinite(tau_max) & (tau_max > 0)
+            self._n_keep = int(self._keep.sum())
+        return self._keep
+
+    def _weights(self, w: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(qb, qi, contact row bounds) for assignment ``w``; cached while it holds."""
+        key = w.tobytes()
+        if key != self._w_key or self._w_cache is None:
+            qb, qi = task_weights(w, self.Q_bal, self.Q_int)
+            ub = relax(
+                self.d, self.f_min, *contact_activation(w), self.force_slack, self.torque_slack
+            )
+            self._w_key, self._w_cache = key, (qb, qi, ub.ravel())
+        return self._w_cache
+
+    def build(
+        self,
+        G: FloatArray,
+        W_c: FloatArray,
+        Q_c: FloatArray,
+        R_WE: FloatArray,
+        weights: FloatArray,
+        F_bal_target: FloatArray,
+        F_int_target: FloatArray,
+        J: FloatArray | None = None,
+        ff: FloatArray | None = None,
+        tau_offset: FloatArray | None = None,
+        tau_max: FloatArray | None = None,
+    ) -> QpData:
+        """H, g, A, lb, ub of (26)-(33); arguments as in :func:`build_qp`."""
+        k, nx = self.k, 6 * self.k
+        R = np.asarray(R_WE, dtype=np.float64).reshape(k, 3, 3)
+        RT = np.swapaxes(R, 1, 2)
+        qb, qi, ub_c = self._weights(np.asarray(weights, dtype=np.float64).reshape(k, 6))
+        GQ = G.T * Q_c
+        H = GQ @ G
+        g = -(GQ @ W_c)
+        # Rb diag(q) Rb^T per half; and Wb F_bal + Wi F_int = Rb (qb Rb^T F_bal + ...).
+        q = qb + qi
+        H[self._Ht] += (R * q[:, None, 0:3]) @ RT
+        H[self._Hr] += (R * q[:, None, 3:6]) @ RT
+        # Targets as (k, 3, 2): columns (force, torque); R^T rotates them to local.
+        Fb = np.asarray(F_bal_target, dtype=np.float64).reshape(k, 2, 3).transpose(0, 2, 1)
+        Fi = np.asarray(F_int_target, dtype=np.float64).reshape(k, 2, 3).transpose(0, 2, 1)
+        loc = qb.reshape(k, 2, 3).transpose(0, 2, 1) * (RT @ Fb)
+        loc += qi.reshape(k, 2, 3).transpose(0, 2, 1) * (RT @ Fi)
+        g -= (R @ loc).transpose(0, 2, 1).ravel()
+        n_contact = ROWS_PER_CONTACT * k
+        keep = None
+        if J is not None and tau_max is not None:
+            keep = self._keep_rows(tau_max)
+        n_rows = n_contact + (self._n_keep if keep is not None else 0)
+        A = np.zeros((n_rows, nx))
+        # Contact rows C F~ <= d with F~ = blockdiag(R^T, R^T) F_W.
+        A[self._At] = self.C[:, :, 0:3] @ RT
+        A[self._Ar] = self.C[:, :, 3:6] @ RT
+        lb = np.full(n_rows, -np.inf)
+        ub = np.empty(n_rows)
+        ub[:n_contact] = ub_c
+        blocks = {"contact": slice(0, n_contact)}
+        if keep is not None:
+            assert J is not None and tau_max is not None
+            ffv = np.zeros(nx) if ff is None else ff
+            off = np.zeros(J.shape[1]) if tau_offset is None else tau_offset
+            base = J.T @ ffv + off  # tau = base - J^T F
+            A[n_contact:] = -J.T[keep]
+            lb[n_contact:] = -tau_max[keep] - base[keep]
+            ub[n_contact:] = tau_max[keep] - base[keep]
+            blocks["torque"] = slice(n_contact, n_rows)
+        H = 0.5 * (H + H.T)
+        x_shift = G.T @ np.linalg.solve(G @ G.T, W_c)
+        return QpData(H=H, g=g, A=A, lb=lb, ub=ub, blocks=blocks, x_shift=x_shift)
 
 
 def build_qp(
     G: FloatArray,
     W_c: FloatArray,
     Q_c: FloatArray,
-    R_WE: list[FloatArray],
+    R_WE: list[FloatArray] | FloatArray,
     weights: FloatArray,
     specs: list[ContactSpec],
     F_bal_target: FloatArray,
@@ -109,7 +230,8 @@ def build_qp(
     force_slack: float = 2000.0,
     torque_slack: float = 500.0,
 ) -> QpData:
-    """Assemble H, g, A, lb, ub of (26)-(33).
+    """Assemble H, g, A, lb, ub of (26)-(33) (one-off; the controller keeps a
+    :class:`WrenchQpBuilder`).
 
     Args:
         G: (6, 6 Psi) rotated grasp matrix (7).
@@ -125,51 +247,18 @@ def build_qp(
         tau_offset: (n,) torque added after the mapping (null-space term).
         tau_max: (n,) torque limits [N m]; entries <= 0 or inf drop that row.
     """
-    n_ee = len(specs)
-    nx = 6 * n_ee
-    Qc = np.diag(Q_c)
-    H = G.T @ Qc @ G
-    g = -G.T @ Qc @ W_c
-    A_rows: list[FloatArray] = []
-    ub_rows: list[FloatArray] = []
-    lb_rows: list[FloatArray] = []
-    for i, spec in enumerate(specs):
-        s = slice(6 * i, 6 * i + 6)
-        Rb = block_rotation(R_WE[i])
-        w = weights[i]
-        qb, qi = task_weights(w, spec.Q_bal, spec.Q_int)
-        Wb = (Rb * qb) @ Rb.T  # Rb diag(.) Rb^T
-        Wi = (Rb * qi) @ Rb.T
-        H[s, s] += Wb + Wi
-        g[s] -= Wb @ F_bal_target[i] + Wi @ F_int_target[i]
-        C, d = spec.rows()
-        d = relax(d, spec.f_min, *contact_activation(w), force_slack, torque_slack)
-        Ci = np.zeros((ROWS_PER_CONTACT, nx))
-        Ci[:, s] = rows_in_world(C, R_WE[i])
-        A_rows.append(Ci)
-        ub_rows.append(d)
-        lb_rows.append(np.full(ROWS_PER_CONTACT, -np.inf))
-    blocks = {"contact": slice(0, ROWS_PER_CONTACT * n_ee)}
-    if J is not None and tau_max is not None:
-        ffv = np.zeros(nx) if ff is None else ff
-        off = np.zeros(J.shape[1]) if tau_offset is None else tau_offset
-        keep = np.isfinite(tau_max) & (tau_max > 0)
-        base = J.T @ ffv + off  # tau = base - J^T F
-        A_rows.append(-J.T[keep])
-        lb_rows.append(-tau_max[keep] - base[keep])
-        ub_rows.append(tau_max[keep] - base[keep])
-        start = ROWS_PER_CONTACT * n_ee
-        blocks["torque"] = slice(start, start + int(keep.sum()))
-    H = 0.5 * (H + H.T)
-    x_shift = G.T @ np.linalg.solve(G @ G.T, W_c)
-    return QpData(
-        H=H,
-        g=g,
-        A=np.vstack(A_rows),
-        lb=np.concatenate(lb_rows),
-        ub=np.concatenate(ub_rows),
-        blocks=blocks,
-        x_shift=x_shift,
+    return WrenchQpBuilder(specs, force_slack, torque_slack).build(
+        G,
+        W_c,
+        Q_c,
+        np.asarray(R_WE),
+        weights,
+        F_bal_target,
+        F_int_target,
+        J,
+        ff,
+        tau_offset,
+        tau_max,
     )
 
 
@@ -177,18 +266,18 @@ def residuals(
     G: FloatArray,
     W_c: FloatArray,
     F: FloatArray,
-    R_WE: list[FloatArray],
+    R_WE: list[FloatArray] | FloatArray,
     weights: FloatArray,
     F_int_target: FloatArray,
 ) -> tuple[float, float]:
     """(|delta_c|, |delta_int|): the CoM residual (29), and the interaction residual (28)
     over the local DoFs assigned to interaction (each scaled by its weight 1 - w)."""
-    dc = G @ F - W_c
-    di = 0.0
-    for i, R in enumerate(R_WE):
-        e = block_rotation(R.T) @ (F[6 * i : 6 * i + 6] - F_int_target[i])
-        di += float(np.sum(((1.0 - weights[i]) * e) ** 2))
-    return float(np.linalg.norm(dc)), float(np.sqrt(di))
+    k = len(R_WE)
+    RT = np.swapaxes(np.asarray(R_WE, dtype=np.float64), 1, 2)
+    e = RT @ (F - np.ravel(F_int_target)).reshape(k, 2, 3).transpose(0, 2, 1)  # (k, 3, 2)
+    e = e.transpose(0, 2, 1).reshape(k, 6)
+    di = float(np.sqrt(np.sum(((1.0 - weights) * e) ** 2)))
+    return float(np.linalg.norm(G @ F - W_c)), di
 
 
 def max_violation(qp: QpData, x: FloatArray) -> float:

@@ -66,25 +66,27 @@ class BaseStateEstimator(LeafSystem):
         self._poses = self.DeclareDiscreteState(init)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._recapture)
         nq, nv = plant.num_positions(), plant.num_velocities()
+        self._x0 = np.zeros(nq + nv)
+        self._qs = self._model.base.floating_positions_start()
+        self._vs = nq + self._model.base.floating_velocities_start_in_v()
+        self._x0[self._qs] = 1.0
         self.DeclareVectorOutputPort("estimated_state", nq + nv, self._calc)
 
     def _relative(self, q: np.ndarray, qd: np.ndarray):
         """End-effector poses and velocities relative to the base, in the base frame."""
         m = self._model
-        x = np.zeros(m.nq + m.nv)
+        x = self._x0.copy()  # identity base quaternion, zero base velocity
         x[m.joint_q] = q
         x[m.nq + m.joint_v] = qd
-        qs = m.base.floating_positions_start()
-        x[qs] = 1.0  # identity base quaternion, zero base velocity
         self._plant.SetPositionsAndVelocities(self._ctx, x)
         R, p, w, v = [], [], [], []
         for f in m.frames:
-            X = f.CalcPoseInWorld(self._ctx)
-            V = f.CalcSpatialVelocityInWorld(self._ctx)
-            R.append(X.rotation().matrix())
-            p.append(X.translation())
-            w.append(V.rotational())
-            v.append(V.translational())
+            X = f.CalcPoseInWorld(self._ctx).GetAsMatrix34()
+            V = f.CalcSpatialVelocityInWorld(self._ctx).get_coeffs()
+            R.append(X[:, 0:3])
+            p.append(X[:, 3])
+            w.append(V[0:3])
+            v.append(V[3:6])
         return x, R, p, w, v
 
     def _estimate(self, context: Context, valid_mask: np.ndarray):
@@ -114,15 +116,13 @@ class BaseStateEstimator(LeafSystem):
     def _calc(self, context: Context, output: BasicVector) -> None:
         valid = context.get_discrete_state(self._poses).get_value()[7 * self._n_ee :]
         x, est, _, _, R_imu, w_imu = self._estimate(context, valid)
-        m = self._model
-        qs = m.base.floating_positions_start()
+        qs, vs = self._qs, self._vs
         if est is None:
             R, w, p, v = R_imu, w_imu, np.zeros(3), np.zeros(3)
         else:
             R, w, p, v = est.R_WB, est.w_WB, est.p_WB, est.v_WB
         x[qs : qs + 4] = matrix_to_quat(R)
         x[qs + 4 : qs + 7] = p
-        vs = m.nq + m.base.floating_velocities_start_in_v()
         x[vs : vs + 3] = w
         x[vs + 3 : vs + 6] = v
         output.SetFromVector(x)

@@ -58,6 +58,9 @@ class BalancePlanner(LeafSystem):
         ee_names = ee_names or [f"ee{i}" for i in range(len(initial.X_WE))]
         self._cfg = config
         self._init = initial
+        self._ee_p0 = np.array([X.translation() for X in initial.X_WE]).reshape(-1, 3)
+        self._ee_q0 = np.array([X.rotation().ToQuaternion().wxyz() for X in initial.X_WE])
+        self._ee_q0 = self._ee_q0.reshape(-1, 4)
         self._num_ee = len(initial.X_WE)
         self._layout = ReferenceLayout(self._num_ee)
         self._weights = np.asarray(balance_weights, dtype=float).reshape(self._num_ee, 6)
@@ -119,19 +122,17 @@ class BalancePlanner(LeafSystem):
         w = self.weights(t)
         full = np.clip(np.min(w, axis=1), 0.0, 1.0)  # how fully each one balances
         share = self._init.mass * G0 / max(float(full.sum()), 1e-9)
-        for i, X in enumerate(self._init.X_WE):
-            r["ee_p"][i] = X.translation()
-            r["ee_q"][i] = X.rotation().ToQuaternion().wxyz()
-            r["F_d"][i, 0:3] = full[i] * share
-            if i in self._sched:
-                wt, wp, ft, fp, _ = self._sched[i]
-                p, v, a = waypoint_path(t, wt, wp, "minimum_jerk")
-                r["ee_p"][i] += p
-                r["ee_v"][i] = v
-                r["ee_a"][i] = a
-                if len(ft):
-                    F, _, _ = waypoint_path(t, ft, fp, "minimum_jerk")
-                    r["F_d"][i] += F
+        r["ee_p"][:] = self._ee_p0
+        r["ee_q"][:] = self._ee_q0
+        r["F_d"][:, 0:3] = full[:, None] * share
+        for i, (wt, wp, ft, fp, _) in self._sched.items():
+            p, v, a = waypoint_path(t, wt, wp, "minimum_jerk")
+            r["ee_p"][i] += p
+            r["ee_v"][i] = v
+            r["ee_a"][i] = a
+            if len(ft):
+                F, _, _ = waypoint_path(t, ft, fp, "minimum_jerk")
+                r["F_d"][i] += F
         output.SetFromVector(x)
 
     def _calc_tasks(self, context: Context, output: BasicVector) -> None:

@@ -23,26 +23,29 @@ from ..core.rotation import axis_angle_to_matrix, matrix_to_quat
 _IMU, _ENC, _FT, _BIAS = 1, 2, 3, 4
 
 
-_BITGEN = np.random.Philox(key=0)
-_GEN = np.random.Generator(_BITGEN)
+_BLOCK = 512  # samples drawn per generator call
+_CACHE: dict[tuple[int, int, int], tuple[int, np.ndarray]] = {}
 
 
 def _normal(seed: int, stream: int, k: int, size: int) -> np.ndarray:
     """Standard normal samples for sample index ``k`` of (seed, stream): a counter-based
-    generator (Philox) whose state is set from (seed, stream, k) on every call, so the
-    draw does not depend on how often or in which order outputs are evaluated."""
-    _BITGEN.state = {
-        "bit_generator": "Philox",
-        "state": {
-            "counter": np.array([max(k, 0), 0, 0, 0], dtype=np.uint64),
-            "key": np.array([seed & 0xFFFFFFFFFFFFFFFF, stream], dtype=np.uint64),
-        },
-        "buffer": np.zeros(4, dtype=np.uint64),
-        "buffer_pos": 4,
-        "has_uint32": 0,
-        "uinteger": 0,
-    }
-    return _GEN.standard_normal(size)
+    generator (Philox) keyed by (seed, stream), whose counter selects a block of
+    ``_BLOCK`` samples, so the draw is a pure function of (seed, stream, size, k) and
+    does not depend on how often or in which order outputs are evaluated. The current
+    block of each stream is cached (a few kB), so a draw is one row lookup."""
+    blk, row = divmod(max(k, 0), _BLOCK)
+    key = (seed, stream, size)
+    hit = _CACHE.get(key)
+    if hit is None or hit[0] != blk:
+        if len(_CACHE) > 64:  # many seeds in one process (sweeps): keep it bounded
+            _CACHE.clear()
+        bitgen = np.random.Philox(
+            key=np.array([seed & 0xFFFFFFFFFFFFFFFF, stream], dtype=np.uint64),
+            counter=np.array([blk, 0, 0, 0], dtype=np.uint64),
+        )
+        hit = (blk, np.random.Generator(bitgen).standard_normal((_BLOCK, size)))
+        _CACHE[key] = hit
+    return hit[1][row]
 
 
 class Imu(LeafSystem):
