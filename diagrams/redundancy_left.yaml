@@ -33,3 +33,8 @@ planner:
     - name: r_hand
       assignment:
         - {time: 0.2, balance: [0, 0, 1, 0, 0, 0], duration: 0.5}
+    - name: l_hand
+      # The free hand (impedance task) moves with the body (see redundancy_right.yaml).
+      waypoints:
+        - {time: 1.0, offset_W: [0.0, 0.0, 0.0]}
+        - {time: 4.0, offset_W: [0.0, 0.10, 0.0]}

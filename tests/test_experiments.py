@@ -21,6 +21,7 @@ from toro_balance.resources import scenario_names
 
 MG = 76.4 * 9.81
 RIGHT_FOOT_OUTER_EDGE_Y = -0.11295 - 0.045  # [m] sole centre line minus half width
+SOLE_CENTRE_X = 0.5 * (-0.07 + 0.13)  # [m] centre of the sole rectangle (Table 1)
 
 
 @pytest.mark.slow
@@ -36,6 +37,8 @@ def test_redundancy_left():
     assert c["l_foot"]["fz_final"] > 0.8 * feet  # weight almost entirely on the left leg
     # The right foot's CoP moves toward the CoM (+y) by at least 1 cm (paper: 0.032 m).
     assert c["r_foot"]["cop_final"][1] > 0.01
+    # Static error below the paper's 0.01 m (its robot has joint friction, ours none).
+    assert s["com_error_final_m"] < 0.01
 
 
 @pytest.mark.slow
@@ -45,15 +48,20 @@ def test_redundancy_right():
     t, com, des = com_trajectory(result)
     y_final = com[t >= t[-1] - 0.5, 1].mean()
     assert y_final < RIGHT_FOOT_OUTER_EDGE_Y  # beyond the right foot's outer edge
+    assert s["com_error_final_m"] < 0.01  # paper: 0.03 m static error (joint friction)
     hand = s["contacts"]["r_hand"]["fz_final"]
     assert 45.0 <= hand <= 95.0  # paper: 65 N
-    # Both CoPs stay near their feet's centre line (paper: centred): |p_y| < 1 cm.
-    for foot in ("r_foot", "l_foot"):
-        assert abs(s["contacts"][foot]["cop_final"][1]) < 0.01
-    # NOT YET the issue's "feet loads within 25 %": with Table 1's weights our QP trades
-    # the hand's 1/40 against the feet's 1e-3 and splits ~540 / 210 N (README).
+    # Equal loads (paper): within 25 % of each other, summing to m g.
     fr, fl = s["contacts"]["r_foot"]["fz_final"], s["contacts"]["l_foot"]["fz_final"]
+    assert abs(fr - fl) <= 0.25 * max(fr, fl)
     assert fr + fl == pytest.approx(MG, rel=0.02)
+    # Centred CoPs (paper, Fig. 8c plots p_y): |p_y| < 1 cm about the sole's centre line.
+    # Sagittally the CoP follows the CoM's x, which stays where the standing posture put
+    # it, 24 mm ahead of the ankles; within 1.5 cm of the sole rectangle's centre (+0.03 m).
+    for foot in ("r_foot", "l_foot"):
+        px, py = s["contacts"][foot]["cop_final"]
+        assert abs(py) < 0.01
+        assert abs(px - SOLE_CENTRE_X) < 0.015
 
 
 @pytest.mark.slow

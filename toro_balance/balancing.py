@@ -199,7 +199,7 @@ class BalancerAlgorithm:
             k.J,
             k.M22,
             null_space_pd(k.q_joints, self.q0, k.v_joints, self.K_null, self.D_null),
-            cfg.pinv_damping,
+            cfg.null_space_damping,
         )
 
         qp = self.qp_builder.build(

@@ -97,6 +97,7 @@ class BalancerConfig:
     coriolis_feedforward: str = "polarization"
     qp_solver: str = "daqp"  # "daqp" | "osqp" | "clarabel"
     pinv_damping: float = 0.01  # rho of (36)
+    null_space_damping: float = 0.0  # rho^2 I added to Lambda^-1 in (38) (0: exact, as (38))
     K_null: float = 20.0  # [N m/rad] (39), on every joint
     D_null: float = 2.0  # [N m s/rad]
     # Joints driven by position servos in the plant (TORO's neck): the balancer leaves
@@ -600,6 +601,7 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
         "must be polarization or bias_at_desired",
     )
     need(b.pinv_damping >= 0, "pinv_damping", "must be >= 0")
+    need(b.null_space_damping >= 0, "null_space_damping", "must be >= 0")
     need(b.K_null >= 0 and b.D_null >= 0, "K_null", "null-space gains must be >= 0")
     need(b.torque_limit_scale > 0, "torque_limit_scale", "must be > 0")
     need(b.max_failed_solves >= 0, "max_failed_solves", "must be >= 0")
