@@ -62,6 +62,9 @@ def test_override_nested_and_list(tmp_path):
         ("controller.balancer.feedforward=maybe", "expected true or false"),
         ("duration", "expects dotted.key=VALUE"),
         ("duration=[1, 2", "malformed YAML"),
+        ("scene.step={enabled: true, foot: l_foot}", "'scene.step.foot': unknown sole 'l_foot'"),
+        ("scene.step.height=0.2", "'scene.step.height': must be in (0, 0.05] m"),
+        ("controller.balancer.null_space_damping=-1", "'controller.balancer.null_space_damping'"),
     ],
 )
 def test_bad_overrides_name_the_key(override, needle):

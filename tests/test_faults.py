@@ -74,6 +74,32 @@ def test_ground_friction_below_the_controllers_assumption():
     assert not s["fell"]
 
 
+@pytest.mark.slow
+def test_one_foot_on_a_2cm_step():
+    """diagrams/step.yaml: the left sole starts 2 cm up, on the block, both soles flat;
+    the CoM goes 0.06 m over the stepped foot and back. Thresholds: the tracking bound
+    of the flat-ground shift (a 5 mm budget, cf. the 1.6 mm of test_balancer), and each
+    foot keeps more than f_min = 50 N (Table 1) in the measured wrench."""
+    result, s = run_scenario("step")
+    assert not s["fell"]
+    st = result.station
+    plant = st.robot_plant
+    ts, xs = result.logs["state"]
+    ctx = plant.CreateDefaultContext()
+    plant.SetPositionsAndVelocities(ctx, xs[-1])
+    z = {
+        f: plant.GetFrameByName(f).CalcPoseInWorld(ctx).translation()[2]
+        for f in ("l_sole", "r_sole")
+    }
+    assert z["l_sole"] == pytest.approx(0.02, abs=2e-3)  # on the step (sinks < 2 mm)
+    assert z["r_sole"] == pytest.approx(0.0, abs=2e-3)
+    assert s["com_error_max_m"] < 0.005
+    for foot in ("l_foot", "r_foot"):
+        assert s["contacts"][foot]["fz_min"] > 50.0
+    # The weight moved over the stepped foot and back.
+    assert s["contacts"]["l_foot"]["fz_max"] > 0.7 * MG
+
+
 def test_nan_injected_into_a_running_diagram():
     """NaN in the reference for 20 ms of a running diagram: safe mode, finite torques,
     control resumes and the robot stays up."""

@@ -275,6 +275,16 @@ class BoxConfig:
 
 
 @dc.dataclass
+class StepConfig:
+    """A flat block of ``height`` [m] under one sole (issue "one foot on a 2 cm step"):
+    the robot starts with that leg bent more, both soles flat on their surfaces."""
+
+    enabled: bool = False
+    foot: str = "l_sole"  # the sole frame standing on the step: "l_sole" or "r_sole"
+    height: float = 0.02
+
+
+@dc.dataclass
 class SceneConfig:
     """The environment. ``ground``: "flat" (a rigid floor) or "mats" (three layers of
     gym mats, section 5.4: a compliant floor of ``mats_stiffness`` per contact point)."""
@@ -286,6 +296,7 @@ class SceneConfig:
     mats_dissipation: float = 20.0  # [s/m] Hunt-Crossley; relaxation time 0.02 s for SAP
     support_bar: BarConfig = dc.field(default_factory=BarConfig)
     box: BoxConfig = dc.field(default_factory=BoxConfig)
+    step: StepConfig = dc.field(default_factory=StepConfig)
 
 
 @dc.dataclass
@@ -502,6 +513,13 @@ def validate_scenario(s: Scenario) -> None:
     need(s.scene.mats_dissipation >= 0, "scene.mats_dissipation", "must be >= 0")
     need(s.scene.ground_friction > 0, "scene.ground_friction", "must be > 0")
     need(s.scene.ground_stiffness > 0, "scene.ground_stiffness", "must be > 0")
+    st = s.scene.step
+    need(
+        st.foot in ("l_sole", "r_sole"),
+        "scene.step.foot",
+        f"unknown sole '{st.foot}' (l_sole, r_sole)",
+    )
+    need(0.0 < st.height <= 0.05, "scene.step.height", "must be in (0, 0.05] m")
     c = s.controller
     need(c.type in ("balancer", "joint_pd"), "controller.type", "must be balancer or joint_pd")
     need(c.joint_pd.kp >= 0 and c.joint_pd.kd >= 0, "controller.joint_pd", "gains must be >= 0")

@@ -14,7 +14,7 @@ from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex, PdCon
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
-from .config import ConfigError, PostureConfig, Scenario, SceneConfig
+from .config import ConfigError, PostureConfig, Scenario, SceneConfig, StepConfig
 from .resources import TORO_URL, register_package
 from .scenes import add_scene_objects, finalize_scene
 from .systems.disturbances import PushSchedule
@@ -51,8 +51,12 @@ def _combined_partner(mu: float) -> float:
     return mu * ROBOT_FRICTION / (2 * ROBOT_FRICTION - mu)
 
 
-def add_ground(plant: MultibodyPlant, scene: SceneConfig) -> None:
-    """The floor's top face is z = 0: a rigid floor, or gym mats (a compliant floor)."""
+def add_ground(
+    plant: MultibodyPlant, scene: SceneConfig, soles: dict[str, RigidTransform] | None = None
+) -> None:
+    """The floor's top face is z = 0: a rigid floor, or gym mats (a compliant floor);
+    with ``scene.step`` enabled, a block of the floor's material under that sole
+    (``soles``: the nominal sole poses), its top face at ``scene.step.height``."""
     mu = _combined_partner(scene.ground_friction)
     props = ProximityProperties()
     mats = scene.ground == "mats"
@@ -73,23 +77,75 @@ def add_ground(plant: MultibodyPlant, scene: SceneConfig) -> None:
     plant.RegisterVisualGeometry(
         plant.world_body(), RigidTransform([0, 0, -size[2] / 2]), Box(*size), "ground_visual", color
     )
+    if scene.step.enabled and soles is not None:
+        h = scene.step.height
+        p = soles[scene.step.foot].translation()
+        # 40 x 24 cm: the sole (20 x 9 cm, its centre 3 cm ahead of the frame) with margin.
+        X_step = RigidTransform([p[0] + 0.03, p[1], 0.5 * h])
+        step = Box(0.40, 0.24, h)
+        plant.RegisterCollisionGeometry(plant.world_body(), X_step, step, "step", props)
+        plant.RegisterVisualGeometry(
+            plant.world_body(), X_step, step, "step_visual", np.array([0.45, 0.4, 0.35, 1.0])
+        )
 
 
-def nominal_kinematics(posture: PostureConfig) -> tuple[RigidTransform, dict[str, RigidTransform]]:
+def nominal_kinematics(
+    posture: PostureConfig, step: StepConfig | None = None
+) -> tuple[RigidTransform, dict[str, RigidTransform]]:
     """Pelvis pose and frame poses of TORO standing in ``posture`` (a scratch plant)."""
     scratch = MultibodyPlant(time_step=0.0)
     robot = add_toro(scratch)
     scratch.Finalize()
-    X_WP = set_standing_posture(scratch, robot, posture)
+    X_WP = set_standing_posture(scratch, robot, posture, step)
     ctx = scratch.CreateDefaultContext()
     names = ["r_hand_contact", "l_hand_contact", "r_hand", "l_hand", "r_sole", "l_sole"]
     return X_WP, {n: scratch.GetFrameByName(n).CalcPoseInWorld(ctx) for n in names}
 
 
+def _sole_heights(plant: MultibodyPlant, robot: ModelInstanceIndex) -> dict[str, np.ndarray]:
+    ctx = plant.CreateDefaultContext()
+    return {
+        f: plant.GetFrameByName(f, robot).CalcPoseInWorld(ctx).translation()
+        for f in ("r_sole", "l_sole")
+    }
+
+
+def _raise_sole(plant: MultibodyPlant, robot: ModelInstanceIndex, sole: str, height: float) -> None:
+    """Bend the leg of ``sole`` (hip pitch -d/2, knee +d, ankle pitch -d/2: the sole keeps
+    its orientation) until that sole is ``height`` above the other one (bisection)."""
+    side = sole[0]
+    other = "r_sole" if sole == "l_sole" else "l_sole"
+    joints = [
+        plant.GetJointByName(f"{side}_{j}", robot) for j in ("hip_pitch", "knee", "ankle_pitch")
+    ]
+    base = [j.get_default_angle() for j in joints]
+
+    def rise(d: float) -> float:
+        for j, a, w in zip(joints, base, (-0.5, 1.0, -0.5), strict=True):
+            j.set_default_angle(a + w * d)
+        z = _sole_heights(plant, robot)
+        return float(z[sole][2] - z[other][2])
+
+    lo, hi = 0.0, 0.8
+    if rise(hi) < height:
+        raise ConfigError(f"'scene.step.height': {height} m is more than the leg can bend for")
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if rise(mid) < height:
+            lo = mid
+        else:
+            hi = mid
+    rise(hi)
+
+
 def set_standing_posture(
-    plant: MultibodyPlant, robot: ModelInstanceIndex, posture: PostureConfig
+    plant: MultibodyPlant,
+    robot: ModelInstanceIndex,
+    posture: PostureConfig,
+    step: StepConfig | None = None,
 ) -> RigidTransform:
-    """Set the plant's default state to ``posture`` with both soles on z = 0.
+    """Set the plant's default state to ``posture`` with both soles on z = 0, or, with an
+    enabled ``step``, one sole ``step.height`` higher (on the step) by bending its leg.
 
     The pelvis is placed upright, its height chosen so the lower sole touches the
     ground, and horizontally so the world origin lies midway between the soles.
@@ -107,12 +163,10 @@ def set_standing_posture(
                 f"'posture.joints.{name}': {angle} rad is outside the joint's limits [{lo}, {hi}]"
             )
         joint.set_default_angle(angle)
-    ctx = plant.CreateDefaultContext()
+    if step is not None and step.enabled:
+        _raise_sole(plant, robot, step.foot, step.height)
     pelvis = plant.GetBodyByName("pelvis", robot)
-    soles = [
-        plant.GetFrameByName(f, robot).CalcPoseInWorld(ctx).translation()
-        for f in ("r_sole", "l_sole")
-    ]
+    soles = list(_sole_heights(plant, robot).values())
     mid = 0.5 * (soles[0] + soles[1])
     X_WP = RigidTransform([-mid[0], -mid[1], -min(s[2] for s in soles)])
     plant.SetDefaultFloatingBaseBodyPose(pelvis, X_WP)
@@ -257,8 +311,8 @@ def build_diagram(
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(scenario.plant, builder)
     robot = add_toro(plant)
-    add_ground(plant, scenario.scene)
-    _, frames0 = nominal_kinematics(scenario.posture)
+    _, frames0 = nominal_kinematics(scenario.posture, scenario.scene.step)
+    add_ground(plant, scenario.scene, frames0)
     scene = add_scene_objects(
         plant,
         scenario.scene,
@@ -283,7 +337,7 @@ def build_diagram(
                 PdControllerGains(p=ctrl.balancer.servo_kp, d=ctrl.balancer.servo_kd)
             )
     plant.Finalize()
-    X_WP0 = set_standing_posture(plant, robot, scenario.posture)
+    X_WP0 = set_standing_posture(plant, robot, scenario.posture, scenario.scene.step)
     finalize_scene(plant, scene_graph, robot, scene)
     robot_plant = make_toro_controller_plant(plant, robot)
 

@@ -39,7 +39,7 @@ def support_geometry(scenario_name: str, overrides: list[str] | None = None) -> 
     plant = MultibodyPlant(0.0)
     robot = add_toro(plant)
     plant.Finalize()
-    set_standing_posture(plant, robot, scenario.posture)
+    set_standing_posture(plant, robot, scenario.posture, scenario.scene.step)
     ctx = plant.CreateDefaultContext()
     feet = [e for e in scenario.controller.balancer.end_effectors if e.name.endswith("foot")]
     corners = []
