@@ -111,6 +111,7 @@ def test_stand_with_the_baseline_does_not_fall(tmp_path):
         "estimator_position_error_max_m",
         "estimator_orientation_error_max_deg",
         "qp_failures",
+        "contacts_lost",
         "torque_limit_violations",
         "contacts",
         "controller_tick_us",

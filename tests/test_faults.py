@@ -100,6 +100,38 @@ def test_one_foot_on_a_2cm_step():
     assert s["contacts"]["l_foot"]["fz_max"] > 0.7 * MG
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("supervised", [True, False])
+def test_right_hand_loses_the_bar_during_redundancy_right(supervised):
+    """The bar gives way at 2.0 s, mid-shift (CoM at y = -0.065 m, moving right at
+    0.08 m/s; its capture point still inside the right foot). Supervised (default), the
+    balancer declares the hand lost once it is 2 cm off its contact, blends it to
+    interaction in 50 ms, drops its F^d and holds the CoM where it is, inside the feet's
+    support polygon: the robot stays up, on its feet. Unsupervised, the QP keeps
+    commanding the vanished hand force and the CoM keeps going for y = -0.17 m, beyond
+    the right foot: the robot falls (documented degradation)."""
+    overrides = ["scene.support_bar.release_time=2.0"]
+    if not supervised:
+        overrides.append("controller.balancer.contact_loss_distance=0")
+    result, s = run_scenario("redundancy_right", *overrides, duration=5.0)
+    if not supervised:
+        assert s["fell"]
+        return
+    assert not s["fell"]
+    assert s["contacts_lost"] == 1
+    # The feet carry the whole weight again (the hand no longer pushes), within 2 %.
+    fz = s["contacts"]["r_foot"]["fz_final"] + s["contacts"]["l_foot"]["fz_final"]
+    assert fz == pytest.approx(MG, rel=0.02)
+    tw, W = result.logs["wrench_command"]
+    assert abs(np.mean(W[tw >= 4.5, 6 * 2 + 2])) < 5.0  # the hand commands ~nothing
+    # The CoM settles inside the support polygon (feet at y = +-0.113 m, half width
+    # 0.045 m) and stays still: |y| well inside the right foot's outer edge.
+    t, com, _ = com_trajectory(result)
+    late = t >= 4.0
+    assert com[late, 1].min() > -0.158 + 0.03
+    assert np.ptp(com[late, 1]) < 0.01
+
+
 def test_nan_injected_into_a_running_diagram():
     """NaN in the reference for 20 ms of a running diagram: safe mode, finite torques,
     control resumes and the robot stays up."""

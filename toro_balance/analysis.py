@@ -175,11 +175,13 @@ def summarize(result: RunResult) -> dict[str, Any]:
         est_rot = _stat(re_[te >= settle], np.max)
 
     qp_failures = None
+    contacts_lost = None
     tick = {"p50": None, "p99": None}
     if "diagnostics" in result.logs:
         _, D = result.logs["diagnostics"]
         if len(D):
             qp_failures = int(D[-1, DIAG.index("qp_failures_total")])
+            contacts_lost = int(D[-1, DIAG.index("contacts_lost")])
             ticks = D[:, DIAG.index("tick_time_s")] * 1e6
             ticks = ticks[ticks > 0]
             if ticks.size:
@@ -209,6 +211,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "estimator_position_error_max_m": est_pos,
         "estimator_orientation_error_max_deg": est_rot,
         "qp_failures": qp_failures,
+        "contacts_lost": contacts_lost,
         "torque_limit_violations": violations,
         "contacts": contacts,
         "controller_tick_us": tick,

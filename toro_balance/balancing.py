@@ -46,6 +46,9 @@ class TickOutput:
     delta_c: float
     delta_int: float
     saturated: int  # joints clamped at their limit this tick
+    p_WC: np.ndarray  # (3,) CoM of the state the tick used
+    p_WE: np.ndarray  # (Psi, 3) contact frame origins
+    R_WE: np.ndarray  # (Psi, 3, 3) contact frame orientations
 
 
 def apply_model_error(model: RobotModel, mass_scale: float, com_offset: np.ndarray) -> None:
@@ -247,4 +250,7 @@ class BalancerAlgorithm:
             delta_c=dc,
             delta_int=di,
             saturated=saturated,
+            p_WC=k.p_WC,
+            p_WE=k.p_WE,
+            R_WE=k.R_WE,
         )

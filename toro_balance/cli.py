@@ -66,6 +66,7 @@ def print_summary(summary: dict[str, Any], out=sys.stdout) -> None:
             f"{_fmt(summary['estimator_position_error_max_m'], ' mm', 1e3, 3)} / {_fmt(summary['estimator_orientation_error_max_deg'], ' deg', 1.0, 3)}",
         ),
         ("QP failures", _fmt(summary["qp_failures"])),
+        ("contacts lost", _fmt(summary["contacts_lost"])),
         ("torque limit violations", _fmt(summary["torque_limit_violations"])),
         (
             "controller tick p50 / p99",

@@ -97,7 +97,18 @@ class BalancerConfig:
     coriolis_feedforward: str = "polarization"
     qp_solver: str = "daqp"  # "daqp" | "osqp" | "clarabel"
     pinv_damping: float = 0.01  # rho of (36)
-    null_space_damping: float = 0.0  # rho^2 I added to Lambda^-1 in (38) (0: exact, as (38))
+    # rho^2 I added to Lambda^-1 in (38); 0 is (38) exactly. The damping keeps the
+    # projector well conditioned near the arms' shoulder singularity (box_lift's hip error
+    # is 0.9 deg with 0.01, 2.3 deg with 0 - 0.003).
+    null_space_damping: float = 0.01
+    # Contact supervision (an extension): a balancing end effector whose estimated
+    # position leaves its reference by more than this [m] is declared lost: its
+    # assignment blends to interaction within contact_loss_blend_time [s], its desired
+    # wrench F^d is dropped, and the CoM reference holds at the CoM's position, moved
+    # into the remaining feet's support polygon. 0 disables it.
+    contact_loss_distance: float = 0.02
+    contact_loss_blend_time: float = 0.05
+    contact_loss_polygon_margin: float = 0.03  # [m] inside the (margin-shrunk) rectangles
     K_null: float = 20.0  # [N m/rad] (39), on every joint
     D_null: float = 2.0  # [N m s/rad]
     # Joints driven by position servos in the plant (TORO's neck): the balancer leaves
@@ -265,6 +276,12 @@ class BarConfig:
 
     enabled: bool = False
     hand: str = "r_hand"
+    # The support gives way at release_time [s] (< 0: never): the bar, on a stiff
+    # PD-held slide, is pulled release_distance [m] away from the hand at release_speed
+    # [m/s], out of the arm's reach.
+    release_time: float = -1.0
+    release_distance: float = 0.5
+    release_speed: float = 2.0
 
 
 @dc.dataclass
@@ -520,6 +537,9 @@ def validate_scenario(s: Scenario) -> None:
         f"unknown sole '{st.foot}' (l_sole, r_sole)",
     )
     need(0.0 < st.height <= 0.05, "scene.step.height", "must be in (0, 0.05] m")
+    bar = s.scene.support_bar
+    need(bar.release_distance > 0, "scene.support_bar.release_distance", "must be > 0")
+    need(bar.release_speed > 0, "scene.support_bar.release_speed", "must be > 0")
     c = s.controller
     need(c.type in ("balancer", "joint_pd"), "controller.type", "must be balancer or joint_pd")
     need(c.joint_pd.kp >= 0 and c.joint_pd.kd >= 0, "controller.joint_pd", "gains must be >= 0")
@@ -620,6 +640,9 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
     )
     need(b.pinv_damping >= 0, "pinv_damping", "must be >= 0")
     need(b.null_space_damping >= 0, "null_space_damping", "must be >= 0")
+    need(b.contact_loss_distance >= 0, "contact_loss_distance", "must be >= 0 (0: off)")
+    need(b.contact_loss_blend_time > 0, "contact_loss_blend_time", "must be > 0")
+    need(b.contact_loss_polygon_margin >= 0, "contact_loss_polygon_margin", "must be >= 0")
     need(b.K_null >= 0 and b.D_null >= 0, "K_null", "null-space gains must be >= 0")
     need(b.torque_limit_scale > 0, "torque_limit_scale", "must be > 0")
     need(b.max_failed_solves >= 0, "max_failed_solves", "must be >= 0")

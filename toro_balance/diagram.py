@@ -12,7 +12,13 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex, PdControllerGains
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
+from pydrake.systems.primitives import (
+    ConstantVectorSource,
+    LogVectorOutput,
+    TrajectorySource,
+    VectorLogSink,
+)
+from pydrake.trajectories import PiecewisePolynomial
 
 from .config import ConfigError, PostureConfig, Scenario, SceneConfig, StepConfig
 from .resources import TORO_URL, register_package
@@ -384,6 +390,17 @@ def build_diagram(
             builder, plant, robot, scenario, planner, init
         )
 
+    bar_cfg = scenario.scene.support_bar
+    if scene.bar is not None and bar_cfg.release_time >= 0:
+        # The support gives way: the bar's slide is driven away from the hand.
+        t0, d = bar_cfg.release_time, bar_cfg.release_distance
+        t1 = t0 + d / bar_cfg.release_speed
+        traj = PiecewisePolynomial.FirstOrderHold(  # (position, velocity 0: PD damping)
+            [0.0, max(t0, 1e-6), t1, t1 + 1.0], np.array([[0.0, 0.0, d, d], [0.0] * 4])
+        )
+        release = builder.AddNamedSystem("bar_release", TrajectorySource(traj))
+        builder.Connect(release.get_output_port(), plant.get_desired_state_input_port(scene.bar))
+
     pushes = builder.AddNamedSystem("pushes", PushSchedule(plant, scenario.disturbances.pushes))
     if interactive:
         from pydrake.multibody.plant import ExternallyAppliedSpatialForceMultiplexer
@@ -413,7 +430,7 @@ def build_diagram(
     dt = scenario.analysis.log_period
     loggers = {
         "state": LogVectorOutput(plant.get_state_output_port(robot), builder, dt),
-        "actuation": LogVectorOutput(plant.get_net_actuation_output_port(), builder, dt),
+        "actuation": LogVectorOutput(plant.get_net_actuation_output_port(robot), builder, dt),
         "reference": LogVectorOutput(planner.GetOutputPort("reference"), builder, dt),
         "contact_wrenches": LogVectorOutput(monitor.GetOutputPort("contact_wrenches"), builder, dt),
         "illegal_contact": LogVectorOutput(monitor.GetOutputPort("illegal_contact"), builder, dt),

@@ -22,7 +22,12 @@ from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import ModelInstanceIndex
+from pydrake.multibody.tree import (
+    FixedOffsetFrame,
+    ModelInstanceIndex,
+    PdControllerGains,
+    PrismaticJoint,
+)
 
 from .config import ConfigError, SceneConfig
 from .resources import register_package
@@ -82,7 +87,25 @@ def add_scene_objects(
 
         X_WBar = RigidTransform(RollPitchYaw(0, 0, yaw), [p[0], p[1], 0.0])
         out.bar = _parse(plant, BAR_URL, "support_bar")
-        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("bar", out.bar), X_WBar)
+        bar_frame = plant.GetFrameByName("bar", out.bar)
+        if scene.support_bar.release_time < 0:
+            plant.WeldFrames(plant.world_frame(), bar_frame, X_WBar)
+        else:
+            # A slide along the bar's normal, held by a stiff implicit PD (1e5 N/m: the
+            # hand's ~90 N push moves it < 1 mm); diagram.py feeds its desired state.
+            mount = plant.AddFrame(FixedOffsetFrame("bar_mount", plant.world_frame(), X_WBar))
+            slide = plant.AddJoint(
+                PrismaticJoint(
+                    "bar_slide",
+                    mount,
+                    bar_frame,
+                    [-1.0, 0.0, 0.0],
+                    0.0,
+                    scene.support_bar.release_distance + 0.02,
+                )
+            )
+            act = plant.AddJointActuator("bar_slide", slide)
+            act.set_controller_gains(PdControllerGains(p=1e5, d=2e3))
         out.bar_contact_height = float(X.translation()[2])
     if scene.box.enabled:
         pr = X_W_hand_contact["r_hand_contact"].translation()

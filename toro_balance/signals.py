@@ -71,8 +71,10 @@ class DiagnosticsLayout:
 
     ``[qp_status, qp_iterations, qp_solve_time_s, delta_c_norm, delta_int_norm,
     fallback_flag, safe_mode_flag, torque_saturated_count, nan_input_flag, tick_time_s,
-    qp_failures_total, torque_clamped_total, F_c_des (6)]``. ``qp_status`` 0 = solved,
-    1 = failed (last valid solution reused), 2 = skipped (safe mode).
+    qp_failures_total, torque_clamped_total, contacts_lost, F_c_des (6)]``. ``qp_status``
+    0 = solved, 1 = failed (last valid solution reused), 2 = skipped (safe mode);
+    ``contacts_lost`` the number of balancing contacts declared lost (see
+    ``BalancerConfig.contact_loss_distance``).
     """
 
     NAMES = (
@@ -88,9 +90,10 @@ class DiagnosticsLayout:
         "tick_time_s",
         "qp_failures_total",
         "torque_clamped_total",
+        "contacts_lost",
     )
-    WC = 12  # start of the desired CoM wrench of (25), 6 entries
-    size = 18
+    WC = 13  # start of the desired CoM wrench of (25), 6 entries
+    size = 19
 
     def index(self, name: str) -> int:
         return self.NAMES.index(name)

@@ -140,3 +140,68 @@ def cop_local(F_local: FloatArray) -> FloatArray:
     """Centre of pressure (p_x, p_y) [m] of a local wrench about the frame origin (34)."""
     fz = F_local[2]
     return np.array([-F_local[4] / fz, F_local[3] / fz])
+
+
+def convex_hull_2d(points: FloatArray) -> FloatArray:
+    """Counter-clockwise convex hull of (n, 2) points (Andrew's monotone chain)."""
+    pts = sorted({(float(x), float(y)) for x, y in np.asarray(points, dtype=np.float64)})
+    if len(pts) <= 2:
+        return np.array(pts)
+
+    def turn(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list[tuple[float, float]] = []
+    for p in pts:
+        while len(lower) >= 2 and turn(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    upper: list[tuple[float, float]] = []
+    for p in reversed(pts):
+        while len(upper) >= 2 and turn(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def closest_point_in_polygon(p: FloatArray, hull: FloatArray) -> FloatArray:
+    """``p`` (2,) if it lies in the convex polygon ``hull`` (ccw, from
+    :func:`convex_hull_2d`), else the closest point of its boundary."""
+    p = np.asarray(p, dtype=np.float64)
+    n = len(hull)
+    if n == 0:
+        raise ValueError("closest_point_in_polygon: empty polygon")
+    if n == 1:
+        return np.array(hull[0], dtype=np.float64)
+    inside = n >= 3
+    best, best_d = np.array(hull[0], dtype=np.float64), np.inf
+    for i in range(n):
+        a, b = hull[i], hull[(i + 1) % n]
+        e = b - a
+        if n >= 3 and e[0] * (p[1] - a[1]) - e[1] * (p[0] - a[0]) < 0:
+            inside = False  # right of a ccw edge
+        s = float(np.clip((p - a) @ e / max(float(e @ e), 1e-300), 0.0, 1.0))
+        q = a + s * e
+        d = float((p - q) @ (p - q))
+        if d < best_d:
+            best, best_d = q, d
+    return p.copy() if inside else best
+
+
+def support_polygon(
+    p_WE: FloatArray,
+    R_WE: FloatArray,
+    cop_x: list[tuple[float, float]],
+    cop_y: list[tuple[float, float]],
+    margin: float = 0.0,
+) -> FloatArray:
+    """Horizontal support polygon (ccw hull, world x-y) of rectangle contacts, each
+    shrunk by ``margin`` [m] on every side (collapsing to its centre line if smaller)."""
+    corners = []
+    for p, R, (x0, x1), (y0, y1) in zip(p_WE, R_WE, cop_x, cop_y, strict=True):
+        cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+        hx, hy = max(0.5 * (x1 - x0) - margin, 0.0), max(0.5 * (y1 - y0) - margin, 0.0)
+        for sx in (-1.0, 1.0):
+            for sy in (-1.0, 1.0):
+                corners.append((p + R @ np.array([cx + sx * hx, cy + sy * hy, 0.0]))[0:2])
+    return convex_hull_2d(np.array(corners))

@@ -20,6 +20,7 @@ from pydrake.systems.framework import (
 
 from ..balancing import BalancerAlgorithm
 from ..config import BalancerConfig, ConfigError, PlannerConfig, validate_balancer
+from ..core.contact import closest_point_in_polygon, support_polygon
 from ..robot import RobotModel
 from ..signals import DIAG, ReferenceLayout
 
@@ -91,8 +92,10 @@ class MultiContactBalancer(LeafSystem):
         self._F = self.DeclareDiscreteState(6 * n_ee)
         self._diag = self.DeclareDiscreteState(DIAG.size)
         # memory: F_last_valid (6 Psi) | weights (6 Psi) | fail streak | initialized |
-        # time the current fault began (-1: none) | last valid actuation (nu)
-        mem0 = np.zeros(12 * n_ee + 3 + nu)
+        # time the current fault began (-1: none) | last valid actuation (nu) |
+        # contact lost flags (Psi) | CoM hold active | CoM hold point x, y
+        self._L0 = 12 * n_ee + 3 + nu
+        mem0 = np.zeros(self._L0 + n_ee + 3)
         mem0[12 * n_ee + 2] = -1.0
         self._mem = self.DeclareDiscreteState(mem0)
         self.DeclareStateOutputPort("actuation", self._u)
@@ -121,6 +124,33 @@ class MultiContactBalancer(LeafSystem):
         u = u + m.actuation_from_joint_torques(-self._cfg.safe_mode_damping * qd)
         return np.clip(u, -m.u_limit, m.u_limit)
 
+    def _detect_lost(self, out, ref: np.ndarray, w_eff: np.ndarray, lost: np.ndarray) -> np.ndarray:
+        """Balancing contacts (normal DoF assigned > 0.5) whose frame left its reference
+        position by more than ``contact_loss_distance``."""
+        r = self._layout.unpack(ref)
+        drift = np.linalg.norm(out.p_WE - r["ee_p"], axis=1)
+        return (w_eff[:, 2] > 0.5) & ~lost & (drift > self._cfg.contact_loss_distance)
+
+    def _hold_point(self, out, w_eff: np.ndarray, lost: np.ndarray) -> np.ndarray:
+        """The CoM's x-y, moved into the support polygon of the remaining balancing
+        contacts whose normal is vertical, shrunk by ``contact_loss_polygon_margin``."""
+        feet = [
+            i
+            for i in range(self._n_ee)
+            if not lost[i] and w_eff[i, 2] > 0.5 and out.R_WE[i][2, 2] > 0.8
+        ]
+        if not feet:
+            return out.p_WC[0:2].copy()
+        specs = self._alg.specs
+        hull = support_polygon(
+            out.p_WE[feet],
+            out.R_WE[feet],
+            [specs[i].cop_x for i in feet],
+            [specs[i].cop_y for i in feet],
+            self._cfg.contact_loss_polygon_margin,
+        )
+        return closest_point_in_polygon(out.p_WC[0:2], hull)
+
     def _update(self, context: Context, discrete: DiscreteValues) -> EventStatus:
         t0 = time.perf_counter()
         n_ee = self._n_ee
@@ -129,7 +159,11 @@ class MultiContactBalancer(LeafSystem):
         w_eff = mem[6 * n_ee : 12 * n_ee].reshape(n_ee, 6)
         streak, initialized = mem[12 * n_ee], mem[12 * n_ee + 1] > 0.5
         t_fault = mem[12 * n_ee + 2]
-        u_valid = mem[12 * n_ee + 3 :]
+        u_valid = mem[12 * n_ee + 3 : self._L0]
+        L0 = self._L0
+        lost = mem[L0 : L0 + n_ee] > 0.5
+        hold = mem[L0 + n_ee] > 0.5
+        hold_xy = mem[L0 + n_ee + 1 : L0 + n_ee + 3].copy()
         diag = context.get_discrete_state(self._diag).get_value().copy()
         t = context.get_time()
 
@@ -160,12 +194,33 @@ class MultiContactBalancer(LeafSystem):
             w_eff = w_in.copy()
         else:
             T = self._cfg.assignment_blend_time
-            step = self._cfg.control_period / T if T > 0 else 1.0
+            step = np.full((n_ee, 1), self._cfg.control_period / T if T > 0 else 1.0)
+            # Contact supervision: lost contacts blend to interaction within
+            # contact_loss_blend_time.
+            w_in[lost] = 0.0
+            step[lost] = self._cfg.control_period / self._cfg.contact_loss_blend_time
             w_eff = w_eff + np.clip(w_in - w_eff, -step, step)
+
+        if np.any(lost):
+            # ... their F^d is dropped, and the CoM reference holds at the hold point.
+            ref = ref.copy()
+            r = self._layout.unpack(ref)
+            r["F_d"][lost] = 0.0
+            if hold:
+                r["com_p"][0:2] = hold_xy
+                r["com_v"][:] = 0.0
+                r["com_a"][:] = 0.0
 
         out = self._alg.tick(
             x, ref, w_eff, F_last if initialized else None, F_last if initialized else None
         )
+        if self._cfg.contact_loss_distance > 0 and initialized:
+            newly = self._detect_lost(out, ref, w_eff, lost)
+            if np.any(newly):
+                lost = lost | newly
+                if not hold:
+                    hold_xy = self._hold_point(out, w_eff, lost)
+                    hold = True
         if out.qp_ok:
             streak = 0.0
             F_last = out.F_world
@@ -202,7 +257,11 @@ class MultiContactBalancer(LeafSystem):
         mem[12 * n_ee] = streak
         mem[12 * n_ee + 1] = 1.0
         mem[12 * n_ee + 2] = t_fault
-        mem[12 * n_ee + 3 :] = u_valid
+        mem[12 * n_ee + 3 : L0] = u_valid
+        mem[L0 : L0 + n_ee] = lost
+        mem[L0 + n_ee] = 1.0 if hold else 0.0
+        mem[L0 + n_ee + 1 : L0 + n_ee + 3] = hold_xy
+        diag[DIAG.index("contacts_lost")] = float(np.sum(lost))
         discrete.get_mutable_vector(self._u).SetFromVector(u)
         discrete.get_mutable_vector(self._F).SetFromVector(out.F_local)
         discrete.get_mutable_vector(self._diag).SetFromVector(diag)
