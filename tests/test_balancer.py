@@ -219,8 +219,12 @@ def test_ankle_force_torque_equals_the_commanded_sole_wrench():
 def test_task_switch_is_blended_without_torque_jumps():
     """Moving the right hand from interaction to balancing (its local z) while it is in
     the air: the blend (0.5 s) bounds the torque change per 1 ms tick. (On the true
-    state: with sensor noise the torques dither by several N m per tick anyway.)"""
-    st = _station("duration=2.0", "estimator.enabled=false")
+    state: with sensor noise the torques dither by several N m per tick anyway. Contact
+    supervision off: a hand "balancing" in the air drifts off its reference and would
+    rightly be declared lost, which test_faults covers.)"""
+    st = _station(
+        "duration=2.0", "estimator.enabled=false", "controller.balancer.contact_loss_distance=0"
+    )
     sim = Simulator(st.diagram)
     root = sim.get_mutable_context()
     sim.AdvanceTo(0.5)

@@ -6,9 +6,11 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
-from toro_balance.sweep import capture_point_bound
+from toro_balance.core.contact import convex_hull_2d
+from toro_balance.sweep import capture_point_bound, ray_exit_distance
 
 
 def test_capture_point_bound_is_physical():
@@ -19,6 +21,19 @@ def test_capture_point_bound_is_physical():
     assert capture_point_bound("stand", 0.0) < side
     assert capture_point_bound("stand", 180.0) < capture_point_bound("stand", 0.0)
     assert capture_point_bound("stand", 270.0) == pytest.approx(side, rel=0.1)
+
+
+def test_capture_point_leaves_the_polygon_where_the_ray_does():
+    square = convex_hull_2d(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]))
+    c = np.array([0.5, 0.5])
+    assert ray_exit_distance(c, np.array([1.0, 0.0]), square) == pytest.approx(0.5)
+    diag = np.array([1.0, 1.0]) / np.sqrt(2.0)
+    assert ray_exit_distance(c, diag, square) == pytest.approx(0.5 * np.sqrt(2.0))
+    # Off centre the ray leaves through an edge, short of the extreme corner's projection.
+    c = np.array([0.8, 0.5])
+    assert ray_exit_distance(c, diag, square) == pytest.approx(0.2 * np.sqrt(2.0))
+    assert ray_exit_distance(c, diag, square) < float(diag @ np.array([1.0, 1.0]) - diag @ c)
+    assert ray_exit_distance(np.array([2.0, 0.5]), diag, square) == 0.0  # outside
 
 
 @pytest.mark.slow

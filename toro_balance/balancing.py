@@ -23,7 +23,7 @@ from pydrake.multibody.tree import BodyIndex, SpatialInertia
 
 from .config import BalancerConfig
 from .core.contact import ROWS_PER_CONTACT
-from .core.impedance import impedance_wrench, impedance_wrenches
+from .core.impedance import impedance_wrenches
 from .core.rotation import quat_to_matrix, quats_to_matrices
 from .core.torque import null_space_pd, null_space_torque
 from .core.wrench_qp import ContactSpec, WrenchQpBuilder, residuals
@@ -116,6 +116,10 @@ class BalancerAlgorithm:
         self.solver = WrenchQpSolver(cfg.qp_solver, 6 * model.num_ee, n_rows)
         self.qp_builder = WrenchQpBuilder(self.specs, cfg.relax_force, cfg.relax_torque)
         self._mg = np.concatenate((model.mass * G0, np.zeros(3)))
+        self._Kc, self._Dc = self.K_c[None], self.D_c[None]
+        self._Lc, self._Bc = self.L_c[None], self.B_c[None]
+        self._ee_q_key: bytes | None = None
+        self._R_des = np.zeros((model.num_ee, 3, 3))
         # Benchmark instrumentation (scratch, overwritten each tick): seconds per stage,
         # and an optional list that collects every QP (``toro-balance bench``).
         self.timing = {
@@ -147,29 +151,32 @@ class BalancerAlgorithm:
 
         # (19): CoM translation in world axes, hip rotation about the desired hip frame.
         R_c_des = quat_to_matrix(r["hip_q"])
-        F_c_imp = impedance_wrench(
-            k.p_WC,
-            r["com_p"],
-            k.v_WC,
-            r["com_v"],
-            k.R_WB,
-            R_c_des,
-            k.w_WB,
-            r["hip_w"],
-            self.K_c,
-            self.D_c,
-            self.L_c,
-            self.B_c,
-            gains_in_desired_frame=False,
-        )
+        F_c_imp = impedance_wrenches(
+            k.p_WC[None],
+            r["com_p"][None],
+            k.v_WC[None],
+            r["com_v"][None],
+            k.R_WB[None],
+            R_c_des[None],
+            k.w_WB[None],
+            r["hip_w"][None],
+            self._Kc,
+            self._Dc,
+            self._Lc,
+            self._Bc,
+            translation_in_world=True,
+        )[0]
         # (20) for every end effector (section 4.1), plus the desired wrench F^d.
+        key = r["ee_q"].tobytes()
+        if key != self._ee_q_key:  # the desired orientations rarely change: cache
+            self._ee_q_key, self._R_des = key, quats_to_matrices(r["ee_q"])
         targets = r["F_d"] + impedance_wrenches(
             k.p_WE,
             r["ee_p"],
             k.V_WE[:, 0:3],
             r["ee_v"],
             k.R_WE,
-            quats_to_matrices(r["ee_q"]),
+            self._R_des,
             k.V_WE[:, 3:6],
             r["ee_w"],
             self.K,

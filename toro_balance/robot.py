@@ -133,6 +133,10 @@ class RobotModel:
         self._T_q = np.zeros((6 + self.n, self.n))
         self._T_q[6:] = np.eye(self.n)
         self._zero3 = np.zeros(3)
+        # The joints' velocity columns: a slice when contiguous (cheaper than fancy indexing).
+        jv = self.joint_v
+        contiguous = bool(np.all(np.diff(jv) == 1))
+        self._jv = slice(int(jv[0]), int(jv[-1]) + 1) if contiguous else jv
         self.mass = plant.CalcTotalMass(self.ctx)
 
     @property
@@ -194,7 +198,7 @@ class RobotModel:
         # Paper order: rows (v, w) per frame, columns nu = (v_WB, w_WB, qdot).
         Jn = J_D[self._row_perm][:, self.perm]
         V_WE = (J_D[self._row_perm] @ v).reshape(k, 6)
-        J_bc = J_com[:, self.joint_v]
+        J_bc = J_com[:, self._jv]
         # Tbar^-1 = [[I, (x_c - x_b)^, -J_bc], [0, I, 0], [0, 0, I]] (10); only its
         # joint columns T_q = [-J_bc; 0; I] are needed for J (12) and M22 (11).
         T_q = self._T_q

@@ -3,12 +3,16 @@ ankle-strategy capture-point bound computed from the model.
 
 For each horizontal direction d, a push of impulse J at the pelvis (over
 ``push_duration``) is survived when the robot has not fallen ``settle`` seconds later;
-bisection on J finds the largest survived impulse. The bound: with the support polygon
-of both soles, where one foot must keep f_min, the CoP can reach at most
-p_max(d) = (f_min e_near + (m g - f_min) e_far) / (m g) along d (e_i the rectangle's
-farthest point of foot i along d); a CoM starting at rest over c with velocity v is
-capturable by the ankle strategy while c + v / omega0 stays within p_max, so
-J_bound = m omega0 (p_max - d . c) with omega0 = sqrt(g / z_com).
+bisection on J finds the largest survived impulse. The bound (ankle strategy, linear
+inverted pendulum): the impulse gives the CoM at rest over c the velocity v = J d / m,
+and puts the instantaneous capture point at c + v / omega0 = c + J d / (m omega0),
+omega0 = sqrt(g / z_com). The robot is capturable without stepping while that point lies
+in the set of CoPs the feet can produce with each foot keeping f_min:
+S = {lam a + (1 - lam) b : a in sole A, b in sole B, lam in [f_min/mg, 1 - f_min/mg]}, a
+convex polygon (the hull of those combinations of the rectangles' corners). So
+J_bound = m omega0 s(d), s(d) the distance from c along d to the boundary of S. (The
+support function max_{p in S} d . p - d . c would overestimate it wherever the ray
+leaves S through an edge rather than at the extreme corner, e.g. diagonally.)
 
 Runs are independent simulations executed in parallel on Dask distributed: an embedded
 ``LocalCluster`` by default, or ``--scheduler ADDRESS`` to use a running cluster.
@@ -22,6 +26,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .core.contact import convex_hull_2d
 
 G = 9.81
 
@@ -63,12 +69,32 @@ def capture_point_bound(
     """J_bound [N s] of the module docstring for the direction ``angle_deg`` from +x."""
     geo = geometry or support_geometry(scenario_name, overrides)
     com, m, f_min = geo["com"], geo["mass"], geo["f_min"]
-    d = np.array([math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg)), 0.0])
-    extremes = [max(float(d @ p) for p in pts) for pts in geo["corners"]]
-    e_far, e_near = max(extremes), min(extremes)
-    p_max = (f_min * e_near + (m * G - f_min) * e_far) / (m * G)
+    d = np.array([math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))])
+    lam = f_min / (m * G)
+    A, B = ([np.asarray(p, dtype=float)[0:2] for p in pts] for pts in geo["corners"])
+    combos = [w * a + (1.0 - w) * b for a in A for b in B for w in (lam, 1.0 - lam)]
+    hull = convex_hull_2d(np.array(combos))
+    s = ray_exit_distance(np.asarray(com, dtype=float)[0:2], d, hull)
     omega0 = math.sqrt(G / com[2])
-    return float(m * omega0 * (p_max - d @ com))
+    return float(m * omega0 * s)
+
+
+def ray_exit_distance(c: np.ndarray, d: np.ndarray, hull: np.ndarray) -> float:
+    """Distance from ``c`` (inside the ccw convex polygon ``hull``) along the unit
+    direction ``d`` to the polygon's boundary (0 if ``c`` is outside)."""
+    best = math.inf
+    n = len(hull)
+    for i in range(n):
+        a, b = hull[i], hull[(i + 1) % n]
+        e = b - a
+        normal = np.array([e[1], -e[0]])  # outward for a ccw polygon
+        gap = float(normal @ (a - c))  # > 0 when c is inside this edge
+        if gap < 0:
+            return 0.0
+        rate = float(normal @ d)
+        if rate > 1e-12:
+            best = min(best, gap / rate)
+    return best
 
 
 def survives(
