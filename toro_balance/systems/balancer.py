@@ -18,7 +18,7 @@ from pydrake.systems.framework import (
     OutputPort,
 )
 
-from ..balancing import BalancerAlgorithm
+from ..balancing import BalancerAlgorithm, TickOutput
 from ..config import BalancerConfig, ConfigError, PlannerConfig, validate_balancer
 from ..core.contact import closest_point_in_polygon, support_polygon
 from ..robot import RobotModel
@@ -42,6 +42,10 @@ class MultiContactBalancer(LeafSystem):
     damping (``safe_mode`` / ``nan_input`` flags); control resumes with the next valid
     tick. Outputs are never NaN.
     Torques are clamped to the actuator limits (``torque_saturated`` counts the joints).
+    Contact supervision (``contact_loss_distance`` > 0): a balancing contact whose frame
+    leaves its reference by more than that is declared lost (latched, ``contacts_lost``):
+    it blends to interaction within ``contact_loss_blend_time``, its F^d is dropped, and
+    the CoM reference holds at the CoM's x-y moved into the remaining feet's polygon.
 
     .. pydrake_system::
 
@@ -124,14 +128,16 @@ class MultiContactBalancer(LeafSystem):
         u = u + m.actuation_from_joint_torques(-self._cfg.safe_mode_damping * qd)
         return np.clip(u, -m.u_limit, m.u_limit)
 
-    def _detect_lost(self, out, ref: np.ndarray, w_eff: np.ndarray, lost: np.ndarray) -> np.ndarray:
+    def _detect_lost(
+        self, out: TickOutput, ref: np.ndarray, w_eff: np.ndarray, lost: np.ndarray
+    ) -> np.ndarray:
         """Balancing contacts (normal DoF assigned > 0.5) whose frame left its reference
         position by more than ``contact_loss_distance``."""
         r = self._layout.unpack(ref)
         drift = np.linalg.norm(out.p_WE - r["ee_p"], axis=1)
         return (w_eff[:, 2] > 0.5) & ~lost & (drift > self._cfg.contact_loss_distance)
 
-    def _hold_point(self, out, w_eff: np.ndarray, lost: np.ndarray) -> np.ndarray:
+    def _hold_point(self, out: TickOutput, w_eff: np.ndarray, lost: np.ndarray) -> np.ndarray:
         """The CoM's x-y, moved into the support polygon of the remaining balancing
         contacts whose normal is vertical, shrunk by ``contact_loss_polygon_margin``."""
         feet = [
