@@ -67,6 +67,8 @@ class BaseStateEstimator(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._recapture)
         nq, nv = plant.num_positions(), plant.num_velocities()
         self._x0 = np.zeros(nq + nv)
+        self._poses_key: bytes | None = None
+        self._R_WE: list[np.ndarray] = []
         self._qs = self._model.base.floating_positions_start()
         self._vs = nq + self._model.base.floating_velocities_start_in_v()
         self._x0[self._qs] = 1.0
@@ -97,7 +99,11 @@ class BaseStateEstimator(LeafSystem):
         alpha = np.clip(self._alpha_in.Eval(context), 0.0, None)
         poses = context.get_discrete_state(self._poses).get_value()
         x, R_BE, p_BE, w_BE, v_BE = self._relative(q, qd)
-        R_WE = [quat_to_matrix(poses[7 * i : 7 * i + 4]) for i in range(self._n_ee)]
+        key = poses.tobytes()
+        if key != self._poses_key:  # the captured poses change rarely: cache their matrices
+            self._poses_key = key
+            self._R_WE = [quat_to_matrix(poses[7 * i : 7 * i + 4]) for i in range(self._n_ee)]
+        R_WE = self._R_WE
         p_WE = [poses[7 * i + 4 : 7 * i + 7] for i in range(self._n_ee)]
         a = alpha * valid_mask
         R_WI = quat_to_matrix(imu[0:4])

@@ -58,6 +58,8 @@ class BalancePlanner(LeafSystem):
         ee_names = ee_names or [f"ee{i}" for i in range(len(initial.X_WE))]
         self._cfg = config
         self._init = initial
+        self._w_cache_t = float("nan")
+        self._w_cache = np.zeros(0)
         self._ee_p0 = np.array([X.translation() for X in initial.X_WE]).reshape(-1, 3)
         self._ee_q0 = np.array([X.rotation().ToQuaternion().wxyz() for X in initial.X_WE])
         self._ee_q0 = self._ee_q0.reshape(-1, 4)
@@ -102,6 +104,13 @@ class BalancePlanner(LeafSystem):
 
     def weights(self, t: float) -> np.ndarray:
         """Task assignment (Psi, 6) at ``t``: each change blends minimum-jerk."""
+        if t == self._w_cache_t:  # three outputs ask for the same time each tick
+            return self._w_cache.copy()
+        w = self._compute_weights(t)
+        self._w_cache_t, self._w_cache = t, w
+        return w.copy()
+
+    def _compute_weights(self, t: float) -> np.ndarray:
         w = self._weights.copy()
         for i, (_, _, _, _, changes) in self._sched.items():
             for c in changes:
