@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +12,14 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PARAMS = json.loads((ROOT / "models" / "toro" / "parameters.json").read_text())
+
+
+CLI = [sys.executable, "-m", "toro_balance.cli"]
+
+
+def run_cli(*args: str, cwd=None, timeout: float = 600) -> subprocess.CompletedProcess:
+    """``toro-balance ARGS`` in a subprocess (text output captured)."""
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, cwd=cwd, timeout=timeout)
 
 
 @pytest.fixture

@@ -3,21 +3,15 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
+from conftest import run_cli
 
 
 @pytest.mark.slow
 def test_bench_quick_writes_complete_json(tmp_path):
     out = tmp_path / "bench.json"
-    p = subprocess.run(
-        [sys.executable, "-m", "toro_balance.cli", "bench", "--quick", "--json", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
+    p = run_cli("bench", "--quick", "--json", str(out), timeout=900)
     assert p.returncode == 0, p.stderr
     b = json.loads(out.read_text())
     tick = b["controller_tick_us"]

@@ -3,17 +3,10 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
 from conftest import ROOT
-
-CLI = [sys.executable, "-m", "toro_balance.cli"]
-
-
-def _run(*args: str, cwd=None) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+from conftest import run_cli as _run
 
 
 def test_list_names_every_scenario():

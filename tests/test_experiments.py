@@ -9,12 +9,10 @@ asserts what it does reach and says so; the README's results table reports both.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
-from conftest import run_scenario
+from conftest import run_cli, run_scenario
 
 from toro_balance.analysis import com_trajectory, hip_error_deg
 from toro_balance.resources import scenario_names
@@ -151,24 +149,7 @@ def test_mats_kick_is_balanced():
 def test_every_scenario_runs_briefly_and_plots(name, tmp_path):
     png = tmp_path / f"{name}.png"
     out = tmp_path / f"{name}.json"
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "toro_balance.cli",
-            "run",
-            name,
-            "--duration",
-            "0.3",
-            "--plot",
-            str(png),
-            "--summary",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    p = run_cli("run", name, "--duration", "0.3", "--plot", str(png), "--summary", str(out))
     assert p.returncode == 0, p.stderr
     assert png.stat().st_size > 10_000
     assert json.loads(out.read_text())["fell"] is False

@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import CLI, ROOT, run_cli
 from pydrake.geometry import Meshcat, MeshcatParams
 
 from toro_balance.analysis import simulate
@@ -73,22 +73,7 @@ def test_replay_is_self_contained(replay):
 
 def test_cli_writes_a_replay(tmp_path):
     out = tmp_path / "r.html"
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "toro_balance.cli",
-            "run",
-            "stand",
-            "--duration",
-            "0.2",
-            "--html",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    p = run_cli("run", "stand", "--duration", "0.2", "--html", str(out))
     assert p.returncode == 0, p.stderr
     assert out.stat().st_size > 100_000
 
@@ -164,9 +149,7 @@ def test_live_mode_prints_the_url_and_ctrl_c_exits_cleanly():
 
     p = subprocess.Popen(
         [
-            sys.executable,
-            "-m",
-            "toro_balance.cli",
+            *CLI,
             "run",
             "stand",
             "--meshcat",

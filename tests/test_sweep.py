@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from toro_balance.core.contact import convex_hull_2d
 from toro_balance.sweep import capture_point_bound, ray_exit_distance
@@ -40,24 +39,17 @@ def test_capture_point_leaves_the_polygon_where_the_ray_does():
 def test_tiny_sweep_on_a_local_dask_cluster(tmp_path):
     out = tmp_path / "sweep.json"
     png = tmp_path / "polar.png"
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "toro_balance.cli",
-            "sweep",
-            "pushes",
-            "--directions",
-            "2",
-            "--steps",
-            "2",
-            "--json",
-            str(out),
-            "--plot",
-            str(png),
-        ],
-        capture_output=True,
-        text=True,
+    p = run_cli(
+        "sweep",
+        "pushes",
+        "--directions",
+        "2",
+        "--steps",
+        "2",
+        "--json",
+        str(out),
+        "--plot",
+        str(png),
         timeout=900,
     )
     assert p.returncode == 0, p.stderr[-3000:]
@@ -72,9 +64,5 @@ def test_tiny_sweep_on_a_local_dask_cluster(tmp_path):
 
 
 def test_sweep_bad_input_exits_2():
-    p = subprocess.run(
-        [sys.executable, "-m", "toro_balance.cli", "sweep", "pushes", "--steps", "0"],
-        capture_output=True,
-        text=True,
-    )
+    p = run_cli("sweep", "pushes", "--steps", "0")
     assert p.returncode == 2 and "must be >= 1" in p.stderr
