@@ -182,7 +182,8 @@ class EstimatorConfig:
 # ----------------------------------------------------------------------------- planner
 @dc.dataclass
 class Waypoint:
-    """CoM offset (world frame, from the initial CoM) reached at ``time`` [s]."""
+    """A position offset [m] (world frame, from the initial CoM or end-effector position)
+    reached at ``time`` [s]: the planner's CoM and end-effector waypoints."""
 
     time: float = 0.0
     offset_W: list[float] = _vec(0.0, 0.0, 0.0)
@@ -203,14 +204,6 @@ class ComSine:
     ramp_up: float = 5.0
     hold: float = 10.0
     ramp_down: float = 5.0
-
-
-@dc.dataclass
-class EeWaypoint:
-    """An end effector's position offset [m] (world, from its initial pose) at ``time``."""
-
-    time: float = 0.0
-    offset_W: list[float] = _vec(0.0, 0.0, 0.0)
 
 
 @dc.dataclass
@@ -236,7 +229,7 @@ class EeSchedule:
     """Planner schedule of one end effector (by name, e.g. ``r_hand``)."""
 
     name: str = ""
-    waypoints: list[EeWaypoint] = dc.field(default_factory=list)
+    waypoints: list[Waypoint] = dc.field(default_factory=list)
     wrenches: list[WrenchWaypoint] = dc.field(default_factory=list)
     assignment: list[AssignmentChange] = dc.field(default_factory=list)
 

@@ -24,32 +24,11 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Context, EventStatus, LeafSystem
 
 from ..config import EndEffectorConfig
+from ..core.contact import convex_hull_2d
 from ..signals import ReferenceLayout
 
 ROOT = "/toro_balance"
 FORCE_SCALE = 0.001  # [m/N]
-
-
-def _convex_hull_2d(points: np.ndarray) -> np.ndarray:
-    """Monotone-chain convex hull of (n, 2) points, counter-clockwise."""
-    pts = sorted(map(tuple, points))
-    if len(pts) <= 2:
-        return np.array(pts)
-
-    def cross(o, a, b):
-        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-
-    lower: list = []
-    for p in pts:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
-            lower.pop()
-        lower.append(p)
-    upper: list = []
-    for p in reversed(pts):
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
-            upper.pop()
-        upper.append(p)
-    return np.array(lower[:-1] + upper[:-1])
 
 
 class BalanceVisualizer(LeafSystem):
@@ -140,7 +119,7 @@ class BalanceVisualizer(LeafSystem):
                     for cy in e.cop_y:
                         corners.append((X @ np.array([cx, cy, 0.0]))[0:2])
         if len(corners) >= 3:
-            hull = _convex_hull_2d(np.array(corners))
+            hull = convex_hull_2d(np.array(corners))
             loop = np.vstack((hull, hull[0:1]))
             verts = np.vstack((loop.T, np.full(len(loop), 0.003)))
             m.SetLine(f"{ROOT}/support_polygon", verts, 3.0, Rgba(1.0, 0.9, 0.1, 1.0))
