@@ -48,13 +48,23 @@ class Kinematics:
     V_WE: np.ndarray  # (Psi, 6) twists (xdot, w)
     G: np.ndarray  # (6, 6 Psi) rotated grasp matrix (7)
     J: np.ndarray  # (6 Psi, n) Jacobian in CoM coordinates (12)
-    Tbar_inv: np.ndarray  # (6 + n, 6 + n)
+    J_bc: np.ndarray  # (3, n) joint columns of the CoM Jacobian
     M22: np.ndarray  # (n, n) joint block of M (11)
     q_joints: np.ndarray  # (n,)
     v_joints: np.ndarray  # (n,)
     J_D: np.ndarray  # (6 Psi, nv) frame Jacobians, Drake's row (w, v) and column order
     J_com: np.ndarray  # (3, nv) CoM Jacobian, Drake's column order
     M_D: np.ndarray  # (nv, nv) mass matrix, Drake's order
+
+    @property
+    def Tbar_inv(self) -> np.ndarray:
+        """Tbar^-1 = [[I, (x_c - x_b)^, -J_bc], [0, I, 0], [0, 0, I]] of (10), (6 + n)^2
+        (built on demand: the tick needs only its joint columns)."""
+        n = self.J_bc.shape[1]
+        T = np.eye(6 + n)
+        T[0:3, 3:6] = skew(self.p_WC - self.p_WB)
+        T[0:3, 6:] = -self.J_bc
+        return T
 
 
 class RobotModel:
@@ -196,19 +206,17 @@ class RobotModel:
                 ctx, JacobianWrtVariable.kV, frame, zero, W, W
             )
         # Paper order: rows (v, w) per frame, columns nu = (v_WB, w_WB, qdot).
-        Jn = J_D[self._row_perm][:, self.perm]
-        V_WE = (J_D[self._row_perm] @ v).reshape(k, 6)
+        J_rows = J_D[self._row_perm]
+        Jn = J_rows[:, self.perm]
+        V_WE = (J_rows @ v).reshape(k, 6)
         J_bc = J_com[:, self._jv]
-        # Tbar^-1 = [[I, (x_c - x_b)^, -J_bc], [0, I, 0], [0, 0, I]] (10); only its
-        # joint columns T_q = [-J_bc; 0; I] are needed for J (12) and M22 (11).
+        # Of Tbar^-1 (10) (``Kinematics.Tbar_inv``) only the joint columns
+        # T_q = [-J_bc; 0; I] are needed for J (12) and M22 (11).
         T_q = self._T_q
         T_q[0:3] = -J_bc
         J = Jn[:, 6:] - Jn[:, 0:3] @ J_bc
         Mbar = M_D[self._perm_ix]
         M22 = T_q.T @ Mbar @ T_q
-        Tbar_inv = np.eye(6 + self.n)
-        Tbar_inv[0:3, 3:6] = skew(p_WC - p_WB)
-        Tbar_inv[0:3, 6:] = -J_bc
         return Kinematics(
             mass=mass,
             p_WB=p_WB,
@@ -221,7 +229,7 @@ class RobotModel:
             V_WE=V_WE,
             G=rotated_grasp_matrix(p_WC, p_WE),
             J=J,
-            Tbar_inv=Tbar_inv,
+            J_bc=J_bc,
             M22=M22,
             q_joints=x[self.joint_q].copy(),
             v_joints=v[self.joint_v].copy(),
