@@ -6,6 +6,27 @@ description: "lift a 12.2 kg box 0.10 m with both hands in the impedance task (p
 duration: 7.0
 scene:
   box: {enabled: true}
+# The nominal posture's hanging arms (elbow 0.4 rad, forearm roll 0) put each 6-joint
+# arm next to a singularity of its 6-D hand Jacobian: the one-axis wrist cannot pitch the
+# hand, so raising it at a fixed orientation takes ~1900 rad/s of joint speed per m/s
+# (smallest singular value 5e-4). The hands' commanded vertical force then hardly
+# reaches the joints and the CoM drifts 14 mm during the lift. Holding the box with the
+# forearms forward (elbow 1.0 rad) and rolled a quarter turn (the wrist becomes a pitch
+# axis) brings that to ~11 rad/s per m/s (singular value 0.08).
+posture:
+  joints:
+    r_hip_pitch: -0.3
+    l_hip_pitch: -0.3
+    r_knee: 0.6
+    l_knee: 0.6
+    r_ankle_pitch: -0.3
+    l_ankle_pitch: -0.3
+    r_shoulder_2: 0.15
+    l_shoulder_2: 0.15
+    r_elbow: 1.0
+    l_elbow: 1.0
+    r_forearm_roll: 1.57
+    l_forearm_roll: 1.57
 controller:
   type: balancer
   balancer:

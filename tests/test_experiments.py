@@ -68,8 +68,8 @@ def test_box_lift():
     assert not s["fell"]
     th, hip = hip_error_deg(result)
     assert hip[th > 0.5].max() < 1.5  # paper: +1.0 deg
-    # Issue threshold 10 mm (paper +7 mm); reached: ~14 mm (README). Bound 20 mm.
-    assert s["com_error_max_m"] < 0.02
+    # The issue's threshold: below 0.01 m throughout (paper: the error grows by 0.007 m).
+    assert s["com_error_max_m"] < 0.01
     tm, Wm = result.logs["contact_wrenches"]
     before = (tm > 0.5) & (tm < 1.0)
     after = tm >= tm[-1] - 0.5

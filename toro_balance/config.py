@@ -98,8 +98,9 @@ class BalancerConfig:
     qp_solver: str = "daqp"  # "daqp" | "osqp" | "clarabel"
     pinv_damping: float = 0.01  # rho of (36)
     # rho^2 I added to Lambda^-1 in (38); 0 is (38) exactly. The damping keeps the
-    # projector well conditioned near the arms' shoulder singularity (box_lift's hip error
-    # is 0.9 deg with 0.01, 2.3 deg with 0 - 0.003).
+    # projector well conditioned near a singular arm (with the nominal posture's hanging
+    # arms, box_lift's hip error was 0.9 deg with 0.01 and 2.3 deg with 0 - 0.003; in
+    # box_lift's own posture both give 0.26 deg).
     null_space_damping: float = 0.01
     # Contact supervision (an extension): a balancing end effector whose estimated
     # position leaves its reference by more than this [m] is declared lost: its
