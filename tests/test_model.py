@@ -148,3 +148,37 @@ def test_every_model_file_parses_finalizes_and_simulates(path):
     sim.AdvanceTo(0.1)
     x = plant.GetPositions(plant.GetMyContextFromRoot(sim.get_context()))
     assert np.all(np.isfinite(x))
+
+
+def _hand_jacobian_smallest_singular_value(plant, ctx, side: str) -> float:
+    """Smallest singular value of the hand contact frame's 6-D spatial velocity Jacobian
+    with respect to that arm's six joints (world frame, rows [w; v])."""
+    from pydrake.multibody.tree import JacobianWrtVariable
+
+    arm = ["shoulder_1", "shoulder_2", "shoulder_3", "elbow", "forearm_roll", "wrist"]
+    frame = plant.GetFrameByName(f"{side}_hand_contact")
+    W = plant.world_frame()
+    J = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, frame, [0, 0, 0], W, W)
+    cols = [plant.GetJointByName(f"{side}_{j}").velocity_start() for j in arm]
+    return float(np.linalg.svd(J[:, cols], compute_uv=False)[-1])
+
+
+def test_box_lift_posture_keeps_the_arms_away_from_their_singularity():
+    """The six-joint arm's hand Jacobian is nearly singular with the nominal posture's
+    hanging arms (the one-axis wrist cannot pitch the hand), which made the box lift's
+    CoM drift 14 mm; box_lift.yaml's posture (forearms forward, rolled a quarter turn)
+    is well conditioned. Thresholds: an order of magnitude either side of what the
+    README reports (5e-4 and 0.08)."""
+    from toro_balance.config import load_scenario
+    from toro_balance.diagram import set_standing_posture
+    from toro_balance.resources import scenario_path
+
+    for name, check in (("stand", lambda s: s < 5e-3), ("box_lift", lambda s: s > 0.03)):
+        plant = MultibodyPlant(0.0)
+        robot = add_toro(plant)
+        plant.Finalize()
+        set_standing_posture(plant, robot, load_scenario(scenario_path(name)).posture)
+        ctx = plant.CreateDefaultContext()
+        for side in ("r", "l"):
+            s = _hand_jacobian_smallest_singular_value(plant, ctx, side)
+            assert check(s), f"{name} {side} arm: smallest singular value {s:.4g}"
