@@ -10,7 +10,13 @@ import pytest
 from pydrake.math import RotationMatrix
 from pydrake.multibody.math import SpatialForce
 
-from toro_balance.core.contact import contact_rows_local, cop_local, relax, rows_in_world
+from toro_balance.core.contact import (
+    contact_rows_local,
+    cop_local,
+    newly_lost,
+    relax,
+    rows_in_world,
+)
 from toro_balance.core.impedance import impedance_wrench, impedance_wrenches
 from toro_balance.core.rotation import (
     axis_angle_to_matrix,
@@ -402,3 +408,24 @@ def test_qp_builder_reuses_its_caches_correctly(rng):
         Rb = block_rotation(R[1])
         Hii = Rb @ np.diag(qb + qi) @ Rb.T + (G.T @ np.diag(np.full(6, 1e6)) @ G)[6:12, 6:12]
         np.testing.assert_allclose(a.H[6:12, 6:12], Hii, rtol=1e-12, atol=1e-6)
+
+
+def test_newly_lost_never_drops_the_last_support():
+    T, F = True, False
+    # feet 0, 1 (supports), bar hand 2 (not a support)
+    sup = np.array([T, T, F])
+    # only the hand past the threshold: it is lost, the feet stay
+    assert newly_lost(np.array([F, F, T]), np.array([0.0, 0.0, 0.1]), sup).tolist() == [F, F, T]
+    # one foot past it: lost, the other remains
+    assert newly_lost(np.array([T, F, F]), np.array([0.05, 0.01, 0.0]), sup).tolist() == [T, F, F]
+    # both feet past it: the one that drifted least is kept, the hand still goes
+    got = newly_lost(np.array([T, T, T]), np.array([0.03, 0.05, 0.1]), sup)
+    assert got.tolist() == [F, T, T]
+    # the last remaining support (the other already lost, so not in sup) is kept
+    assert newly_lost(
+        np.array([F, T, F]), np.array([0.0, 0.05, 0.0]), np.array([F, T, F])
+    ).tolist() == [F, F, F]
+    # no support left at all (nothing to keep): candidates go through unchanged
+    assert newly_lost(
+        np.array([F, F, T]), np.array([0.0, 0.0, 0.1]), np.array([F, F, F])
+    ).tolist() == [F, F, T]

@@ -205,3 +205,25 @@ def support_polygon(
             for sy in (-1.0, 1.0):
                 corners.append((p + R @ np.array([cx + sx * hx, cy + sy * hy, 0.0]))[0:2])
     return convex_hull_2d(np.array(corners))
+
+
+def newly_lost(
+    candidates: NDArray[np.bool_],
+    drift: FloatArray,
+    supports: NDArray[np.bool_],
+) -> NDArray[np.bool_]:
+    """Which of the ``candidates`` (balancing contacts past the loss threshold, not yet
+    lost) to declare lost, so that at least one of the remaining ``supports`` (balancing
+    contacts, not lost, able to carry the weight: vertical normal) stays.
+
+    If every remaining support is a candidate, the one that ``drift``-ed least is kept:
+    when all supports appear to move together the estimate itself has drifted (e.g. the
+    stance sole rolling under a push), and dropping every support would leave the
+    controller nothing to balance on.
+    """
+    out = np.asarray(candidates, dtype=bool).copy()
+    sup = np.asarray(supports, dtype=bool)
+    if sup.any() and not (sup & ~out).any():
+        keep = np.flatnonzero(sup)[np.argmin(np.asarray(drift, dtype=float)[sup])]
+        out[keep] = False
+    return out

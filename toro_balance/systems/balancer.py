@@ -20,7 +20,7 @@ from pydrake.systems.framework import (
 
 from ..balancing import BalancerAlgorithm, TickOutput
 from ..config import BalancerConfig, ConfigError, PlannerConfig, validate_balancer
-from ..core.contact import closest_point_in_polygon, support_polygon
+from ..core.contact import closest_point_in_polygon, newly_lost, support_polygon
 from ..robot import RobotModel
 from ..signals import DIAG, ReferenceLayout
 
@@ -132,10 +132,13 @@ class MultiContactBalancer(LeafSystem):
         self, out: TickOutput, ref: np.ndarray, w_eff: np.ndarray, lost: np.ndarray
     ) -> np.ndarray:
         """Balancing contacts (normal DoF assigned > 0.5) whose frame left its reference
-        position by more than ``contact_loss_distance``."""
+        position by more than ``contact_loss_distance``; never the last support
+        (:func:`core.contact.newly_lost`)."""
         r = self._layout.unpack(ref)
         drift = np.linalg.norm(out.p_WE - r["ee_p"], axis=1)
-        return (w_eff[:, 2] > 0.5) & ~lost & (drift > self._cfg.contact_loss_distance)
+        balancing = (w_eff[:, 2] > 0.5) & ~lost
+        supports = balancing & (out.R_WE[:, 2, 2] > 0.8)
+        return newly_lost(balancing & (drift > self._cfg.contact_loss_distance), drift, supports)
 
     def _hold_point(self, out: TickOutput, w_eff: np.ndarray, lost: np.ndarray) -> np.ndarray:
         """The CoM's x-y, moved into the support polygon of the remaining balancing
