@@ -216,7 +216,7 @@ def newly_lost(
     lost) to declare lost, so that at least one of the remaining ``supports`` (balancing
     contacts, not lost, able to carry the weight: vertical normal) stays.
 
-    If every remaining support is a candidate, the one that ``drift``-ed least is kept:
+    If every remaining support is a candidate, the one with the smallest ``drift`` stays:
     when all supports appear to move together the estimate itself has drifted (e.g. the
     stance sole rolling under a push), and dropping every support would leave the
     controller nothing to balance on.
