@@ -27,6 +27,10 @@ posture:
     l_elbow: 1.0
     r_forearm_roll: 1.57
     l_forearm_roll: 1.57
+    # ... and the wrists, now pitch axes, turn the pads' normal back up (local z within
+    # 9 deg of vertical), so the hands' local z force is the box's weight as in Fig. 9b.
+    r_wrist: 1.0
+    l_wrist: 1.0
 controller:
   type: balancer
   balancer:
