@@ -75,6 +75,11 @@ def test_box_lift():
     after = tm >= tm[-1] - 0.5
     rise = (Wm[after, 2] + Wm[after, 8]).mean() - (Wm[before, 2] + Wm[before, 8]).mean()
     assert rise == pytest.approx(12.2 * 9.81, rel=0.10)  # the feet carry the box
+    # ... which hangs from the hands: their welds' reactions (a wrist F/T's reading; the
+    # pads' local z is within 9 deg of vertical) carry its weight, half each.
+    hands = Wm[after, 6 * 2 + 2] + Wm[after, 6 * 3 + 2]
+    assert -hands.mean() == pytest.approx(12.2 * 9.81, rel=0.10)
+    assert Wm[after, 6 * 2 + 2].mean() == pytest.approx(Wm[after, 6 * 3 + 2].mean(), rel=0.10)
     for i in (0, 1):  # both CoPs move forward by at least 2 cm (paper: 0.048, 0.041 m)
         cop_before = -Wm[before, 6 * i + 4].mean() / Wm[before, 6 * i + 2].mean()
         cop_after = -Wm[after, 6 * i + 4].mean() / Wm[after, 6 * i + 2].mean()

@@ -419,10 +419,23 @@ def build_diagram(
     else:
         builder.Connect(pushes.get_output_port(), plant.get_applied_spatial_force_input_port())
 
+    # The box is held by weld constraints: the hands' wrenches come from their welds.
+    grasped = []
+    if scene.box is not None:  # the welds hold the bodies r_hand and l_hand
+        grasped = [
+            i
+            for i, f in enumerate(ee_frames)
+            if plant.GetFrameByName(f, robot).body().name() in ("r_hand", "l_hand")
+        ]
     monitor = builder.AddNamedSystem(
-        "contact_monitor", ContactMonitor(plant, robot, ee_frames, TORO_CONTACT_BODIES)
+        "contact_monitor",
+        ContactMonitor(plant, robot, ee_frames, TORO_CONTACT_BODIES, grasped=grasped),
     )
     builder.Connect(plant.get_state_output_port(), monitor.GetInputPort("plant_state"))
+    if grasped:
+        builder.Connect(
+            plant.get_reaction_forces_output_port(), monitor.GetInputPort("reaction_forces")
+        )
     builder.Connect(
         plant.get_contact_results_output_port(), monitor.GetInputPort("contact_results")
     )

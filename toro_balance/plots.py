@@ -13,7 +13,8 @@ from .analysis import RunResult, com_trajectory  # noqa: E402
 
 def plot_result(result: RunResult, path: str) -> None:
     """CoM (desired dashed, measured red), and per end effector the normal force and
-    CoP in its local frame (commanded blue, measured red), as in Figs. 8c-11c."""
+    CoP in its local frame (commanded blue, measured red), as in Figs. 8c-11c. A grasp
+    (the box's welds) is bilateral: its measured force is drawn, but no measured CoP."""
     st = result.station
     ts, com, des = com_trajectory(result)
     n_ee = len(st.ee_names)
@@ -26,6 +27,7 @@ def plot_result(result: RunResult, path: str) -> None:
     axes[0, 0].legend(fontsize=7)
     tw, W = result.logs["contact_wrenches"]
     cmd = result.logs.get("wrench_command")
+    grasped = set(st.monitor.grasped)
     for i, name in enumerate(st.ee_names):
         Fm = W[:, 6 * i : 6 * i + 6]
         series = [("measured", "r-", tw, Fm)]
@@ -35,6 +37,8 @@ def plot_result(result: RunResult, path: str) -> None:
             fz = F[:, 2]
             safe = np.where(np.abs(fz) > 5.0, fz, np.nan)
             axes[0, 1 + i].plot(t, fz, style, label=label)
+            if label == "measured" and i in grasped:
+                continue
             axes[1, 1 + i].plot(t, -F[:, 4] / safe, style)
             axes[2, 1 + i].plot(t, F[:, 3] / safe, style)
         axes[0, 1 + i].set_title(name)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
@@ -19,12 +20,19 @@ class ContactMonitor(LeafSystem):
     contact frame (the paper's local frames). Output ``illegal_contact``: 1 when a robot
     body other than the sole plates and hands touches anything outside the robot.
 
+    End effectors listed in ``grasped`` hold an object through a constraint (the box's
+    weld), which contact results do not report. Their wrench is read as a wrist
+    force/torque sensor would: from the reaction of the joint that welds the end
+    effector's body to the arm (input ``reaction_forces``, declared only then), minus
+    the body's own weight, quasi-statically (the body's inertia is neglected).
+
     .. pydrake_system::
 
         name: ContactMonitor
         input_ports:
         - plant_state
         - contact_results
+        - reaction_forces (only with grasped end effectors)
         output_ports:
         - contact_wrenches
         - illegal_contact
@@ -36,6 +44,7 @@ class ContactMonitor(LeafSystem):
         robot: ModelInstanceIndex,
         ee_frames: list[str],
         allowed_bodies: list[str],
+        grasped: list[int] | None = None,
     ) -> None:
         super().__init__()
         self._plant = plant
@@ -50,9 +59,32 @@ class ContactMonitor(LeafSystem):
         self._contacts = self.DeclareAbstractInputPort(
             "contact_results", AbstractValue.Make(ContactResults())
         )
+        # Grasped end effectors: (index, the joint whose child is the end effector's body,
+        # that body's mass).
+        self._grasps = []
+        for i in grasped or []:
+            body = self._frames[i].body()
+            joints = [
+                plant.get_joint(j)
+                for j in plant.GetJointIndices(robot)
+                if plant.get_joint(j).child_body().index() == body.index()
+            ]
+            if len(joints) != 1:
+                raise ValueError(f"ContactMonitor: no joint carries '{body.name()}'")
+            self._grasps.append((i, joints[0], body))
+        if self._grasps:
+            self._reactions = self.DeclareAbstractInputPort(
+                "reaction_forces", AbstractValue.Make([SpatialForce()])
+            )
+        self._g = plant.gravity_field().gravity_vector()
         n = len(self._frames)
         self.DeclareVectorOutputPort("contact_wrenches", 6 * n, self._calc_wrenches)
         self.DeclareVectorOutputPort("illegal_contact", 1, self._calc_illegal)
+
+    @property
+    def grasped(self) -> list[int]:
+        """Indices of the end effectors measured through their weld's reaction."""
+        return [i for i, _, _ in self._grasps]
 
     def _pairs(self, context: Context):
         results: ContactResults = self._contacts.Eval(context)
@@ -77,6 +109,29 @@ class ContactMonitor(LeafSystem):
                 R_EW = X.rotation().matrix().T
                 F[i, 0:3] += R_EW @ f
                 F[i, 3:6] += R_EW @ cross(p_W - X.translation(), f)
+        if self._grasps:
+            reactions = self._reactions.Eval(context)
+            for i, joint, body in self._grasps:
+                # On the body: the arm's reaction (at and in the joint's child frame Jc)
+                # and gravity; the grasp supplies the rest of a static balance.
+                X_WJ = joint.frame_on_child().CalcPoseInWorld(self._ctx)
+                R_WJ = X_WJ.rotation().matrix()
+                Fj = reactions[int(joint.index())]
+                f_arm = R_WJ @ Fj.translational()
+                m = body.get_mass(self._ctx)
+                p_cm = body.EvalPoseInWorld(self._ctx) @ body.CalcCenterOfMassInBodyFrame(self._ctx)
+                f_g = m * self._g
+                X = poses[i]
+                p_E = X.translation()
+                f = -(f_arm + f_g)
+                tau = -(
+                    R_WJ @ Fj.rotational()
+                    + cross(X_WJ.translation() - p_E, f_arm)
+                    + cross(p_cm - p_E, f_g)
+                )
+                R_EW = X.rotation().matrix().T
+                F[i, 0:3] += R_EW @ f
+                F[i, 3:6] += R_EW @ tau
         output.SetFromVector(F.reshape(-1))
 
     def _calc_illegal(self, context: Context, output: BasicVector) -> None:
