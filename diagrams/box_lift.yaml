@@ -28,7 +28,7 @@ posture:
     r_forearm_roll: 1.57
     l_forearm_roll: 1.57
     # ... and the wrists, now pitch axes, turn the pads' normal back up (local z within
-    # 9 deg of vertical), so the hands' local z force is the box's weight as in Fig. 9b.
+    # 9 deg of vertical), so the hands' local z force is the box's weight (F^d: -62 N each).
     r_wrist: 1.0
     l_wrist: 1.0
 controller:
