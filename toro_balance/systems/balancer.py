@@ -137,18 +137,23 @@ class MultiContactBalancer(LeafSystem):
         r = self._layout.unpack(ref)
         drift = np.linalg.norm(out.p_WE - r["ee_p"], axis=1)
         balancing = (w_eff[:, 2] > 0.5) & ~lost
-        supports = balancing & (out.R_WE[:, 2, 2] > 0.8)
-        return newly_lost(balancing & (drift > self._cfg.contact_loss_distance), drift, supports)
+        return newly_lost(
+            balancing & (drift > self._cfg.contact_loss_distance),
+            drift,
+            self._supports(out, w_eff, lost),
+        )
+
+    @staticmethod
+    def _supports(out: TickOutput, w_eff: np.ndarray, lost: np.ndarray) -> np.ndarray:
+        """Balancing contacts, not lost, whose normal is vertical: those that can carry
+        the robot's weight."""
+        return (w_eff[:, 2] > 0.5) & ~lost & (out.R_WE[:, 2, 2] > 0.8)
 
     def _hold_point(self, out: TickOutput, w_eff: np.ndarray, lost: np.ndarray) -> np.ndarray:
         """The CoM's x-y, moved into the support polygon of the remaining balancing
         contacts whose normal is vertical, shrunk by ``contact_loss_polygon_margin``."""
-        feet = [
-            i
-            for i in range(self._n_ee)
-            if not lost[i] and w_eff[i, 2] > 0.5 and out.R_WE[i][2, 2] > 0.8
-        ]
-        if not feet:
+        feet = np.flatnonzero(self._supports(out, w_eff, lost))
+        if feet.size == 0:
             return out.p_WC[0:2].copy()
         specs = self._alg.specs
         hull = support_polygon(

@@ -60,8 +60,9 @@ class ContactMonitor(LeafSystem):
             "contact_results", AbstractValue.Make(ContactResults())
         )
         # Grasped end effectors: (index, the joint whose child is the end effector's body,
-        # that body's mass).
+        # that body's weight [N] and COM in its frame; constant).
         self._grasps = []
+        g = plant.gravity_field().gravity_vector()
         for i in grasped or []:
             body = self._frames[i].body()
             joints = [
@@ -71,12 +72,12 @@ class ContactMonitor(LeafSystem):
             ]
             if len(joints) != 1:
                 raise ValueError(f"ContactMonitor: no joint carries '{body.name()}'")
-            self._grasps.append((i, joints[0], body))
+            M = body.CalcSpatialInertiaInBodyFrame(self._ctx)
+            self._grasps.append((i, joints[0], body, M.get_mass() * g, M.get_com()))
         if self._grasps:
             self._reactions = self.DeclareAbstractInputPort(
                 "reaction_forces", AbstractValue.Make([SpatialForce()])
             )
-        self._g = plant.gravity_field().gravity_vector()
         n = len(self._frames)
         self.DeclareVectorOutputPort("contact_wrenches", 6 * n, self._calc_wrenches)
         self.DeclareVectorOutputPort("illegal_contact", 1, self._calc_illegal)
@@ -84,7 +85,7 @@ class ContactMonitor(LeafSystem):
     @property
     def grasped(self) -> list[int]:
         """Indices of the end effectors measured through their weld's reaction."""
-        return [i for i, _, _ in self._grasps]
+        return [grasp[0] for grasp in self._grasps]
 
     def _pairs(self, context: Context):
         results: ContactResults = self._contacts.Eval(context)
@@ -111,16 +112,14 @@ class ContactMonitor(LeafSystem):
                 F[i, 3:6] += R_EW @ cross(p_W - X.translation(), f)
         if self._grasps:
             reactions = self._reactions.Eval(context)
-            for i, joint, body in self._grasps:
+            for i, joint, body, f_g, p_BCm in self._grasps:
                 # On the body: the arm's reaction (at and in the joint's child frame Jc)
                 # and gravity; the grasp supplies the rest of a static balance.
                 X_WJ = joint.frame_on_child().CalcPoseInWorld(self._ctx)
                 R_WJ = X_WJ.rotation().matrix()
                 Fj = reactions[int(joint.index())]
                 f_arm = R_WJ @ Fj.translational()
-                m = body.get_mass(self._ctx)
-                p_cm = body.EvalPoseInWorld(self._ctx) @ body.CalcCenterOfMassInBodyFrame(self._ctx)
-                f_g = m * self._g
+                p_cm = body.EvalPoseInWorld(self._ctx) @ p_BCm
                 X = poses[i]
                 p_E = X.translation()
                 f = -(f_arm + f_g)
