@@ -14,6 +14,8 @@ import zipfile
 import pytest
 from conftest import ROOT
 
+from toro_balance._native.build import find_compiler
+
 
 @pytest.mark.slow
 def test_wheel_installs_and_runs_outside_checkout(tmp_path):
@@ -30,6 +32,9 @@ def test_wheel_installs_and_runs_outside_checkout(tmp_path):
     assert "toro_balance/_data/models/toro/toro.sdf" in names
     assert "toro_balance/_data/models/package.xml" in names
     assert "toro_balance/_data/diagrams/stand.yaml" in names
+    # With a C compiler on the machine the wheel carries the compiled kernel.
+    if find_compiler() is not None:
+        assert "toro_balance/_native/libtorotick.so" in names
 
     # A fresh venv; its dependencies (drake, numpy, ...) come from the test venv through a
     # .pth file so the test does not download them again.
@@ -82,3 +87,13 @@ def test_wheel_installs_and_runs_outside_checkout(tmp_path):
         env=env,
     ).stdout
     assert str(ROOT) not in where
+    # ... and that copy runs the compiled kernel it carries.
+    if find_compiler() is not None:
+        kernel = subprocess.run(
+            [str(py), "-c", "from toro_balance import kernel; print(kernel.status())"],
+            capture_output=True,
+            text=True,
+            cwd=work,
+            env=env,
+        ).stdout
+        assert kernel.startswith("native:") and str(ROOT) not in kernel, kernel

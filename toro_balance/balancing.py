@@ -21,12 +21,13 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.multibody.tree import BodyIndex, SpatialInertia
 
+from . import kernel as native
 from .config import BalancerConfig
 from .core.contact import ROWS_PER_CONTACT
 from .core.impedance import impedance_wrenches
 from .core.rotation import quat_to_matrix, quats_to_matrices
 from .core.torque import null_space_pd, null_space_torque
-from .core.wrench_qp import ContactSpec, WrenchQpBuilder, residuals
+from .core.wrench_qp import ContactSpec, QpData, WrenchQpBuilder, residuals
 from .robot import RobotModel
 from .signals import ReferenceLayout
 from .solvers import WrenchQpSolver
@@ -129,6 +130,50 @@ class BalancerAlgorithm:
             "torque_mapping": 0.0,
         }
         self.qp_recorder: list | None = None
+        # The compiled kernel (``kernel``): "native" or "numpy", per ``cfg.kernel``.
+        self.kernel = "numpy"
+        self._ws: native.TickWorkspace | None = None
+        if cfg.kernel != "numpy" and native.available():
+            self._ws = self._make_workspace()
+            self.kernel = "native"
+        elif cfg.kernel == "native":
+            raise ValueError(f"'kernel': 'native' was asked for, but {native.status()}")
+
+    def _make_workspace(self) -> native.TickWorkspace:
+        m = self.model
+        keep = np.isfinite(self.tau_max_rows) & (self.tau_max_rows > 0)
+        ws = native.TickWorkspace(
+            m.nv,
+            m.n,
+            m.num_ee,
+            int(m.base.floating_velocities_start_in_v()),
+            m.joint_v,
+            keep,
+            self.servo,
+            m.mass,
+            self.cfg.null_space_damping,
+        )
+        ws.set(
+            K_c=self.K_c,
+            D_c=self.D_c,
+            L_c=self.L_c,
+            B_c=self.B_c,
+            K=self.K,
+            D=self.D,
+            L=self.L,
+            B=self.B,
+            Q_c=self.Q_c,
+            C=self.qp_builder.C,
+            mg=self._mg,
+            q0=self.q0,
+            K_null=self.K_null,
+            D_null=self.D_null,
+            tau_max=self.tau_max,
+            tau_max_rows=np.where(np.isfinite(self.tau_max_rows), self.tau_max_rows, 0.0),
+        )
+        self._ws_weights: object = None
+        self._ws_ff = False
+        return ws
 
     def tick(
         self,
@@ -142,7 +187,23 @@ class BalancerAlgorithm:
         (already blended) assignment ``weights`` (Psi, 6).
 
         ``F_fallback``: the wrench used if the QP fails (last valid solution).
+        Runs the compiled kernel when there is one (``self.kernel``), else numpy.
         """
+        if self._ws is not None:
+            out = self._tick_native(x, ref, weights, F_warm, F_fallback)
+            if out is not None:
+                return out
+        return self.tick_numpy(x, ref, weights, F_warm, F_fallback)
+
+    def tick_numpy(
+        self,
+        x: np.ndarray,
+        ref: np.ndarray,
+        weights: np.ndarray,
+        F_warm: np.ndarray | None,
+        F_fallback: np.ndarray | None,
+    ) -> TickOutput:
+        """:meth:`tick` in numpy: the reference implementation of the equations."""
         m, cfg = self.model, self.cfg
         t0 = time.perf_counter()
         k = m.update(x)
@@ -260,4 +321,97 @@ class BalancerAlgorithm:
             p_WC=k.p_WC,
             p_WE=k.p_WE,
             R_WE=k.R_WE,
+        )
+
+    def _tick_native(
+        self,
+        x: np.ndarray,
+        ref: np.ndarray,
+        weights: np.ndarray,
+        F_warm: np.ndarray | None,
+        F_fallback: np.ndarray | None,
+    ) -> TickOutput | None:
+        """:meth:`tick_numpy`'s steps with the arithmetic in the compiled kernel; the
+        plant queries, the feed-forward (when the reference moves) and the QP solve
+        stay in Python. None if M22 or Lambda is not positive definite (numpy then)."""
+        m, cfg, ws = self.model, self.cfg, self._ws
+        assert ws is not None
+        b = ws.b
+        t0 = time.perf_counter()
+        m.query_into(x, b)
+        b["ref"][:] = ref
+        moving = ws.stage1()
+        if cfg.feedforward and moving:
+            r = self.layout.unpack(ref)
+            v_d = np.concatenate(
+                (r["com_v"], r["hip_w"], np.hstack((r["ee_v"], r["ee_w"])).ravel())
+            )
+            a_d = np.concatenate(
+                (r["com_a"], r["hip_wd"], np.hstack((r["ee_a"], r["ee_wd"])).ravel())
+            )
+            k = m.kinematics_from(b)
+            b["ff1"][:], b["ff2"][:] = m.feedforward(
+                x, v_d, a_d, cfg.pinv_damping, cfg.coriolis_feedforward, kin=k
+            )
+            self._ws_ff = True
+        elif self._ws_ff:  # regulation: Lambda 0 + mu 0 = 0
+            b["ff1"][:] = 0.0
+            b["ff2"][:] = 0.0
+            self._ws_ff = False
+        t1 = time.perf_counter()
+        w = self.qp_builder._weights(weights)  # cached while the assignment holds
+        if w is not self._ws_weights:
+            b["qb"][:], b["qi"][:], b["ub_c"][:] = w
+            b["w"][:] = weights
+            self._ws_weights = w
+        if not ws.stage2():
+            return None
+        if self.qp_recorder is not None:
+            self.qp_recorder.append(self._qp_copy())
+        t2 = time.perf_counter()
+        sol = self.solver.solve_arrays(
+            b["H"], b["g_s"], b["A"], b["lo"], b["hi"], b["x_shift"], F_warm, self._qp_copy
+        )
+        t3 = time.perf_counter()
+        n_ee = m.num_ee
+        if sol.success:
+            F = sol.x
+        else:
+            F = F_fallback if F_fallback is not None else np.zeros(6 * n_ee)
+        b["F"][:] = F
+        ws.post()
+        dc, di, saturated = b["res"]
+        t4 = time.perf_counter()
+        self.timing.update(
+            plant_queries=t1 - t0, qp_assembly=t2 - t1, qp_solve=t3 - t2, torque_mapping=t4 - t3
+        )
+        return TickOutput(
+            u=m.actuation_from_joint_torques(b["tau"]),
+            F_world=np.array(F),
+            F_local=b["F_local"].copy(),
+            W_c=b["W_c"].copy(),
+            qp_ok=sol.success,
+            qp_iterations=sol.iterations,
+            qp_time_s=sol.solve_time_s,
+            delta_c=float(dc),
+            delta_int=float(di),
+            saturated=int(saturated),
+            p_WC=b["p_WC"].copy(),
+            p_WE=b["p_WE"].copy(),
+            R_WE=b["R_WE"].copy(),
+        )
+
+    def _qp_copy(self) -> QpData:
+        """The kernel's QP (26)-(33) as a :class:`QpData` (copies)."""
+        assert self._ws is not None
+        b = self._ws.b
+        nc = ROWS_PER_CONTACT * self.model.num_ee
+        return QpData(
+            H=b["H"].copy(),
+            g=b["g"].copy(),
+            A=b["A"].copy(),
+            lb=b["lb"].copy(),
+            ub=b["ub"].copy(),
+            blocks={"contact": slice(0, nc), "torque": slice(nc, b["A"].shape[0])},
+            x_shift=b["x_shift"].copy(),
         )

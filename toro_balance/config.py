@@ -96,6 +96,10 @@ class BalancerConfig:
     # two bias evaluations) or "bias_at_desired" (C(q, v_d) v_d, one evaluation).
     coriolis_feedforward: str = "polarization"
     qp_solver: str = "daqp"  # "daqp" | "osqp" | "clarabel"
+    # The tick's arithmetic: "auto" runs the compiled kernel when it was built at
+    # install time (toro_balance.kernel.status() says), else numpy; "numpy" always the
+    # numpy reference; "native" requires the compiled kernel.
+    kernel: str = "auto"
     pinv_damping: float = 0.01  # rho of (36)
     # rho^2 I added to Lambda^-1 in (38); 0 is (38) exactly. The damping keeps the
     # projector well conditioned near a singular arm (with the nominal posture's hanging
@@ -627,6 +631,7 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
             "must be " + ("> 0" if strict else ">= 0"),
         )
     need(b.qp_solver in ("daqp", "osqp", "clarabel"), "qp_solver", "must be daqp, osqp or clarabel")
+    need(b.kernel in ("auto", "native", "numpy"), "kernel", "must be auto, native or numpy")
     need(
         b.coriolis_feedforward in ("polarization", "bias_at_desired"),
         "coriolis_feedforward",

@@ -238,6 +238,56 @@ class RobotModel:
             M_D=M_D,
         )
 
+    def query_into(self, x: np.ndarray, b: dict[str, np.ndarray]) -> None:
+        """The plant queries of :meth:`update`, written into the compiled kernel's
+        buffers ``b`` (``kernel.TickWorkspace``): M_D, J_D, v, p_WC, p_WE, R_WE, R_WB,
+        w_WB, q_j, v_j. The arithmetic on them runs in ``kernel`` (stage 1)."""
+        plant, ctx, W = self.plant, self.ctx, self.W
+        plant.SetPositionsAndVelocities(ctx, x)
+        v = x[self.nq :]
+        b["v"][:] = v
+        X_WB = self.base.EvalPoseInWorld(ctx).GetAsMatrix34()
+        b["R_WB"][:] = X_WB[:, 0:3]
+        self._p_WB = X_WB[:, 3].copy()
+        b["p_WC"][:] = plant.CalcCenterOfMassPositionInWorld(ctx)
+        b["M_D"][:] = plant.CalcMassMatrix(ctx)
+        p_WE, R_WE, J_D, zero = b["p_WE"], b["R_WE"], b["J_D"], self._zero3
+        for i, frame in enumerate(self.frames):
+            X = frame.CalcPoseInWorld(ctx).GetAsMatrix34()
+            R_WE[i] = X[:, 0:3]
+            p_WE[i] = X[:, 3]
+            J_D[6 * i : 6 * i + 6] = plant.CalcJacobianSpatialVelocity(
+                ctx, JacobianWrtVariable.kV, frame, zero, W, W
+            )
+        b["w_WB"][:] = v[self.w_idx]
+        b["q_j"][:] = x[self.joint_q]
+        b["v_j"][:] = v[self.joint_v]
+
+    def kinematics_from(self, b: dict[str, np.ndarray]) -> Kinematics:
+        """The :class:`Kinematics` that :meth:`update` returns, from the kernel's buffers
+        after stage 1 (copies)."""
+        M_D = b["M_D"].copy()
+        return Kinematics(
+            mass=self.mass,
+            p_WB=self._p_WB,
+            R_WB=b["R_WB"].copy(),
+            w_WB=b["w_WB"].copy(),
+            p_WC=b["p_WC"].copy(),
+            v_WC=b["v_WC"].copy(),
+            p_WE=b["p_WE"].copy(),
+            R_WE=b["R_WE"].copy(),
+            V_WE=b["V_WE"].copy(),
+            G=b["G"].copy(),
+            J=b["J"].copy(),
+            J_bc=b["J_bc"].copy(),
+            M22=b["M22"].copy(),
+            q_joints=b["q_j"].copy(),
+            v_joints=b["v_j"].copy(),
+            J_D=b["J_D"].copy(),
+            J_com=M_D[self.v_idx] / self.mass,
+            M_D=M_D,
+        )
+
     # ------------------------------------------------------------------ extras for tests
     def mass_matrix_com_coordinates(self, x: np.ndarray) -> np.ndarray:
         """M of (11) at ``x`` (for checks)."""

@@ -10,6 +10,7 @@ solve, they report it (``success`` False) and the caller decides the fallback.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,6 +91,29 @@ class WrenchQpSolver:
                 ("tol_feas", 1e-12),
             ):
                 self._options.SetOption(sid, name, value)
+
+    def solve_arrays(
+        self,
+        H: np.ndarray,
+        g_s: np.ndarray,
+        A: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        x_shift: np.ndarray,
+        x0: np.ndarray | None,
+        make_qp: Callable[[], QpData],
+    ) -> QpSolution:
+        """Solve a QP given already in shifted form (the compiled kernel's output: g_s,
+        lo, hi of ``QpData.shifted``, infinite bounds as +-1e30). DAQP takes the arrays
+        as they are; the other back ends get ``make_qp()``."""
+        if self.backend != "daqp":
+            return self.solve(make_qp(), x0)
+        t0 = time.perf_counter()
+        y, _, exitflag, info = self._daqp.solve(H, g_s, A, hi, lo, self._sense.copy())
+        x = np.asarray(y, dtype=float) + x_shift
+        ok = exitflag >= 1 and bool(np.isfinite(x).all())
+        iters = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
+        return QpSolution(x, ok, iters, time.perf_counter() - t0, f"daqp exitflag {exitflag}")
 
     def solve(self, qp: QpData, x0: np.ndarray | None = None) -> QpSolution:
         """Solve ``qp``; ``x0`` is a warm start (used by OSQP)."""

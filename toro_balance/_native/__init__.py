@@ -1,0 +1,1 @@
+"""The compiled kernel\x27s C source and its build script (see ``toro_balance.kernel``)."""

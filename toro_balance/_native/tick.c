@@ -1,0 +1,507 @@
+/*
+ * The balancer's per-tick arithmetic in C: the same equations as the numpy modules
+ * (robot.RobotModel.update, core.impedance, core.torque, core.wrench_qp,
+ * balancing.BalancerAlgorithm.tick), which stay the reference and the test oracle.
+ *
+ * Henze, Roa, Ott (IJRR 2016):
+ *   stage 1: the quantities in CoM coordinates (10)-(12), the CoM/hip impedance (19)
+ *            and the end-effector impedances (20) with their spring torques (46);
+ *   stage 2: the desired CoM wrench, the right side of (25); the null-space torque
+ *            N tau_Null^imp of (37)-(39); the QP (26)-(33) with its shift to the
+ *            min-norm point of G~ F = W_c;
+ *   post:    tau = J^T (ff_2 - F^opt) + N tau_Null^imp (35)/(37), clamped, and the
+ *            residuals of (28)/(29).
+ *
+ * Every array lives in a workspace owned by Python (toro_balance/kernel.py), addressed
+ * through tb_ws.buf[] in the order of BUFFER_NAMES below; all matrices are row-major.
+ * No allocation, no global state.
+ */
+#include <math.h>
+#include <string.h>
+
+#define NINT 3
+#define NDIM 6
+#define NSCAL 2
+#define ROWS 17 /* rows of the contact model per end effector (core.contact) */
+#define BIG 1e30 /* DAQP's "no bound" */
+
+static const char *BUFFER_NAMES[] = {
+    /* inputs from the plant queries */
+    "M_D", "J_D", "v", "p_WC", "p_WE", "R_WE", "R_WB", "w_WB", "q_j", "v_j",
+    /* the reference vector (signals.ReferenceLayout) */
+    "ref",
+    /* assignment-dependent (cached in Python), feed-forward */
+    "qb", "qi", "ub_c", "w", "ff1", "ff2",
+    /* constants */
+    "K_c", "D_c", "L_c", "B_c", "K", "D", "L", "B", "Q_c", "C", "mg", "q0", "K_null",
+    "D_null", "tau_max", "tau_max_rows",
+    /* stage 1 outputs */
+    "J", "M22", "J_bc", "V_WE", "v_WC", "G", "F_c_imp", "targets", "R_c_des", "R_des",
+    /* stage 2 outputs */
+    "W_c", "tau_null", "H", "g", "A", "lb", "ub", "x_shift", "g_s", "lo", "hi",
+    /* post: input F, outputs */
+    "F", "tau", "F_local", "res",
+    /* scratch */
+    "work_n", "work_m", "work_nm", "work_mm", "work_nn",
+};
+
+enum {
+    M_D, J_D, V, P_WC, P_WE, R_WE, R_WB, W_WB, Q_J, V_J,
+    REF,
+    QB, QI, UB_C, W, FF1, FF2,
+    K_C, D_C, L_C, B_C, KK, DD, LL, BB, Q_C, CC, MG, Q0, K_NULL,
+    D_NULL, TAU_MAX, TAU_MAX_ROWS,
+    JJ, M22, J_BC, V_WE, V_WC, GG, F_C_IMP, TARGETS, R_C_DES, R_DES,
+    W_C, TAU_NULL, HH, G_LIN, AA, LB, UB, X_SHIFT, G_S, LO, HI,
+    FF, TAU, F_LOCAL, RES,
+    WORK_N, WORK_M, WORK_NM, WORK_MM, WORK_NN,
+    NBUF
+};
+_Static_assert(sizeof(BUFFER_NAMES) / sizeof(BUFFER_NAMES[0]) == NBUF,
+               "BUFFER_NAMES and the buffer enum differ");
+/* signals.ReferenceLayout: [p, v, a of the CoM (9) | quat, w, wdot of the hip (10) |
+ * per end effector: p, quat, v, w, a, wdot, F_d (25)] */
+#define REF_EE0 19
+#define REF_EE 25
+
+static const char *INT_NAMES[NINT] = {"jv", "keep", "servo"};
+enum { JV, KEEP, SERVO };
+/* dims: nv, n (joints), k (end effectors), vs (base velocity start), nkeep, nrows */
+enum { NV, N, K, VS, NKEEP, NROWS };
+/* scalars: total mass, null-space damping rho */
+enum { MASS, RHO };
+
+typedef struct {
+    int dim[NDIM];
+    double scal[NSCAL];
+    int *ibuf[NINT];
+    double *buf[NBUF];
+} tb_ws;
+
+#ifndef TB_SOURCE_HASH
+#define TB_SOURCE_HASH "unknown"
+#endif
+const char *tb_source_hash(void) { return TB_SOURCE_HASH; }
+int tb_num_buffers(void) { return NBUF; }
+int tb_num_ints(void) { return NINT; }
+const char *tb_buffer_name(int i) { return (i >= 0 && i < NBUF) ? BUFFER_NAMES[i] : ""; }
+const char *tb_int_name(int i) { return (i >= 0 && i < NINT) ? INT_NAMES[i] : ""; }
+int tb_struct_size(void) { return (int)sizeof(tb_ws); }
+
+/* ------------------------------------------------------------------ dense helpers */
+
+/* In-place Cholesky A = L L^T of an n x n SPD matrix (lower triangle). 0 on success. */
+static int chol(int n, double *A) {
+    for (int j = 0; j < n; j++) {
+        double s = A[j * n + j];
+        for (int p = 0; p < j; p++) s -= A[j * n + p] * A[j * n + p];
+        if (!(s > 0.0) || !isfinite(s)) return -1;
+        double d = sqrt(s);
+        A[j * n + j] = d;
+        for (int i = j + 1; i < n; i++) {
+            double t = A[i * n + j];
+            for (int p = 0; p < j; p++) t -= A[i * n + p] * A[j * n + p];
+            A[i * n + j] = t / d;
+        }
+    }
+    return 0;
+}
+
+/* Solve L L^T X = B in place, B n x r row-major. */
+static void chol_solve(int n, const double *L, int r, double *B) {
+    for (int i = 0; i < n; i++) {
+        double *bi = B + i * r;
+        for (int p = 0; p < i; p++) {
+            double l = L[i * n + p];
+            const double *bp = B + p * r;
+            for (int c = 0; c < r; c++) bi[c] -= l * bp[c];
+        }
+        double d = L[i * n + i];
+        for (int c = 0; c < r; c++) bi[c] /= d;
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double *bi = B + i * r;
+        for (int p = i + 1; p < n; p++) {
+            double l = L[p * n + i];
+            const double *bp = B + p * r;
+            for (int c = 0; c < r; c++) bi[c] -= l * bp[c];
+        }
+        double d = L[i * n + i];
+        for (int c = 0; c < r; c++) bi[c] /= d;
+    }
+}
+
+/* y = R^T x and y = R x for 3x3 row-major R */
+static void rt_mul(const double *R, const double *x, double *y) {
+    for (int i = 0; i < 3; i++) y[i] = R[i] * x[0] + R[3 + i] * x[1] + R[6 + i] * x[2];
+}
+static void r_mul(const double *R, const double *x, double *y) {
+    for (int i = 0; i < 3; i++) y[i] = R[3 * i] * x[0] + R[3 * i + 1] * x[1] + R[3 * i + 2] * x[2];
+}
+
+/* Rotation matrix of a quaternion (w, x, y, z), normalized first (core.rotation). */
+static void quat_to_mat(const double *q, double *R) {
+    double n = 1.0 / sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    double w = q[0] * n, x = q[1] * n, y = q[2] * n, z = q[3] * n;
+    R[0] = 1 - 2 * (y * y + z * z); R[1] = 2 * (x * y - w * z); R[2] = 2 * (x * z + w * y);
+    R[3] = 2 * (x * y + w * z); R[4] = 1 - 2 * (x * x + z * z); R[5] = 2 * (y * z - w * x);
+    R[6] = 2 * (x * z - w * y); R[7] = 2 * (y * z + w * x); R[8] = 1 - 2 * (x * x + y * y);
+}
+
+/* Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd), as
+ * core.rotation.matrix_to_quat. */
+static void mat_to_quat(const double *R, double *q) {
+    double r00 = R[0], r01 = R[1], r02 = R[2], r10 = R[3], r11 = R[4], r12 = R[5];
+    double r20 = R[6], r21 = R[7], r22 = R[8];
+    double tr = r00 + r11 + r22, s;
+    if (tr > 0.0) {
+        s = 2.0 * sqrt(tr + 1.0);
+        q[0] = 0.25 * s; q[1] = (r21 - r12) / s; q[2] = (r02 - r20) / s; q[3] = (r10 - r01) / s;
+    } else if (r00 > r11 && r00 > r22) {
+        s = 2.0 * sqrt(1.0 + r00 - r11 - r22);
+        q[0] = (r21 - r12) / s; q[1] = 0.25 * s; q[2] = (r01 + r10) / s; q[3] = (r02 + r20) / s;
+    } else if (r11 > r22) {
+        s = 2.0 * sqrt(1.0 + r11 - r00 - r22);
+        q[0] = (r02 - r20) / s; q[1] = (r01 + r10) / s; q[2] = 0.25 * s; q[3] = (r12 + r21) / s;
+    } else {
+        s = 2.0 * sqrt(1.0 + r22 - r00 - r11);
+        q[0] = (r10 - r01) / s; q[1] = (r02 + r20) / s; q[2] = (r12 + r21) / s; q[3] = 0.25 * s;
+    }
+    double nrm = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    if (q[0] < 0.0) nrm = -nrm;
+    for (int i = 0; i < 4; i++) q[i] /= nrm;
+}
+
+/* One impedance wrench (19)/(20), as core.impedance.impedance_wrenches. */
+static void impedance(int world, const double *p, const double *pd, const double *v,
+                      const double *vd, const double *R, const double *Rd, const double *w,
+                      const double *wd, const double *Kp, const double *Dp, const double *S,
+                      const double *Bp, double *out) {
+    double dR[9], q[4], sev[3], tau_r[3], dx[3], dv[3], dw[3], ldw[3], tl[3];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            dR[3 * i + j] = Rd[i] * R[j] + Rd[3 + i] * R[3 + j] + Rd[6 + i] * R[6 + j];
+    mat_to_quat(dR, q);
+    for (int i = 0; i < 3; i++) sev[i] = S[i] * q[1 + i];
+    /* (46): tau_r = -2 (eta Sigma eps + eps x Sigma eps), in the desired frame */
+    tau_r[0] = -2.0 * (q[0] * sev[0] + q[2] * sev[2] - q[3] * sev[1]);
+    tau_r[1] = -2.0 * (q[0] * sev[1] + q[3] * sev[0] - q[1] * sev[2]);
+    tau_r[2] = -2.0 * (q[0] * sev[2] + q[1] * sev[1] - q[2] * sev[0]);
+    for (int i = 0; i < 3; i++) {
+        dx[i] = p[i] - pd[i];
+        dv[i] = v[i] - vd[i];
+        dw[i] = w[i] - wd[i];
+    }
+    rt_mul(Rd, dw, ldw);
+    for (int i = 0; i < 3; i++) tl[i] = Bp[i] * ldw[i] - tau_r[i];
+    if (world) {
+        for (int i = 0; i < 3; i++) out[i] = Kp[i] * dx[i] + Dp[i] * dv[i];
+    } else {
+        double ldx[3], ldv[3], fl[3];
+        rt_mul(Rd, dx, ldx);
+        rt_mul(Rd, dv, ldv);
+        for (int i = 0; i < 3; i++) fl[i] = Kp[i] * ldx[i] + Dp[i] * ldv[i];
+        r_mul(Rd, fl, out);
+    }
+    r_mul(Rd, tl, out + 3);
+}
+
+/* ------------------------------------------------------------------------ stages */
+
+/* Stage 1: (10)-(12) from the plant's M_D and frame Jacobians (Drake's orders), as
+ * robot.RobotModel.update; then F_c^imp (19) and F^d + F^imp (20).
+ * Returns 1 when the reference has a nonzero velocity or acceleration (the caller then
+ * computes the feed-forward of (25)/(35)), else 0. */
+int tb_stage1(tb_ws *ws) {
+    const int nv = ws->dim[NV], n = ws->dim[N], k = ws->dim[K], r0 = ws->dim[VS] + 3;
+    const int *jv = ws->ibuf[JV];
+    double **b = ws->buf;
+    const double *MD = b[M_D], *JD = b[J_D], *v = b[V];
+    const double mass = ws->scal[MASS];
+    double *Jbc = b[J_BC], *J = b[JJ], *M = b[M22], *VWE = b[V_WE], *G = b[GG];
+
+    /* The CoM Jacobian is the base's v rows of M_D over m; its joint columns J_bc. */
+    for (int c = 0; c < 3; c++) {
+        const double *row = MD + (r0 + c) * nv;
+        double s = 0.0;
+        for (int i = 0; i < nv; i++) s += row[i] * v[i];
+        b[V_WC][c] = s / mass;
+        for (int j = 0; j < n; j++) Jbc[c * n + j] = row[jv[j]] / mass;
+    }
+    /* (12): rows (v, w) per frame; J = J_q - J_v J_bc; twists V_WE = J_rows v. */
+    for (int f = 0; f < k; f++) {
+        for (int a = 0; a < 6; a++) {
+            const double *Jr = JD + (6 * f + (a < 3 ? a + 3 : a - 3)) * nv;
+            double s = 0.0;
+            for (int i = 0; i < nv; i++) s += Jr[i] * v[i];
+            VWE[6 * f + a] = s;
+            double *Jo = J + (6 * f + a) * n;
+            const double c0 = Jr[r0], c1 = Jr[r0 + 1], c2 = Jr[r0 + 2];
+            for (int j = 0; j < n; j++)
+                Jo[j] = Jr[jv[j]] - (c0 * Jbc[j] + c1 * Jbc[n + j] + c2 * Jbc[2 * n + j]);
+        }
+    }
+    /* (11): M22 = T_q^T Mbar T_q with T_q = [-J_bc; 0; I]:
+     * M_qq - J_bc^T P - M_qv J_bc, P = M_vq - M_vv J_bc. */
+    double *P = b[WORK_NM]; /* 3 x n */
+    for (int c = 0; c < 3; c++) {
+        const double *row = MD + (r0 + c) * nv;
+        for (int j = 0; j < n; j++)
+            P[c * n + j] = row[jv[j]] - (row[r0] * Jbc[j] + row[r0 + 1] * Jbc[n + j] +
+                                         row[r0 + 2] * Jbc[2 * n + j]);
+    }
+    for (int i = 0; i < n; i++) {
+        const double *row = MD + jv[i] * nv;
+        const double m0 = row[r0], m1 = row[r0 + 1], m2 = row[r0 + 2];
+        const double j0 = Jbc[i], j1 = Jbc[n + i], j2 = Jbc[2 * n + i];
+        for (int j = 0; j < n; j++)
+            M[i * n + j] = row[jv[j]] - (j0 * P[j] + j1 * P[n + j] + j2 * P[2 * n + j]) -
+                           (m0 * Jbc[j] + m1 * Jbc[n + j] + m2 * Jbc[2 * n + j]);
+    }
+    /* (7): the rotated grasp matrix G~ = [G~_1 ... G~_Psi], G~_i = [[I, 0], [r_ci^, I]]. */
+    const int nx = 6 * k;
+    memset(G, 0, sizeof(double) * 6 * nx);
+    for (int f = 0; f < k; f++) {
+        const double *pe = b[P_WE] + 3 * f, *pc = b[P_WC];
+        double r[3] = {pe[0] - pc[0], pe[1] - pc[1], pe[2] - pc[2]};
+        for (int a = 0; a < 6; a++) G[a * nx + 6 * f + a] = 1.0;
+        G[3 * nx + 6 * f + 1] = -r[2];
+        G[3 * nx + 6 * f + 2] = r[1];
+        G[4 * nx + 6 * f + 0] = r[2];
+        G[4 * nx + 6 * f + 2] = -r[0];
+        G[5 * nx + 6 * f + 0] = -r[1];
+        G[5 * nx + 6 * f + 1] = r[0];
+    }
+    /* (19): CoM translation in world axes, hip rotation about the desired hip frame. */
+    const double *ref = b[REF];
+    int moving = 0;
+    for (int i = 3; i < 9; i++) moving |= ref[i] != 0.0;
+    for (int i = 13; i < 19; i++) moving |= ref[i] != 0.0;
+    quat_to_mat(ref + 9, b[R_C_DES]);
+    impedance(1, b[P_WC], ref, b[V_WC], ref + 3, b[R_WB], b[R_C_DES], b[W_WB], ref + 13,
+              b[K_C], b[D_C], b[L_C], b[B_C], b[F_C_IMP]);
+    /* (20) for every end effector, plus F^d. */
+    for (int f = 0; f < k; f++) {
+        const double *re = ref + REF_EE0 + REF_EE * f;
+        double *t = b[TARGETS] + 6 * f, *Rd = b[R_DES] + 9 * f;
+        for (int i = 7; i < 19; i++) moving |= re[i] != 0.0;
+        quat_to_mat(re + 3, Rd);
+        impedance(0, b[P_WE] + 3 * f, re, VWE + 6 * f, re + 7, b[R_WE] + 9 * f, Rd,
+                  VWE + 6 * f + 3, re + 10, b[KK] + 3 * f, b[DD] + 3 * f, b[LL] + 3 * f,
+                  b[BB] + 3 * f, t);
+        for (int a = 0; a < 6; a++) t[a] += re[19 + a];
+    }
+    return moving;
+}
+
+/* Stage 2: W_c (25), N tau_Null^imp (37)-(39), the QP (26)-(33) and its shifted form.
+ * Returns 0, or -1 if M22 or Lambda is not positive definite (the caller then
+ * uses the numpy path). */
+int tb_stage2(tb_ws *ws) {
+    const int n = ws->dim[N], k = ws->dim[K], nkeep = ws->dim[NKEEP];
+    const int nx = 6 * k, m = 6 * k, nc = ROWS * k, nr = ws->dim[NROWS];
+    const int *keep = ws->ibuf[KEEP];
+    double **b = ws->buf;
+    const double *G = b[GG], *J = b[JJ], *ff2 = b[FF2];
+    double *Wc = b[W_C];
+    const double rho = ws->scal[RHO];
+
+    /* right side of (25): W_c = ff_1 + G~ ff_2 + (m g0, 0) - F_c^imp */
+    for (int a = 0; a < 6; a++) {
+        double s = 0.0;
+        for (int i = 0; i < nx; i++) s += G[a * nx + i] * ff2[i];
+        Wc[a] = b[FF1][a] + s + b[MG][a] - b[F_C_IMP][a];
+    }
+
+    /* (39) tau0 = -K (q - q0) - D qdot; (37)/(38) N tau0 = tau0 - J^T Lam^-1 J M^-1 tau0,
+     * Lam = J M^-1 J^T + rho^2 I. */
+    double *tau0 = b[WORK_N], *Y = b[WORK_NM], *L = b[WORK_MM], *tn = b[TAU_NULL];
+    double *Lm = b[WORK_NN]; /* n x n Cholesky factor of M22 */
+    for (int j = 0; j < n; j++)
+        tau0[j] = -b[K_NULL][j] * (b[Q_J][j] - b[Q0][j]) - b[D_NULL][j] * b[V_J][j];
+    memcpy(Lm, b[M22], sizeof(double) * n * n);
+    if (chol(n, Lm)) return -1;
+    /* With M22 = Lc Lc^T: Z = Lc^-1 [J^T, tau0] (n x (m + 1)); then
+     * Lam = Z_J^T Z_J + rho^2 I and J M22^-1 tau0 = Z_J^T z_tau. */
+    const int r = m + 1;
+    for (int i = 0; i < n; i++) {
+        for (int c = 0; c < m; c++) Y[i * r + c] = J[c * n + i];
+        Y[i * r + m] = tau0[i];
+    }
+    for (int i = 0; i < n; i++) { /* forward substitution */
+        double *yi = Y + i * r;
+        for (int p = 0; p < i; p++) {
+            const double l = Lm[i * n + p];
+            const double *yp = Y + p * r;
+            for (int c = 0; c < r; c++) yi[c] -= l * yp[c];
+        }
+        const double d = 1.0 / Lm[i * n + i];
+        for (int c = 0; c < r; c++) yi[c] *= d;
+    }
+    double *z = b[WORK_M];
+    for (int i = 0; i < m; i++) {
+        for (int c = 0; c <= i; c++) L[i * m + c] = 0.0;
+        z[i] = 0.0;
+    }
+    for (int j = 0; j < n; j++) {
+        const double *yj = Y + j * r;
+        for (int i = 0; i < m; i++) {
+            const double yji = yj[i];
+            double *Li = L + i * m;
+            for (int c = 0; c <= i; c++) Li[c] += yji * yj[c];
+            z[i] += yji * yj[m];
+        }
+    }
+    for (int i = 0; i < m; i++) L[i * m + i] += rho * rho;
+    if (chol(m, L)) return -1;
+    chol_solve(m, L, 1, z);
+    for (int j = 0; j < n; j++) {
+        double s = 0.0;
+        for (int i = 0; i < m; i++) s += J[i * n + j] * z[i];
+        tn[j] = tau0[j] - s;
+    }
+
+    /* (26)-(29): H = G~^T Q_c G~ + blockdiag(R diag(qb + qi) R^T), symmetric;
+     * g = -G~^T Q_c W_c - R (qb R^T F_bal + qi R^T F_int) per half. */
+    double *H = b[HH], *g = b[G_LIN];
+    const double *Qc = b[Q_C];
+    for (int i = 0; i < nx; i++) {
+        for (int j = i; j < nx; j++) {
+            double s = 0.0;
+            for (int a = 0; a < 6; a++) s += G[a * nx + i] * Qc[a] * G[a * nx + j];
+            H[i * nx + j] = s;
+        }
+        double s = 0.0;
+        for (int a = 0; a < 6; a++) s += G[a * nx + i] * Qc[a] * Wc[a];
+        g[i] = -s;
+    }
+    for (int f = 0; f < k; f++) {
+        const double *R = b[R_WE] + 9 * f;
+        for (int h = 0; h < 2; h++) {
+            const double *qb = b[QB] + 6 * f + 3 * h, *qi = b[QI] + 6 * f + 3 * h;
+            const int o = 6 * f + 3 * h;
+            for (int i = 0; i < 3; i++)
+                for (int j = i; j < 3; j++) {
+                    double s = 0.0;
+                    for (int c = 0; c < 3; c++) s += R[3 * i + c] * (qb[c] + qi[c]) * R[3 * j + c];
+                    H[(o + i) * nx + o + j] += s;
+                }
+            double lt[3], loc[3], wv[3];
+            rt_mul(R, b[TARGETS] + o, lt); /* F_bal target = F_int target = F^d + F^imp */
+            for (int c = 0; c < 3; c++) loc[c] = (qb[c] + qi[c]) * lt[c];
+            r_mul(R, loc, wv);
+            for (int c = 0; c < 3; c++) g[o + c] -= wv[c];
+        }
+    }
+    for (int i = 0; i < nx; i++)
+        for (int j = 0; j < i; j++) H[i * nx + j] = H[j * nx + i];
+
+    /* (30)-(32): contact rows C blockdiag(R^T, R^T) F <= d (relaxed, ub_c);
+     * (33): torque rows -tau_max - base <= -J^T F <= tau_max - base, base = J^T ff + off */
+    double *A = b[AA], *lb = b[LB], *ub = b[UB];
+    memset(A, 0, sizeof(double) * nr * nx);
+    for (int f = 0; f < k; f++) {
+        const double *R = b[R_WE] + 9 * f, *C = b[CC] + ROWS * 6 * f;
+        for (int rr = 0; rr < ROWS; rr++) {
+            double *Ar = A + (ROWS * f + rr) * nx + 6 * f;
+            const double *Cr = C + 6 * rr;
+            for (int c = 0; c < 3; c++) {
+                Ar[c] = Cr[0] * R[3 * c] + Cr[1] * R[3 * c + 1] + Cr[2] * R[3 * c + 2];
+                Ar[3 + c] = Cr[3] * R[3 * c] + Cr[4] * R[3 * c + 1] + Cr[5] * R[3 * c + 2];
+            }
+        }
+    }
+    for (int i = 0; i < nc; i++) {
+        lb[i] = -INFINITY;
+        ub[i] = b[UB_C][i];
+    }
+    for (int t = 0; t < nkeep; t++) {
+        const int j = keep[t];
+        double base = tn[j];
+        for (int i = 0; i < nx; i++) base += J[i * n + j] * ff2[i];
+        double *Ar = A + (nc + t) * nx;
+        for (int i = 0; i < nx; i++) Ar[i] = -J[i * n + j];
+        const double tm = b[TAU_MAX_ROWS][j];
+        lb[nc + t] = -tm - base;
+        ub[nc + t] = tm - base;
+    }
+
+    /* x_shift = G~^T (G~ G~^T)^-1 W_c; the QP in y = x - x_shift (QpData.shifted). */
+    double GG6[36], w6[6];
+    for (int a = 0; a < 6; a++)
+        for (int c = 0; c < 6; c++) {
+            double s = 0.0;
+            for (int i = 0; i < nx; i++) s += G[a * nx + i] * G[c * nx + i];
+            GG6[a * 6 + c] = s;
+        }
+    memcpy(w6, Wc, sizeof w6);
+    if (chol(6, GG6)) return -1;
+    chol_solve(6, GG6, 1, w6);
+    double *xs = b[X_SHIFT], *gs = b[G_S], *lo = b[LO], *hi = b[HI];
+    for (int i = 0; i < nx; i++) {
+        double s = 0.0;
+        for (int a = 0; a < 6; a++) s += G[a * nx + i] * w6[a];
+        xs[i] = s;
+    }
+    for (int i = 0; i < nx; i++) {
+        double s = g[i];
+        for (int j = 0; j < nx; j++) s += H[i * nx + j] * xs[j];
+        gs[i] = s;
+    }
+    for (int i = 0; i < nr; i++) {
+        double s = 0.0;
+        const double *Ar = A + i * nx;
+        for (int j = 0; j < nx; j++) s += Ar[j] * xs[j];
+        double l = lb[i] - s, u = ub[i] - s;
+        lo[i] = isfinite(l) ? l : -BIG;
+        hi[i] = isfinite(u) ? u : BIG;
+    }
+    return 0;
+}
+
+/* Post: (35)+(37) torques from F, the servo joints at 0, clamped to tau_max; the
+ * residuals |G~ F - W_c| (29) and the interaction residual (28); F in local frames.
+ * res = (|delta_c|, |delta_int|, number of clamped joints). */
+int tb_post(tb_ws *ws) {
+    const int n = ws->dim[N], k = ws->dim[K], nx = 6 * k;
+    const int *servo = ws->ibuf[SERVO];
+    double **b = ws->buf;
+    const double *J = b[JJ], *F = b[FF], *ff2 = b[FF2], *tmax = b[TAU_MAX];
+    double *tau = b[TAU], *e = b[WORK_M];
+    for (int i = 0; i < nx; i++) e[i] = ff2[i] - F[i];
+    int sat = 0;
+    for (int j = 0; j < n; j++) {
+        double s = b[TAU_NULL][j];
+        for (int i = 0; i < nx; i++) s += J[i * n + j] * e[i];
+        if (servo[j]) s = 0.0;
+        double c = fmin(fmax(s, -tmax[j]), tmax[j]);
+        if (fabs(c - s) > 1e-9) sat++;
+        tau[j] = c;
+    }
+    const double *G = b[GG];
+    double dc = 0.0;
+    for (int a = 0; a < 6; a++) {
+        double s = -b[W_C][a];
+        for (int i = 0; i < nx; i++) s += G[a * nx + i] * F[i];
+        dc += s * s;
+    }
+    double di = 0.0;
+    for (int f = 0; f < k; f++) {
+        const double *R = b[R_WE] + 9 * f;
+        for (int h = 0; h < 2; h++) {
+            const int o = 6 * f + 3 * h;
+            double d[3], l[3];
+            for (int c = 0; c < 3; c++) d[c] = F[o + c] - b[TARGETS][o + c];
+            rt_mul(R, d, l);
+            for (int c = 0; c < 3; c++) {
+                double s = (1.0 - b[W][o + c]) * l[c];
+                di += s * s;
+            }
+            rt_mul(R, F + o, b[F_LOCAL] + o);
+        }
+    }
+    b[RES][0] = sqrt(dc);
+    b[RES][1] = sqrt(di);
+    b[RES][2] = (double)sat;
+    return 0;
+}

@@ -1,0 +1,235 @@
+"""The compiled tick: ``_native/tick.c`` loaded with ctypes, and its workspace.
+
+The balancer's arithmetic after the plant queries (robot quantities in CoM
+coordinates, impedances, null-space torque, QP assembly, torque mapping) runs in C
+when the library was built at install time; the numpy modules remain the reference,
+and the tests check that both give the same torques and QPs. Without a C compiler at
+install time, or with ``BalancerConfig.kernel = "numpy"``, the numpy path runs.
+
+:func:`status` says which is available and why.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._native.build import LIBRARY, SOURCE, source_hash
+
+_NDIM, _NSCAL = 6, 2
+
+
+def _buffer_sizes(nv: int, n: int, k: int, nkeep: int) -> dict[str, tuple[int, ...]]:
+    """Shape of every workspace buffer, by the names the library reports."""
+    m, nr = 6 * k, 17 * k + nkeep
+    return {
+        "M_D": (nv, nv),
+        "J_D": (m, nv),
+        "v": (nv,),
+        "p_WC": (3,),
+        "p_WE": (k, 3),
+        "R_WE": (k, 3, 3),
+        "R_WB": (3, 3),
+        "w_WB": (3,),
+        "q_j": (n,),
+        "v_j": (n,),
+        "ref": (19 + 25 * k,),
+        "qb": (k, 6),
+        "qi": (k, 6),
+        "ub_c": (17 * k,),
+        "w": (k, 6),
+        "ff1": (6,),
+        "ff2": (m,),
+        "K_c": (3,),
+        "D_c": (3,),
+        "L_c": (3,),
+        "B_c": (3,),
+        "K": (k, 3),
+        "D": (k, 3),
+        "L": (k, 3),
+        "B": (k, 3),
+        "Q_c": (6,),
+        "C": (k, 17, 6),
+        "mg": (6,),
+        "q0": (n,),
+        "K_null": (n,),
+        "D_null": (n,),
+        "tau_max": (n,),
+        "tau_max_rows": (n,),
+        "J": (m, n),
+        "M22": (n, n),
+        "J_bc": (3, n),
+        "V_WE": (k, 6),
+        "v_WC": (3,),
+        "G": (6, m),
+        "F_c_imp": (6,),
+        "targets": (m,),
+        "R_c_des": (3, 3),
+        "R_des": (k, 3, 3),
+        "W_c": (6,),
+        "tau_null": (n,),
+        "H": (m, m),
+        "g": (m,),
+        "A": (nr, m),
+        "lb": (nr,),
+        "ub": (nr,),
+        "x_shift": (m,),
+        "g_s": (m,),
+        "lo": (nr,),
+        "hi": (nr,),
+        "F": (m,),
+        "tau": (n,),
+        "F_local": (m,),
+        "res": (3,),
+        "work_n": (n,),
+        "work_m": (m,),
+        "work_nm": (n, m + 1),
+        "work_mm": (m, m),
+        "work_nn": (n, n),
+    }
+
+
+class _Library:
+    """The loaded library and its buffer layout."""
+
+    def __init__(self, path: Path) -> None:
+        lib = ctypes.CDLL(str(path))
+        for name in ("tb_buffer_name", "tb_int_name", "tb_source_hash"):
+            getattr(lib, name).restype = ctypes.c_char_p
+        lib.tb_buffer_name.argtypes = [ctypes.c_int]
+        lib.tb_int_name.argtypes = [ctypes.c_int]
+        self.buffers = [lib.tb_buffer_name(i).decode() for i in range(lib.tb_num_buffers())]
+        self.ints = [lib.tb_int_name(i).decode() for i in range(lib.tb_num_ints())]
+        self.source_hash = lib.tb_source_hash().decode()
+
+        class Workspace(ctypes.Structure):
+            _fields_ = [
+                ("dim", ctypes.c_int * _NDIM),
+                ("scal", ctypes.c_double * _NSCAL),
+                ("ibuf", ctypes.c_void_p * len(self.ints)),
+                ("buf", ctypes.c_void_p * len(self.buffers)),
+            ]
+
+        if ctypes.sizeof(Workspace) != lib.tb_struct_size():
+            raise OSError("the library's workspace layout differs from kernel.py's")
+        self.Workspace = Workspace
+        for name in ("tb_stage1", "tb_stage2", "tb_post"):
+            fn = getattr(lib, name)
+            fn.argtypes = [ctypes.c_void_p]
+            fn.restype = ctypes.c_int
+        self.stage1, self.stage2, self.post = lib.tb_stage1, lib.tb_stage2, lib.tb_post
+        self.lib = lib
+
+
+_LIB: _Library | None = None
+_STATUS = ""
+
+
+def _load() -> _Library | None:
+    global _LIB, _STATUS
+    if _LIB is not None or _STATUS:
+        return _LIB
+    path = SOURCE.parent / LIBRARY
+    if not path.exists():
+        _STATUS = (
+            "numpy: the compiled kernel is not built (no C compiler at install time; "
+            "`python -m toro_balance._native.build` builds it in a checkout)"
+        )
+        return None
+    try:
+        lib = _Library(path)
+    except (OSError, AttributeError) as e:
+        _STATUS = f"numpy: {path} could not be loaded ({e})"
+        return None
+    expected = set(_buffer_sizes(1, 1, 1, 0))
+    if set(lib.buffers) != expected or lib.ints != ["jv", "keep", "servo"]:
+        _STATUS = f"numpy: {path} has another buffer layout than kernel.py"
+        return None
+    if SOURCE.exists() and lib.source_hash != source_hash():
+        _STATUS = (
+            f"numpy: {path} was built from another tick.c (rebuild: "
+            "`python -m toro_balance._native.build` or reinstall)"
+        )
+        return None
+    _LIB = lib
+    _STATUS = f"native: {path}"
+    return lib
+
+
+def available() -> bool:
+    """Whether the compiled kernel can be used."""
+    return _load() is not None
+
+
+def status() -> str:
+    """``"native: <library>"`` or ``"numpy: <why the kernel is not used>"``."""
+    _load()
+    return _STATUS
+
+
+class TickWorkspace:
+    """Persistent buffers for one robot and contact layout, shared with the C code.
+
+    ``b`` holds a numpy view of every buffer by name (``ws.b["M_D"]``...). The plant
+    queries and the reference are written into them; :meth:`stage1`, :meth:`stage2`
+    and :meth:`post` run the C stages in place.
+    """
+
+    def __init__(
+        self,
+        nv: int,
+        n: int,
+        k: int,
+        vs: int,
+        joint_v: np.ndarray,
+        keep: np.ndarray,
+        servo: np.ndarray,
+        mass: float,
+        rho: float,
+    ) -> None:
+        lib = _load()
+        if lib is None:
+            raise RuntimeError(status())
+        self._lib = lib
+        keep_idx = np.flatnonzero(keep).astype(np.int32)
+        sizes = _buffer_sizes(nv, n, k, len(keep_idx))
+        self.b: dict[str, np.ndarray] = {
+            name: np.zeros(sizes[name], dtype=np.float64) for name in lib.buffers
+        }
+        self._ints = [
+            np.ascontiguousarray(joint_v, dtype=np.int32),
+            keep_idx if keep_idx.size else np.zeros(1, dtype=np.int32),
+            np.ascontiguousarray(servo, dtype=np.int32),
+        ]
+        ws = lib.Workspace()
+        for i, d in enumerate((nv, n, k, vs, len(keep_idx), 17 * k + len(keep_idx))):
+            ws.dim[i] = d
+        ws.scal[0], ws.scal[1] = mass, rho
+        for i, a in enumerate(self._ints):
+            ws.ibuf[i] = a.ctypes.data
+        for i, name in enumerate(lib.buffers):
+            ws.buf[i] = self.b[name].ctypes.data
+        self._ws = ws
+        self._ptr = ctypes.addressof(ws)
+
+    def set(self, **values: Any) -> None:
+        """Copy constants into their buffers (shapes as in the buffer table)."""
+        for name, value in values.items():
+            self.b[name][...] = np.reshape(np.asarray(value, dtype=np.float64), self.b[name].shape)
+
+    def stage1(self) -> bool:
+        """Kinematics (10)-(12) and impedances (19)/(20). True when the reference moves
+        (a nonzero desired velocity or acceleration: the feed-forward is needed)."""
+        return bool(self._lib.stage1(self._ptr))
+
+    def stage2(self) -> bool:
+        """W_c, the null-space torque and the QP. False if M22 or Lambda is not positive
+        definite (the caller falls back to the numpy path)."""
+        return self._lib.stage2(self._ptr) == 0
+
+    def post(self) -> None:
+        """Torques, clamping and residuals for the wrench in ``b["F"]``."""
+        self._lib.post(self._ptr)
