@@ -182,6 +182,9 @@ class EstimatorConfig:
 
     enabled: bool = True
     alpha_imu: float = 1.0
+    # "auto": the compiled estimation when built (toro_balance.kernel), else numpy;
+    # "numpy" or "native" force one (as BalancerConfig.kernel).
+    kernel: str = "auto"
 
 
 # ----------------------------------------------------------------------------- planner
@@ -543,6 +546,11 @@ def validate_scenario(s: Scenario) -> None:
     need(c.joint_pd.kp >= 0 and c.joint_pd.kd >= 0, "controller.joint_pd", "gains must be >= 0")
     validate_balancer(c.balancer, "controller.balancer")
     need(0.0 <= s.estimator.alpha_imu <= 1.0, "estimator.alpha_imu", "must be in [0, 1]")
+    need(
+        s.estimator.kernel in ("auto", "native", "numpy"),
+        "estimator.kernel",
+        "must be auto, native or numpy",
+    )
     se = s.sensors
     need(se.period > 0, "sensors.period", "must be > 0")
     for key, value in (

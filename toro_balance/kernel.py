@@ -121,6 +121,9 @@ class _Library:
             fn.argtypes = [ctypes.c_void_p]
             fn.restype = ctypes.c_int
         self.stage1, self.stage2, self.post = lib.tb_stage1, lib.tb_stage2, lib.tb_post
+        lib.tb_estimate.argtypes = [ctypes.c_int, ctypes.c_double] + [ctypes.c_void_p] * 10
+        lib.tb_estimate.restype = ctypes.c_int
+        self.estimate = lib.tb_estimate
         self.lib = lib
 
 
@@ -233,3 +236,49 @@ class TickWorkspace:
     def post(self) -> None:
         """Torques, clamping and residuals for the wrench in ``b["F"]``."""
         self._lib.post(self._ptr)
+
+
+class EstimatorWorkspace:
+    """Buffers of the compiled base estimation (section 4.2) for ``k`` end effectors.
+
+    Fill ``alpha`` (k,), ``R_WE`` (k, 3, 3), ``p_WE`` (k, 3), ``R_BE``, ``p_BE``, ``w_BE``,
+    ``v_BE`` and ``imu`` (quat_WI, w_I); :meth:`estimate` leaves ``out`` = (quat_WB,
+    p_WB, w_WB, v_WB, R_WB flattened).
+    """
+
+    def __init__(self, k: int, alpha_imu: float, R_BI: np.ndarray) -> None:
+        lib = _load()
+        if lib is None:
+            raise RuntimeError(status())
+        self._fn = lib.estimate
+        self.k, self.alpha_imu = k, float(alpha_imu)
+        self.alpha = np.zeros(k)
+        self.R_WE = np.zeros((k, 3, 3))
+        self.p_WE = np.zeros((k, 3))
+        self.R_BE = np.zeros((k, 3, 3))
+        self.p_BE = np.zeros((k, 3))
+        self.w_BE = np.zeros((k, 3))
+        self.v_BE = np.zeros((k, 3))
+        self.imu = np.zeros(7)
+        self.R_BI = np.ascontiguousarray(R_BI, dtype=np.float64).copy()
+        self.out = np.zeros(22)
+        self._args = [
+            a.ctypes.data
+            for a in (
+                self.alpha,
+                self.R_WE,
+                self.p_WE,
+                self.R_BE,
+                self.p_BE,
+                self.w_BE,
+                self.v_BE,
+                self.imu,
+                self.R_BI,
+                self.out,
+            )
+        ]
+
+    def estimate(self) -> bool:
+        """True on success; False when no weight is positive or the orientations cancel
+        (the numpy path then decides)."""
+        return self._fn(self.k, self.alpha_imu, *self._args) == 0

@@ -505,3 +505,134 @@ int tb_post(tb_ws *ws) {
     b[RES][2] = (double)sat;
     return 0;
 }
+
+/* ------------------------------------------------------------- base estimation */
+
+static void mat_mul(const double *A, const double *B, double *C) { /* C = A B, 3x3 */
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            C[3 * i + j] = A[3 * i] * B[j] + A[3 * i + 1] * B[3 + j] + A[3 * i + 2] * B[6 + j];
+}
+
+static void mat_mul_t(const double *A, const double *B, double *C) { /* C = A B^T */
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            C[3 * i + j] = A[3 * i] * B[3 * j] + A[3 * i + 1] * B[3 * j + 1] + A[3 * i + 2] * B[3 * j + 2];
+}
+
+/* Rodrigues, as core.rotation.axis_angle_to_matrix. */
+static void axis_angle(const double *a, double *R) {
+    double ang = sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+    if (ang < 1e-14) {
+        R[0] = 1.0; R[1] = -a[2]; R[2] = a[1];
+        R[3] = a[2]; R[4] = 1.0; R[5] = -a[0];
+        R[6] = -a[1]; R[7] = a[0]; R[8] = 1.0;
+        return;
+    }
+    double x = a[0] / ang, y = a[1] / ang, z = a[2] / ang, s = sin(ang), c1 = 1.0 - cos(ang);
+    R[0] = 1.0 - c1 * (y * y + z * z); R[1] = c1 * x * y - s * z; R[2] = c1 * x * z + s * y;
+    R[3] = c1 * x * y + s * z; R[4] = 1.0 - c1 * (x * x + z * z); R[5] = c1 * y * z - s * x;
+    R[6] = c1 * x * z - s * y; R[7] = c1 * y * z + s * x; R[8] = 1.0 - c1 * (x * x + y * y);
+}
+
+/* R = R_hor R_ver (section 4.2, note 3), as core.rotation.split_vertical_horizontal. */
+static void split_vh(const double *R, double *R_ver, double *R_hor) {
+    double z0 = R[2], z1 = R[5], c = R[8], s = sqrt(z0 * z0 + z1 * z1);
+    if (s < 1e-12) {
+        double d = c > 0 ? 1.0 : -1.0;
+        memset(R_hor, 0, 9 * sizeof(double));
+        R_hor[0] = 1.0; R_hor[4] = d; R_hor[8] = d;
+    } else {
+        double ang = atan2(s, c), a[3] = {-z1 / s * ang, z0 / s * ang, 0.0};
+        axis_angle(a, R_hor);
+    }
+    double Ht[9];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) Ht[3 * i + j] = R_hor[3 * j + i];
+    mat_mul(Ht, R, R_ver);
+}
+
+/* Weighted quaternion average (47), as core.rotation.quaternion_average: the
+ * quaternions on the first weighted one's hemisphere, summed, normalized, w >= 0.
+ * 0, or -1 when they cancel (the numpy path then raises). */
+static int quat_average(int k, const double *q, const double *a, double *out) {
+    int first = -1;
+    for (int i = 0; i < k && first < 0; i++)
+        if (a[i] > 0.0) first = i;
+    if (first < 0) return -1;
+    const double *r = q + 4 * first;
+    double acc[4] = {0, 0, 0, 0};
+    for (int i = 0; i < k; i++) {
+        const double *qi = q + 4 * i;
+        double sg = (qi[0] * r[0] + qi[1] * r[1] + qi[2] * r[2] + qi[3] * r[3]) >= 0.0 ? 1.0 : -1.0;
+        for (int c = 0; c < 4; c++) acc[c] += a[i] * sg * qi[c];
+    }
+    double nrm = sqrt(acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2] + acc[3] * acc[3]);
+    if (nrm < 1e-12) return -1;
+    if (acc[0] < 0.0) nrm = -nrm;
+    for (int c = 0; c < 4; c++) out[c] = acc[c] / nrm;
+    return 0;
+}
+
+/* The base state from leg kinematics and the IMU, section 4.2 (core.estimation.
+ * estimate_base, with the IMU's frame taken to the base as BaseStateEstimator does).
+ * Per end effector i (k of them): weight alpha_i, captured world pose R_WE, p_WE and,
+ * from the joint kinematics, R_BE, p_BE, w_BE, v_BE (base frame). imu = (quat_WI, w_I)
+ * with w_I in the IMU frame; R_BI the IMU's orientation in the base.
+ * out = (quat_WB (4), p_WB (3), w_WB (3), v_WB (3), R_WB (9)). 0, or -1 when no weight is
+ * positive or the orientations cancel. */
+int tb_estimate(int k, double alpha_imu, const double *alpha, const double *R_WE,
+                const double *p_WE, const double *R_BE, const double *p_BE,
+                const double *w_BE, const double *v_BE, const double *imu,
+                const double *R_BI, double *out) {
+    double total = 0.0;
+    for (int i = 0; i < k; i++) total += alpha[i] > 0.0 ? alpha[i] : 0.0;
+    if (!(total > 0.0)) return -1;
+    double a[64], q[4 * 64];
+    if (k > 64) return -1;
+    double aw[3] = {0, 0, 0}, ap[3] = {0, 0, 0}, apW[3] = {0, 0, 0}, av[3] = {0, 0, 0};
+    for (int i = 0; i < k; i++) {
+        a[i] = alpha[i] > 0.0 ? alpha[i] / total : 0.0;
+        double Rk[9];
+        mat_mul_t(R_WE + 9 * i, R_BE + 9 * i, Rk); /* R_WE R_BE^T */
+        mat_to_quat(Rk, q + 4 * i);
+        for (int c = 0; c < 3; c++) {
+            aw[c] += a[i] * w_BE[3 * i + c];
+            ap[c] += a[i] * p_BE[3 * i + c];
+            apW[c] += a[i] * p_WE[3 * i + c];
+            av[c] += a[i] * v_BE[3 * i + c];
+        }
+    }
+    double qk[4], R_kin[9], Rv_kin[9], Rh_kin[9];
+    if (quat_average(k, q, a, qk)) return -1;
+    quat_to_mat(qk, R_kin);
+    split_vh(R_kin, Rv_kin, Rh_kin);
+    /* the IMU: R_WB = R_WI R_BI^T, w_WB = R_WI w_I */
+    double R_WI[9], R_imu[9], w_imu[3], Rv_imu[9], Rh_imu[9];
+    quat_to_mat(imu, R_WI);
+    mat_mul_t(R_WI, R_BI, R_imu);
+    r_mul(R_WI, imu + 4, w_imu);
+    split_vh(R_imu, Rv_imu, Rh_imu);
+    double qh[8], wh[2] = {alpha_imu, 1.0 - alpha_imu}, qhor[4], Rh[9];
+    mat_to_quat(Rh_imu, qh);
+    mat_to_quat(Rh_kin, qh + 4);
+    if (quat_average(2, qh, wh, qhor)) return -1;
+    quat_to_mat(qhor, Rh);
+    double *Rb = out + 13;
+    mat_mul(Rh, Rv_kin, Rb);
+    double t[3], r[3], w[3], v[3];
+    r_mul(Rb, aw, t);
+    for (int c = 0; c < 3; c++) w[c] = alpha_imu * w_imu[c] - (1.0 - alpha_imu) * t[c];
+    r_mul(Rb, ap, r);
+    r_mul(Rb, av, t);
+    v[0] = -(w[1] * r[2] - w[2] * r[1]) - t[0];
+    v[1] = -(w[2] * r[0] - w[0] * r[2]) - t[1];
+    v[2] = -(w[0] * r[1] - w[1] * r[0]) - t[2];
+    mat_to_quat(Rb, out);
+    for (int c = 0; c < 3; c++) {
+        out[4 + c] = apW[c] - r[c];
+        out[7 + c] = w[c];
+        out[10 + c] = v[c];
+    }
+    return 0;
+}

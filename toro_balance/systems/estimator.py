@@ -7,7 +7,8 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
 
-from ..config import EstimatorConfig
+from .. import kernel as native
+from ..config import ConfigError, EstimatorConfig
 from ..core.estimation import estimate_base
 from ..core.rotation import matrix_to_quat, quat_to_matrix
 from ..robot import RobotModel
@@ -72,7 +73,20 @@ class BaseStateEstimator(LeafSystem):
         self._qs = self._model.base.floating_positions_start()
         self._vs = nq + self._model.base.floating_velocities_start_in_v()
         self._x0[self._qs] = 1.0
-        self.DeclareVectorOutputPort("estimated_state", nq + nv, self._calc)
+        # The compiled estimation (``kernel``) when built and allowed by config.kernel.
+        self._ews: native.EstimatorWorkspace | None = None
+        if config.kernel != "numpy" and native.available():
+            self._ews = native.EstimatorWorkspace(n_ee, config.alpha_imu, self._R_BI)
+        elif config.kernel == "native":
+            raise ConfigError(f"estimator: 'kernel': 'native' was asked for, but {native.status()}")
+        self.DeclareVectorOutputPort(
+            "estimated_state", nq + nv, self._calc if self._ews is None else self._calc_native
+        )
+
+    @property
+    def kernel(self) -> str:
+        """"native" (compiled estimation) or "numpy"."""
+        return "numpy" if self._ews is None else "native"
 
     def _relative(self, q: np.ndarray, qd: np.ndarray):
         """End-effector poses and velocities relative to the base, in the base frame."""
@@ -131,6 +145,41 @@ class BaseStateEstimator(LeafSystem):
         x[qs + 4 : qs + 7] = p
         x[vs : vs + 3] = w
         x[vs + 3 : vs + 6] = v
+        output.SetFromVector(x)
+
+    def _calc_native(self, context: Context, output: BasicVector) -> None:
+        """:meth:`_calc` with the estimation in the compiled kernel."""
+        ews, m, n = self._ews, self._model, self._model.n
+        assert ews is not None
+        n_ee = self._n_ee
+        poses = context.get_discrete_state(self._poses).get_value()
+        js = self._joint_in.Eval(context)
+        x = self._x0.copy()  # identity base quaternion, zero base velocity
+        x[m.joint_q] = js[:n]
+        x[m.nq + m.joint_v] = js[n:]
+        plant, ctx = self._plant, self._ctx
+        plant.SetPositionsAndVelocities(ctx, x)
+        for i, f in enumerate(m.frames):
+            X = f.CalcPoseInWorld(ctx).GetAsMatrix34()
+            ews.R_BE[i] = X[:, 0:3]
+            ews.p_BE[i] = X[:, 3]
+            V = f.CalcSpatialVelocityInWorld(ctx).get_coeffs()
+            ews.w_BE[i] = V[0:3]
+            ews.v_BE[i] = V[3:6]
+        key = poses.tobytes()
+        if key != self._poses_key:  # the captured poses change rarely
+            self._poses_key = key
+            self._R_WE = [quat_to_matrix(poses[7 * i : 7 * i + 4]) for i in range(n_ee)]
+            ews.R_WE[:] = self._R_WE
+            ews.p_WE[:] = poses[0 : 7 * n_ee].reshape(n_ee, 7)[:, 4:7]
+        ews.alpha[:] = np.clip(self._alpha_in.Eval(context), 0.0, None) * poses[7 * n_ee :]
+        ews.imu[:] = self._imu_in.Eval(context)
+        if not ews.estimate():  # no contact to lean on (or a degenerate average): numpy
+            self._calc(context, output)
+            return
+        qs, vs, o = self._qs, self._vs, ews.out
+        x[qs : qs + 7] = o[0:7]
+        x[vs : vs + 6] = o[7:13]
         output.SetFromVector(x)
 
     def _recapture(self, context: Context, discrete: DiscreteValues) -> EventStatus:

@@ -1,0 +1,250 @@
+"""The compiled kernel against the numpy reference it reimplements.
+
+Tolerances: the kernel evaluates the same formulas in another order, so its QP
+matrices and quantities agree to rounding (relative 1e-12 of each array's scale). The
+QP solution amplifies rounding by H's condition (Q_c = 1e6 against Q_bal = 1e-3; ~1e-4 N
+seen with six feet sharing the load), so forces and torques are compared to 1e-3 N / N m:
+a thousandth of the QP accuracy target (1 N, design.md section 8).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import BasicVector
+
+from toro_balance import kernel
+from toro_balance._native.build import find_compiler
+from toro_balance.config import ConfigError, load_scenario
+from toro_balance.core.estimation import estimate_base
+from toro_balance.core.rotation import axis_angle_to_matrix, matrix_to_quat, quat_to_matrix
+from toro_balance.diagram import build_diagram
+from toro_balance.resources import scenario_path
+
+needs_kernel = pytest.mark.skipif(not kernel.available(), reason=kernel.status())
+
+
+def test_kernel_is_built_where_a_compiler_exists():
+    # The install (hatch_build.py) compiles it whenever a C compiler is on the machine.
+    if find_compiler() is None:
+        pytest.skip("no C compiler: the numpy path is the documented fallback")
+    assert kernel.available(), kernel.status()
+    assert kernel.status().startswith("native:")
+
+
+def _close(a, b, rel=1e-12):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert np.array_equal(np.isfinite(a), np.isfinite(b))
+    fin = np.isfinite(a)
+    scale = max(1.0, float(np.max(np.abs(a[fin]), initial=0.0)))
+    assert np.max(np.abs(a[fin] - b[fin]), initial=0.0) <= rel * scale
+
+
+def _balancer_inputs(name: str, *overrides: str, t: float = 0.3):
+    st = build_diagram(load_scenario(scenario_path(name), [f"duration={t + 0.1}", *overrides]))
+    sim = Simulator(st.diagram)
+    sim.Initialize()
+    sim.AdvanceTo(t)
+    bal = st.balancer
+    ctx = bal.GetMyContextFromRoot(sim.get_context())
+    x = bal.GetInputPort("estimated_state").Eval(ctx).copy()
+    ref = bal.GetInputPort("reference").Eval(ctx).copy()
+    w = np.clip(bal.GetInputPort("task_assignment").Eval(ctx).reshape(-1, 6), 0.0, 1.0)
+    return st, bal.algorithm, x, ref, w
+
+
+def _failed(nx):
+    from toro_balance.solvers import QpSolution
+
+    return QpSolution(np.full(nx, np.nan), False, 0, 0.0, "failed (test)")
+
+
+def _compare_ticks(alg, x, ref, w, F_warm=None):
+    alg.qp_recorder = []
+    a = alg.tick_numpy(x, ref, w, F_warm, F_warm)
+    b = alg.tick(x, ref, w, F_warm, F_warm)
+    qp_a, qp_b = alg.qp_recorder
+    alg.qp_recorder = None
+    for f in ("H", "g", "A", "lb", "ub", "x_shift"):
+        _close(getattr(qp_a, f), getattr(qp_b, f))
+    _close(a.W_c, b.W_c)
+    for f in ("u", "F_world", "F_local"):
+        assert np.max(np.abs(getattr(a, f) - getattr(b, f))) < 1e-3, f
+    assert a.qp_ok and b.qp_ok
+    assert a.saturated == b.saturated
+    assert b.delta_c == pytest.approx(a.delta_c, rel=1e-6, abs=1e-6)
+    assert b.delta_int == pytest.approx(a.delta_int, rel=1e-6, abs=1e-6)
+    for f in ("p_WC", "p_WE", "R_WE"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    return a, b
+
+
+@needs_kernel
+def test_tick_equals_numpy_standing_blending_and_moving(rng):
+    st, alg, x, ref, w = _balancer_inputs("stand")
+    assert alg.kernel == "native"
+    _compare_ticks(alg, x, ref, w)
+    # Partial assignments (log-linear weight blends, relaxed contact rows).
+    _compare_ticks(alg, x, ref, rng.uniform(0.0, 1.0, w.shape))
+    # A moving reference: the feed-forward of (25)/(35) enters W_c, (33) and (35).
+    moving = ref.copy()
+    moving[3:9] = rng.normal(size=6) * 0.1
+    moving[13:19] = rng.normal(size=6) * 0.1
+    moving[19 + 7 : 19 + 19] = rng.normal(size=12) * 0.1
+    a, _ = _compare_ticks(alg, x, moving, w)
+    assert np.abs(a.W_c - alg.tick_numpy(x, ref, w, None, None).W_c).max() > 1.0
+    # A rotated hip and end-effector reference (spring torques (46) away from zero).
+    turned = ref.copy()
+    turned[9:13] = matrix_to_quat(axis_angle_to_matrix(np.array([0.2, -0.1, 0.3])))
+    turned[19 + 3 : 19 + 7] = matrix_to_quat(axis_angle_to_matrix(np.array([0.0, 0.3, 0.1])))
+    _compare_ticks(alg, x, turned, w)
+
+
+@needs_kernel
+def test_tick_equals_numpy_with_saturated_torques_and_box_lift():
+    # Torque limits at 15 %: rows of (33) bind (a torque sits on its limit).
+    _, alg, x, ref, w = _balancer_inputs(
+        "stand", "controller.balancer.torque_limit_scale=0.15", "estimator.enabled=false"
+    )
+    a, b = _compare_ticks(alg, x, ref, w)
+    limit = alg.model.u_limit * 0.15
+    assert np.any(np.isclose(np.abs(a.u), limit, rtol=1e-6) & np.isfinite(limit))
+    # Clamping (counted) happens when the QP falls back: a wrench outside the rows.
+    F_bad = np.full(6 * alg.model.num_ee, 300.0)
+    alg.solver.solve_arrays = lambda *args: _failed(args[0].shape[0])
+    alg.solver.solve = lambda qp, x0=None: _failed(qp.H.shape[0])
+    a = alg.tick_numpy(x, ref, w, F_bad, F_bad)
+    b = alg.tick(x, ref, w, F_bad, F_bad)
+    assert a.saturated > 0 and a.saturated == b.saturated and not b.qp_ok
+    np.testing.assert_allclose(b.u, a.u, atol=1e-9)
+    np.testing.assert_allclose(b.F_world, F_bad)
+    # The box lift: hands balancing with nonzero F^d.
+    _, alg, x, ref, w = _balancer_inputs("box_lift", t=1.5)
+    _compare_ticks(alg, x, ref, w)
+
+
+@needs_kernel
+def test_tick_equals_numpy_on_the_synthetic_robot():
+    from toro_balance.synthetic import build_legged_diagram
+
+    for legs in (2, 6):
+        diagram, plant, ports = build_legged_diagram(legs)
+        sim = Simulator(diagram)
+        sim.Initialize()
+        sim.AdvanceTo(0.05)
+        bal = ports.balancer
+        ctx = bal.GetMyContextFromRoot(sim.get_context())
+        x = bal.GetInputPort("estimated_state").Eval(ctx)
+        ref = bal.GetInputPort("reference").Eval(ctx)
+        w = bal.GetInputPort("task_assignment").Eval(ctx).reshape(-1, 6)
+        assert bal.algorithm.kernel == "native"
+        _compare_ticks(bal.algorithm, x, ref, w)
+
+
+@needs_kernel
+def test_estimation_equals_numpy(rng):
+    k = 4
+    R_BI = axis_angle_to_matrix(rng.normal(size=3) * 0.2)
+    for alpha_imu in (0.0, 0.4, 1.0):
+        ews = kernel.EstimatorWorkspace(k, alpha_imu, R_BI)
+        R_WB = axis_angle_to_matrix(rng.normal(size=3) * 0.3)
+        ews.R_BE[:] = [axis_angle_to_matrix(rng.normal(size=3)) for _ in range(k)]
+        ews.p_BE[:] = rng.normal(size=(k, 3))
+        ews.w_BE[:] = rng.normal(size=(k, 3))
+        ews.v_BE[:] = rng.normal(size=(k, 3))
+        # Captured poses consistent with R_WB up to a few degrees of kinematic error.
+        ews.R_WE[:] = [
+            axis_angle_to_matrix(rng.normal(size=3) * 0.03) @ R_WB @ R for R in ews.R_BE
+        ]
+        ews.p_WE[:] = rng.normal(size=(k, 3))
+        ews.alpha[:] = [1.0, 0.0, 0.5, 2.0]
+        R_WI = axis_angle_to_matrix(rng.normal(size=3) * 0.05) @ R_WB @ R_BI
+        ews.imu[0:4] = matrix_to_quat(R_WI)
+        ews.imu[4:7] = rng.normal(size=3)
+        assert ews.estimate()
+        ref = estimate_base(
+            ews.alpha,
+            alpha_imu,
+            list(ews.R_WE),
+            list(ews.p_WE),
+            list(ews.R_BE),
+            list(ews.p_BE),
+            list(ews.w_BE),
+            list(ews.v_BE),
+            quat_to_matrix(ews.imu[0:4]) @ R_BI.T,
+            quat_to_matrix(ews.imu[0:4]) @ ews.imu[4:7],
+        )
+        o = ews.out
+        np.testing.assert_allclose(o[13:22].reshape(3, 3), ref.R_WB, atol=1e-12)
+        np.testing.assert_allclose(o[0:4], matrix_to_quat(ref.R_WB), atol=1e-12)
+        np.testing.assert_allclose(o[4:7], ref.p_WB, atol=1e-12)
+        np.testing.assert_allclose(o[7:10], ref.w_WB, atol=1e-12)
+        np.testing.assert_allclose(o[10:13], ref.v_WB, atol=1e-12)
+    # No weight: the kernel declines (the estimator's numpy path then uses the IMU).
+    ews.alpha[:] = 0.0
+    assert not ews.estimate()
+
+
+@needs_kernel
+def test_estimator_system_native_equals_numpy():
+    st = build_diagram(load_scenario(scenario_path("tracking"), ["duration=0.5"]))
+    sim = Simulator(st.diagram)
+    sim.Initialize()
+    sim.AdvanceTo(0.4)
+    est = st.estimator
+    assert est.kernel == "native"
+    ctx = est.GetMyContextFromRoot(sim.get_context())
+    a = BasicVector(est.GetOutputPort("estimated_state").size())
+    b = BasicVector(a.size())
+    est._calc(ctx, a)
+    est._calc_native(ctx, b)
+    np.testing.assert_allclose(b.get_value(), a.get_value(), atol=1e-12)
+
+
+@needs_kernel
+def test_closed_loop_native_equals_numpy():
+    from toro_balance.analysis import simulate, summarize
+
+    out = {}
+    for k in ("native", "numpy"):
+        sc = load_scenario(
+            scenario_path("tracking"),
+            ["duration=1.0", f"controller.balancer.kernel={k}", f"estimator.kernel={k}"],
+        )
+        station = build_diagram(sc)
+        assert station.balancer.algorithm.kernel == k and station.estimator.kernel == k
+        out[k] = summarize(simulate(station, sc.duration))
+    a, b = out["native"], out["numpy"]
+    assert a["com_error_max_m"] == pytest.approx(b["com_error_max_m"], rel=1e-6)
+    assert a["hip_error_max_deg"] == pytest.approx(b["hip_error_max_deg"], rel=1e-6)
+    for ee in ("r_foot", "l_foot"):
+        assert a["contacts"][ee]["fz_final"] == pytest.approx(
+            b["contacts"][ee]["fz_final"], rel=1e-6
+        )
+
+
+def test_numpy_fallback_and_explicit_choice(monkeypatch):
+    # Without the library: "auto" runs numpy, "native" is a clear configuration error.
+    monkeypatch.setattr(kernel, "_LIB", None)
+    monkeypatch.setattr(kernel, "_STATUS", "numpy: not built (test)")
+    sc = load_scenario(scenario_path("stand"), ["duration=0.1"])
+    st = build_diagram(sc)
+    assert st.balancer.algorithm.kernel == "numpy" and st.estimator.kernel == "numpy"
+    bad = load_scenario(scenario_path("stand"), ["controller.balancer.kernel=native"])
+    with pytest.raises(ConfigError, match="kernel.*not built"):
+        build_diagram(bad)
+    bad = load_scenario(scenario_path("stand"), ["estimator.kernel=native"])
+    with pytest.raises(ConfigError, match="kernel.*not built"):
+        build_diagram(bad)
+    with pytest.raises(ConfigError, match="kernel"):
+        load_scenario(scenario_path("stand"), ["controller.balancer.kernel=fortran"])
+
+
+@needs_kernel
+def test_a_library_from_another_source_is_refused(monkeypatch):
+    monkeypatch.setattr(kernel, "_LIB", None)
+    monkeypatch.setattr(kernel, "_STATUS", "")
+    monkeypatch.setattr(kernel, "source_hash", lambda: "0" * 16)
+    assert not kernel.available()
+    assert "another tick.c" in kernel.status()
