@@ -8,7 +8,11 @@ the world frame unless stated.
 
 from __future__ import annotations
 
+import functools
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -57,6 +61,10 @@ class ReferenceLayout:
             "F_d": ee[:, 19:25],
         }
 
+    def ee_positions(self, x: np.ndarray) -> np.ndarray:
+        """(num_ee, 3) view of the desired end-effector positions in ``x``."""
+        return x[self.EE0 :].reshape(self.num_ee, self.EE_SIZE)[:, 0:3]
+
     def zeros(self) -> np.ndarray:
         x = np.zeros(self.size)
         x[9] = 1.0
@@ -100,3 +108,30 @@ class DiagnosticsLayout:
 
 
 DIAG = DiagnosticsLayout()
+
+
+class SensorClock:
+    """Wall time spent in the simulated sensors' outputs (``total`` [s]).
+
+    The sensors are evaluated lazily inside the controller's tick (the estimator pulls
+    their outputs); the balancer subtracts their time from ``tick_time_s``, since the
+    real robot's sensors cost the controller nothing. :meth:`timed` decorates a
+    sensor's output callback.
+    """
+
+    def __init__(self) -> None:
+        self.total = 0.0
+
+    def timed(self, fn: Callable[..., None]) -> Callable[..., None]:
+        @functools.wraps(fn)
+        def wrapper(*args: Any) -> None:
+            t0 = time.perf_counter()
+            try:
+                fn(*args)
+            finally:
+                self.total += time.perf_counter() - t0
+
+        return wrapper
+
+
+SENSOR_CLOCK = SensorClock()

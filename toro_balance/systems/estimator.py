@@ -73,6 +73,8 @@ class BaseStateEstimator(LeafSystem):
         self._qs = self._model.base.floating_positions_start()
         self._vs = nq + self._model.base.floating_velocities_start_in_v()
         self._x0[self._qs] = 1.0
+        self._xq = self._model.joint_q  # where the encoders' q and qdot go in x
+        self._xv = self._model.nq + self._model.joint_v
         # The compiled estimation (``kernel``) when built and allowed by config.kernel.
         self._ews: native.EstimatorWorkspace | None = None
         if config.kernel != "numpy" and native.available():
@@ -155,8 +157,8 @@ class BaseStateEstimator(LeafSystem):
         poses = context.get_discrete_state(self._poses).get_value()
         js = self._joint_in.Eval(context)
         x = self._x0.copy()  # identity base quaternion, zero base velocity
-        x[m.joint_q] = js[:n]
-        x[m.nq + m.joint_v] = js[n:]
+        x[self._xq] = js[:n]
+        x[self._xv] = js[n:]
         plant, ctx = self._plant, self._ctx
         plant.SetPositionsAndVelocities(ctx, x)
         for i, f in enumerate(m.frames):
@@ -172,7 +174,7 @@ class BaseStateEstimator(LeafSystem):
             self._R_WE = [quat_to_matrix(poses[7 * i : 7 * i + 4]) for i in range(n_ee)]
             ews.R_WE[:] = self._R_WE
             ews.p_WE[:] = poses[0 : 7 * n_ee].reshape(n_ee, 7)[:, 4:7]
-        ews.alpha[:] = np.clip(self._alpha_in.Eval(context), 0.0, None) * poses[7 * n_ee :]
+        ews.alpha[:] = np.maximum(self._alpha_in.Eval(context), 0.0) * poses[7 * n_ee :]
         ews.imu[:] = self._imu_in.Eval(context)
         if not ews.estimate():  # no contact to lean on (or a degenerate average): numpy
             self._calc(context, output)

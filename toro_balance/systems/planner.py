@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,6 +86,9 @@ class BalancePlanner(LeafSystem):
         self._sine_axis = axis / n if n > 0 else axis
         # Optional input ``com_offset`` (3) [m] added to the desired CoM (Meshcat sliders).
         self._offset_in = self.DeclareVectorInputPort("com_offset", 3) if com_offset_input else None
+        # After the last scheduled event every output is constant: computed once then.
+        self._static_from = self._last_event_time()
+        self._static: dict[str, np.ndarray] = {}
         self.DeclareVectorOutputPort("reference", self._layout.size, self._calc_reference)
         self.DeclareVectorOutputPort("task_assignment", 6 * self._num_ee, self._calc_tasks)
         self.DeclareVectorOutputPort("contact_weights", self._num_ee, self._calc_alpha)
@@ -91,6 +96,27 @@ class BalancePlanner(LeafSystem):
     @property
     def layout(self) -> ReferenceLayout:
         return self._layout
+
+    def _last_event_time(self) -> float:
+        """The time after which no output changes (inf with the ``com_offset`` input)."""
+        if self._offset_in is not None:
+            return math.inf
+        times = [0.0, *self._wp_times]
+        s = self._cfg.com_sine
+        if s.amplitude != 0.0:
+            times.append(s.start_time + s.ramp_up + s.hold + s.ramp_down)
+        for wt, _, ft, _, changes in self._sched.values():
+            times += [*wt, *ft, *(c.time + max(c.duration, 0.0) for c in changes)]
+        return float(max(times))
+
+    def _constant(self, name: str, t: float, compute: Callable[[], np.ndarray]) -> np.ndarray:
+        """``compute()``, kept once ``t`` is past the last scheduled event."""
+        if t < self._static_from:
+            return compute()
+        hit = self._static.get(name)
+        if hit is None:
+            hit = self._static[name] = compute()
+        return hit
 
     def com_reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired CoM position, velocity and acceleration [m, m/s, m/s^2] at ``t``."""
@@ -122,11 +148,19 @@ class BalancePlanner(LeafSystem):
 
     def _calc_reference(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
+        if self._offset_in is None:
+            output.SetFromVector(self._constant("reference", t, lambda: self.reference(t)))
+            return
+        x = self.reference(t)
+        r = self._layout.unpack(x)
+        r["com_p"][:] += self._offset_in.Eval(context)
+        output.SetFromVector(x)
+
+    def reference(self, t: float) -> np.ndarray:
+        """The ``reference`` vector at ``t`` (without the ``com_offset`` input)."""
         x = self._layout.zeros()
         r = self._layout.unpack(x)
         r["com_p"][:], r["com_v"][:], r["com_a"][:] = self.com_reference(t)
-        if self._offset_in is not None:
-            r["com_p"][:] += self._offset_in.Eval(context)
         r["hip_q"][:] = self._init.quat_WB
         w = self.weights(t)
         full = np.clip(np.min(w, axis=1), 0.0, 1.0)  # how fully each one balances
@@ -142,12 +176,18 @@ class BalancePlanner(LeafSystem):
             if len(ft):
                 F, _, _ = waypoint_path(t, ft, fp, "minimum_jerk")
                 r["F_d"][i] += F
-        output.SetFromVector(x)
+        return x
 
     def _calc_tasks(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self.weights(context.get_time()).reshape(-1))
+        t = context.get_time()
+        output.SetFromVector(self._constant("tasks", t, lambda: self.weights(t).reshape(-1)))
 
     def _calc_alpha(self, context: Context, output: BasicVector) -> None:
-        full = np.clip(np.min(self.weights(context.get_time()), axis=1), 0.0, 1.0)
+        t = context.get_time()
+        output.SetFromVector(self._constant("alpha", t, lambda: self.contact_weights(t)))
+
+    def contact_weights(self, t: float) -> np.ndarray:
+        """alpha_i at ``t``: equal over the fully balancing end effectors, else 0."""
+        full = np.clip(np.min(self.weights(t), axis=1), 0.0, 1.0)
         total = full.sum()
-        output.SetFromVector(full / total if total > 0 else full)
+        return full / total if total > 0 else full

@@ -19,6 +19,7 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Even
 
 from ..config import EncoderConfig, FtConfig, ImuConfig
 from ..core.rotation import axis_angle_to_matrix, matrix_to_quat
+from ..signals import SENSOR_CLOCK
 
 _IMU, _ENC, _FT, _BIAS = 1, 2, 3, 4
 
@@ -89,6 +90,7 @@ class Imu(LeafSystem):
         discrete.get_mutable_vector(self._bias).SetFromVector(b + step)
         return EventStatus.Succeeded()
 
+    @SENSOR_CLOCK.timed
     def _calc(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
         k = int(round(t / self._dt))
@@ -142,6 +144,7 @@ class JointEncoders(LeafSystem):
         )
         self.DeclareVectorOutputPort("joint_state", 2 * self._n, self._calc)
 
+    @SENSOR_CLOCK.timed
     def _calc(self, context: Context, output: BasicVector) -> None:
         x = self._state.Eval(context)
         k = int(round(context.get_time() / self._dt))
@@ -180,6 +183,7 @@ class AnkleForceTorque(LeafSystem):
         )
         self.DeclareVectorOutputPort("wrenches", 6 * len(welds), self._calc)
 
+    @SENSOR_CLOCK.timed
     def _calc(self, context: Context, output: BasicVector) -> None:
         reactions = self._in.Eval(context)
         k = int(round(context.get_time() / self._dt))
