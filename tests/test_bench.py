@@ -14,10 +14,18 @@ def test_bench_quick_writes_complete_json(tmp_path):
     p = run_cli("bench", "--quick", "--json", str(out), timeout=900)
     assert p.returncode == 0, p.stderr
     b = json.loads(out.read_text())
-    tick = b["controller_tick_us"]
-    assert {"p50", "p99", "max", "breakdown"} <= tick.keys()
-    assert set(tick["breakdown"]) == {"plant_queries", "qp_assembly", "qp_solve", "torque_mapping"}
-    assert all(v > 0 for v in tick["breakdown"].values())
+    assert b["kernel"].startswith(("native:", "numpy:"))
+    parts = {"estimator", "plant_queries", "qp_assembly", "qp_solve", "torque_mapping", "other"}
+    for key in ("controller_tick_us", "controller_tick_numpy_us"):
+        tick = b[key]
+        assert {"p50", "p99", "max", "breakdown", "sensors_excluded_p50"} <= tick.keys()
+        assert set(tick["breakdown"]) == parts
+        assert all(v > 0 for v in tick["breakdown"].values())
+        iso = b[key.replace("_us", "_isolated_us")]
+        assert iso["total"] == pytest.approx(iso["estimator"] + iso["balancer"])
+    assert b["controller_tick_us"]["kernel"] == (
+        "native" if b["kernel"].startswith("native") else "numpy"
+    )
     for backend in ("daqp", "osqp", "clarabel"):
         q = b["qp"][backend]
         assert {"p50_us", "p99_us", "max_error_N", "max_violation_N"} <= q.keys()

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
+from . import kernel
 from .config import load_scenario
 from .core.wrench_qp import max_violation
 from .diagram import build_diagram
@@ -48,8 +49,54 @@ def _instrumented_run(
     wall = time.perf_counter() - t0
     rec = st.balancer.tick_recorder[1:]  # skip the initialization tick
     ticks = [r[0] for r in rec]
-    stages = {k: [r[1][k] for r in rec] for k in alg.timing}
+    stages = {k: [r[1][k] for r in rec] for k in rec[0][1]}
     return st, ticks, stages, wall, alg.qp_recorder
+
+
+def _tick_summary(ticks: list[float], stages: dict[str, list[float]]) -> dict[str, Any]:
+    """p50/p99/max of the tick and the p50 of each stage; ``other`` is the rest of the
+    tick (the balancer system's own bookkeeping and the planner's outputs)."""
+    t = np.asarray(ticks)
+    parts = ("estimator", "plant_queries", "qp_assembly", "qp_solve", "torque_mapping")
+    rest = t - sum(np.asarray(stages[k]) for k in parts)
+    breakdown = {k: _pct(stages[k])["p50"] for k in parts}
+    breakdown["other"] = _pct(list(rest))["p50"]
+    return {
+        **_pct(ticks),
+        "ticks": len(ticks),
+        "breakdown": breakdown,
+        "sensors_excluded_p50": _pct(stages["sensors_excluded"])["p50"],
+    }
+
+
+def _isolated_tick_p50(st: Any, n: int) -> dict[str, float]:
+    """Estimator + balancer evaluated repeatedly on the last context of a run, without
+    the simulator stepping in between (warm caches): what the arithmetic costs."""
+    from pydrake.systems.framework import BasicVector
+
+    root = st.diagram.CreateDefaultContext()
+    sim = Simulator(st.diagram, root)
+    sim.Initialize()
+    sim.AdvanceTo(0.05)
+    bal, est = st.balancer, st.estimator
+    bctx = bal.GetMyContextFromRoot(root)
+    disc = bal.AllocateDiscreteVariables()
+    ectx = est.GetMyContextFromRoot(root)
+    out = BasicVector(est.GetOutputPort("estimated_state").size())
+    calc = est._calc if est.kernel == "numpy" else est._calc_native
+    res = {}
+    for name, fn in (
+        ("estimator", lambda: calc(ectx, out)),
+        ("balancer", lambda: bal._update(bctx, disc)),
+    ):
+        times = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        res[name] = _pct(times[n // 10 :])["p50"]
+    res["total"] = res["estimator"] + res["balancer"]
+    return res
 
 
 def bench(quick: bool = False) -> dict[str, Any]:
@@ -61,11 +108,18 @@ def bench(quick: bool = False) -> dict[str, Any]:
             "python": platform.python_version(),
         },
     }
-    # 1. Controller tick (sensors + estimator + balancer incl. the QP) while standing.
+    out["kernel"] = kernel.status()
+    # 1. Controller tick (estimator + balancer incl. the QP, without the simulated
+    # sensors' time) while standing; with the compiled kernel (when built) and numpy.
     n_ticks = 500 if quick else 5000
     st, ticks, stages, wall, _ = _instrumented_run("stand", n_ticks / 1000.0)
-    breakdown = {k: _pct(v)["p50"] for k, v in stages.items()}
-    out["controller_tick_us"] = {**_pct(ticks), "ticks": len(ticks), "breakdown": breakdown}
+    out["controller_tick_us"] = _tick_summary(ticks, stages)
+    out["controller_tick_us"]["kernel"] = st.balancer.algorithm.kernel
+    out["controller_tick_isolated_us"] = _isolated_tick_p50(st, 300 if quick else 3000)
+    numpy_kernel = ["controller.balancer.kernel=numpy", "estimator.kernel=numpy"]
+    st_np, ticks_np, stages_np, _, _ = _instrumented_run("stand", n_ticks / 1000.0, numpy_kernel)
+    out["controller_tick_numpy_us"] = _tick_summary(ticks_np, stages_np)
+    out["controller_tick_numpy_isolated_us"] = _isolated_tick_p50(st_np, 300 if quick else 3000)
 
     # 2. The QP alone, on QPs recorded from box_lift and tracking.
     qps = []
@@ -131,12 +185,17 @@ def main(json_path: str | None, quick: bool = False) -> int:
     text = json.dumps(result, indent=2)
     if json_path:
         Path(json_path).write_text(text + "\n")
-    tick = result["controller_tick_us"]
-    print(
-        f"controller tick: p50 {tick['p50']:.0f} us, p99 {tick['p99']:.0f} us, max {tick['max']:.0f} us "
-        f"({tick['ticks']} ticks); breakdown p50 "
-        + ", ".join(f"{k} {v:.0f} us" for k, v in tick["breakdown"].items())
-    )
+    print(f"kernel: {result['kernel']}")
+    for key, label in (("controller_tick_us", "kernel"), ("controller_tick_numpy_us", "numpy")):
+        tick = result[key]
+        iso = result[key.replace("_us", "_isolated_us")]
+        print(
+            f"controller tick ({label}): p50 {tick['p50']:.0f} us, p99 {tick['p99']:.0f} us, "
+            f"max {tick['max']:.0f} us ({tick['ticks']} ticks); breakdown p50 "
+            + ", ".join(f"{k} {v:.0f} us" for k, v in tick["breakdown"].items())
+            + f"; sensors (excluded) {tick['sensors_excluded_p50']:.0f} us; "
+            f"isolated (no simulator between ticks) {iso['total']:.0f} us"
+        )
     for b in BACKENDS:
         q = result["qp"][b]
         print(

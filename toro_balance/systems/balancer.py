@@ -37,10 +37,10 @@ _TICK, _FAILS, _CLAMPED = (
 _LOST = DIAG.index("contacts_lost")
 
 
-def _all_finite(*arrays: np.ndarray) -> bool:
-    """No NaN or inf in any of the arrays (one reduction each: a non-finite entry makes
+def _all_finite(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> bool:
+    """No NaN or inf in the three arrays (one reduction each: a non-finite entry makes
     the sum non-finite; finite sums beyond 1e308 count as non-finite too)."""
-    return math.isfinite(sum(float(a.sum()) for a in arrays))
+    return math.isfinite(a.sum() + b.sum() + c.sum())
 
 
 class MultiContactBalancer(LeafSystem):
@@ -148,15 +148,19 @@ class MultiContactBalancer(LeafSystem):
 
     def _detect_lost(
         self, out: TickOutput, ref: np.ndarray, w_eff: np.ndarray, lost: np.ndarray
-    ) -> np.ndarray:
+    ) -> np.ndarray | None:
         """Balancing contacts (normal DoF assigned > 0.5) whose frame left its reference
         position by more than ``contact_loss_distance``; never the last support
-        (:func:`core.contact.newly_lost`)."""
+        (:func:`core.contact.newly_lost`). None when no frame is that far."""
         d = out.p_WE - self._layout.ee_positions(ref)
-        drift = np.sqrt(np.einsum("ij,ij->i", d, d))
-        candidates = (w_eff[:, 2] > 0.5) & ~lost & (drift > self._cfg.contact_loss_distance)
+        drift2 = np.einsum("ij,ij->i", d, d)
+        limit = self._cfg.contact_loss_distance
+        if drift2.max() <= limit * limit:  # the common case: every contact in place
+            return None
+        drift = np.sqrt(drift2)
+        candidates = (w_eff[:, 2] > 0.5) & ~lost & (drift > limit)
         if not candidates.any():
-            return candidates
+            return None
         return newly_lost(candidates, drift, self._supports(out, w_eff, lost))
 
     @staticmethod
@@ -248,7 +252,7 @@ class MultiContactBalancer(LeafSystem):
         )
         if self._cfg.contact_loss_distance > 0 and initialized:
             newly = self._detect_lost(out, ref, w_eff, lost)
-            if np.any(newly):
+            if newly is not None and newly.any():
                 lost = lost | newly
                 if not hold:
                     hold_xy = self._hold_point(out, w_eff, lost)
