@@ -133,6 +133,8 @@ class BalancerAlgorithm:
         # The compiled kernel (``kernel``): "native" or "numpy", per ``cfg.kernel``.
         self.kernel = "numpy"
         self._ws: native.TickWorkspace | None = None
+        self._ws_weights: object = None  # the assignment's weights last copied into it
+        self._ws_ff = False  # whether its feed-forward buffers hold nonzero values
         if cfg.kernel != "numpy" and native.available():
             self._ws = self._make_workspace()
             self.kernel = "native"
@@ -171,8 +173,6 @@ class BalancerAlgorithm:
             tau_max=self.tau_max,
             tau_max_rows=np.where(np.isfinite(self.tau_max_rows), self.tau_max_rows, 0.0),
         )
-        self._ws_weights: object = None
-        self._ws_ff = False
         return ws
 
     def tick(
@@ -247,12 +247,7 @@ class BalancerAlgorithm:
         )
 
         if cfg.feedforward:
-            v_d = np.concatenate(
-                (r["com_v"], r["hip_w"], np.hstack((r["ee_v"], r["ee_w"])).ravel())
-            )
-            a_d = np.concatenate(
-                (r["com_a"], r["hip_wd"], np.hstack((r["ee_a"], r["ee_wd"])).ravel())
-            )
+            v_d, a_d = self._desired_task_motion(ref)
             if np.any(v_d) or np.any(a_d):
                 ff1, ff2 = m.feedforward(
                     x, v_d, a_d, cfg.pinv_damping, cfg.coriolis_feedforward, kin=k
@@ -323,6 +318,14 @@ class BalancerAlgorithm:
             R_WE=k.R_WE,
         )
 
+    def _desired_task_motion(self, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(v_d, vdot_d) of the tasks (xdot_c, w_c, v_1, ..., v_Psi) from the reference,
+        twists (linear, angular), for the feed-forward of (25)/(35)."""
+        r = self.layout.unpack(ref)
+        v_d = np.concatenate((r["com_v"], r["hip_w"], np.hstack((r["ee_v"], r["ee_w"])).ravel()))
+        a_d = np.concatenate((r["com_a"], r["hip_wd"], np.hstack((r["ee_a"], r["ee_wd"])).ravel()))
+        return v_d, a_d
+
     def _tick_native(
         self,
         x: np.ndarray,
@@ -342,13 +345,7 @@ class BalancerAlgorithm:
         b["ref"][:] = ref
         moving = ws.stage1()
         if cfg.feedforward and moving:
-            r = self.layout.unpack(ref)
-            v_d = np.concatenate(
-                (r["com_v"], r["hip_w"], np.hstack((r["ee_v"], r["ee_w"])).ravel())
-            )
-            a_d = np.concatenate(
-                (r["com_a"], r["hip_wd"], np.hstack((r["ee_a"], r["ee_wd"])).ravel())
-            )
+            v_d, a_d = self._desired_task_motion(ref)
             k = m.kinematics_from(b)
             b["ff1"][:], b["ff2"][:] = m.feedforward(
                 x, v_d, a_d, cfg.pinv_damping, cfg.coriolis_feedforward, kin=k
@@ -359,7 +356,7 @@ class BalancerAlgorithm:
             b["ff2"][:] = 0.0
             self._ws_ff = False
         t1 = time.perf_counter()
-        w = self.qp_builder._weights(weights)  # cached while the assignment holds
+        w = self.qp_builder.weights(weights)  # cached while the assignment holds
         if w is not self._ws_weights:
             b["qb"][:], b["qi"][:], b["ub_c"][:] = w
             b["w"][:] = weights

@@ -144,8 +144,9 @@ class WrenchQpBuilder:
             self._n_keep = int(self._keep.sum())
         return self._keep
 
-    def _weights(self, w: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(qb, qi, contact row bounds) for assignment ``w``; cached while it holds."""
+    def weights(self, w: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(qb, qi, contact row bounds) for assignment ``w`` (Psi, 6); cached while it
+        holds (the same tuple object is returned)."""
         key = w.tobytes()
         if key != self._w_key or self._w_cache is None:
             qb, qi = task_weights(w, self.Q_bal, self.Q_int)
@@ -173,7 +174,7 @@ class WrenchQpBuilder:
         k, nx = self.k, 6 * self.k
         R = np.asarray(R_WE, dtype=np.float64).reshape(k, 3, 3)
         RT = np.swapaxes(R, 1, 2)
-        qb, qi, ub_c = self._weights(np.asarray(weights, dtype=np.float64).reshape(k, 6))
+        qb, qi, ub_c = self.weights(np.asarray(weights, dtype=np.float64).reshape(k, 6))
         GQ = G.T * Q_c
         H = GQ @ G
         g = -(GQ @ W_c)

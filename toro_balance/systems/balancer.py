@@ -284,17 +284,7 @@ class MultiContactBalancer(LeafSystem):
         diag[_SAT] = out.saturated
         diag[_CLAMPED] += out.saturated
         diag[DIAG.WC : DIAG.WC + 6] = out.W_c
-        # tick_time_s: this update with the estimator it evaluates, without the time the
-        # simulated sensors took inside it (their hardware has no such cost).
-        sensors = SENSOR_CLOCK.total - s0
-        t_end = time.perf_counter()
-        diag[_TICK] = t_end - t0 - sensors
-        if self.tick_recorder is not None:
-            stages = dict(self._alg.timing)
-            stages["estimator"] = t_est - t0 - sensors
-            stages["sensors_excluded"] = sensors
-            self.tick_recorder.append((diag[_TICK], stages))
-
+        diag[_LOST] = float(lost.sum())
         mem[0 : 6 * n_ee] = F_last
         mem[6 * n_ee : 12 * n_ee] = w_eff.ravel()
         mem[12 * n_ee] = streak
@@ -304,7 +294,16 @@ class MultiContactBalancer(LeafSystem):
         mem[L0 : L0 + n_ee] = lost
         mem[L0 + n_ee] = 1.0 if hold else 0.0
         mem[L0 + n_ee + 1 : L0 + n_ee + 3] = hold_xy
-        diag[_LOST] = float(lost.sum())
+        # tick_time_s: this update (up to writing its state back) with the estimator it
+        # evaluates, without the time the simulated sensors took inside it (their
+        # hardware costs the controller nothing).
+        sensors = SENSOR_CLOCK.total - s0
+        diag[_TICK] = time.perf_counter() - t0 - sensors
+        if self.tick_recorder is not None:
+            stages = dict(self._alg.timing)
+            stages["estimator"] = t_est - t0 - sensors
+            stages["sensors_excluded"] = sensors
+            self.tick_recorder.append((diag[_TICK], stages))
         discrete.get_mutable_vector(self._u).SetFromVector(u)
         discrete.get_mutable_vector(self._F).SetFromVector(out.F_local)
         discrete.get_mutable_vector(self._diag).SetFromVector(diag)

@@ -69,7 +69,8 @@ class BaseStateEstimator(LeafSystem):
         nq, nv = plant.num_positions(), plant.num_velocities()
         self._x0 = np.zeros(nq + nv)
         self._poses_key: bytes | None = None
-        self._R_WE: list[np.ndarray] = []
+        self._R_WE = np.zeros((n_ee, 3, 3))
+        self._p_WE = np.zeros((n_ee, 3))
         self._qs = self._model.base.floating_positions_start()
         self._vs = nq + self._model.base.floating_velocities_start_in_v()
         self._x0[self._qs] = 1.0
@@ -77,6 +78,7 @@ class BaseStateEstimator(LeafSystem):
         self._xv = self._model.nq + self._model.joint_v
         # The compiled estimation (``kernel``) when built and allowed by config.kernel.
         self._ews: native.EstimatorWorkspace | None = None
+        self._ews_key: bytes | None = None  # the captured poses in its buffers
         if config.kernel != "numpy" and native.available():
             self._ews = native.EstimatorWorkspace(n_ee, config.alpha_imu, self._R_BI)
         elif config.kernel == "native":
@@ -87,25 +89,40 @@ class BaseStateEstimator(LeafSystem):
 
     @property
     def kernel(self) -> str:
-        """"native" (compiled estimation) or "numpy"."""
+        """ "native" (compiled estimation) or "numpy"."""
         return "numpy" if self._ews is None else "native"
 
-    def _relative(self, q: np.ndarray, qd: np.ndarray):
-        """End-effector poses and velocities relative to the base, in the base frame."""
-        m = self._model
-        x = self._x0.copy()  # identity base quaternion, zero base velocity
-        x[m.joint_q] = q
-        x[m.nq + m.joint_v] = qd
-        self._plant.SetPositionsAndVelocities(self._ctx, x)
-        R, p, w, v = [], [], [], []
-        for f in m.frames:
-            X = f.CalcPoseInWorld(self._ctx).GetAsMatrix34()
-            V = f.CalcSpatialVelocityInWorld(self._ctx).get_coeffs()
-            R.append(X[:, 0:3])
-            p.append(X[:, 3])
-            w.append(V[0:3])
-            v.append(V[3:6])
+    def _relative(self, q: np.ndarray, qd: np.ndarray, out: tuple | None = None):
+        """End-effector poses and velocities relative to the base, in the base frame:
+        (x, R_BE (k, 3, 3), p_BE, w_BE, v_BE (k, 3)), written into ``out`` (four such
+        arrays) when given. ``x`` is the state with the encoders' joints, an identity
+        base pose and zero base velocity (the output's template)."""
+        x = self._x0.copy()
+        x[self._xq] = q
+        x[self._xv] = qd
+        ctx = self._ctx
+        self._plant.SetPositionsAndVelocities(ctx, x)
+        k = self._n_ee
+        R, p, w, v = out if out is not None else (np.empty((k, 3, 3)), *np.empty((3, k, 3)))
+        for i, f in enumerate(self._model.frames):
+            X = f.CalcPoseInWorld(ctx).GetAsMatrix34()
+            R[i] = X[:, 0:3]
+            p[i] = X[:, 3]
+            V = f.CalcSpatialVelocityInWorld(ctx).get_coeffs()
+            w[i] = V[0:3]
+            v[i] = V[3:6]
         return x, R, p, w, v
+
+    def _captured(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(R_WE (k, 3, 3), p_WE (k, 3)) of the captured poses, cached while the poses
+        hold (they change rarely); ``_poses_key`` identifies the cached ones."""
+        key = poses.tobytes()
+        if key != self._poses_key:
+            k = self._n_ee
+            self._poses_key = key
+            self._R_WE = np.array([quat_to_matrix(poses[7 * i : 7 * i + 4]) for i in range(k)])
+            self._p_WE = poses[0 : 7 * k].reshape(k, 7)[:, 4:7].copy()
+        return self._R_WE, self._p_WE
 
     def _estimate(self, context: Context, valid_mask: np.ndarray):
         js = self._joint_in.Eval(context)
@@ -115,12 +132,7 @@ class BaseStateEstimator(LeafSystem):
         alpha = np.clip(self._alpha_in.Eval(context), 0.0, None)
         poses = context.get_discrete_state(self._poses).get_value()
         x, R_BE, p_BE, w_BE, v_BE = self._relative(q, qd)
-        key = poses.tobytes()
-        if key != self._poses_key:  # the captured poses change rarely: cache their matrices
-            self._poses_key = key
-            self._R_WE = [quat_to_matrix(poses[7 * i : 7 * i + 4]) for i in range(self._n_ee)]
-        R_WE = self._R_WE
-        p_WE = [poses[7 * i + 4 : 7 * i + 7] for i in range(self._n_ee)]
+        R_WE, p_WE = self._captured(poses)
         a = alpha * valid_mask
         R_WI = quat_to_matrix(imu[0:4])
         R_WB_imu = R_WI @ self._R_BI.T
@@ -151,29 +163,17 @@ class BaseStateEstimator(LeafSystem):
 
     def _calc_native(self, context: Context, output: BasicVector) -> None:
         """:meth:`_calc` with the estimation in the compiled kernel."""
-        ews, m, n = self._ews, self._model, self._model.n
+        ews, n = self._ews, self._model.n
         assert ews is not None
         n_ee = self._n_ee
         poses = context.get_discrete_state(self._poses).get_value()
         js = self._joint_in.Eval(context)
-        x = self._x0.copy()  # identity base quaternion, zero base velocity
-        x[self._xq] = js[:n]
-        x[self._xv] = js[n:]
-        plant, ctx = self._plant, self._ctx
-        plant.SetPositionsAndVelocities(ctx, x)
-        for i, f in enumerate(m.frames):
-            X = f.CalcPoseInWorld(ctx).GetAsMatrix34()
-            ews.R_BE[i] = X[:, 0:3]
-            ews.p_BE[i] = X[:, 3]
-            V = f.CalcSpatialVelocityInWorld(ctx).get_coeffs()
-            ews.w_BE[i] = V[0:3]
-            ews.v_BE[i] = V[3:6]
-        key = poses.tobytes()
-        if key != self._poses_key:  # the captured poses change rarely
-            self._poses_key = key
-            self._R_WE = [quat_to_matrix(poses[7 * i : 7 * i + 4]) for i in range(n_ee)]
-            ews.R_WE[:] = self._R_WE
-            ews.p_WE[:] = poses[0 : 7 * n_ee].reshape(n_ee, 7)[:, 4:7]
+        x = self._relative(js[:n], js[n:], (ews.R_BE, ews.p_BE, ews.w_BE, ews.v_BE))[0]
+        R_WE, p_WE = self._captured(poses)
+        if self._ews_key is not self._poses_key:  # copied into the kernel's buffers once
+            ews.R_WE[:] = R_WE
+            ews.p_WE[:] = p_WE
+            self._ews_key = self._poses_key
         ews.alpha[:] = np.maximum(self._alpha_in.Eval(context), 0.0) * poses[7 * n_ee :]
         ews.imu[:] = self._imu_in.Eval(context)
         if not ews.estimate():  # no contact to lean on (or a degenerate average): numpy
