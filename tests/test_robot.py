@@ -141,3 +141,46 @@ def test_feedforward_equals_inverse_dynamics_on_a_square_robot(rng):
     plant.SetPositionsAndVelocities(ctx, x)
     tau_id = plant.CalcInverseDynamics(ctx, vdot, MultibodyForces(plant))
     np.testing.assert_allclose(calT.T @ h, tau_id, rtol=1e-6, atol=1e-6)
+
+
+def test_task_bias_com_rows_equal_drakes_com_bias(toro, rng):
+    """m Jdot_com v is the base translation's rows of the bias term (robot.task_bias)."""
+    plant, model = toro
+    ctx = plant.CreateDefaultContext()
+    for _ in range(3):
+        x = _random_state(plant, rng)
+        model.set_state(x)
+        v = rng.normal(size=plant.num_velocities())
+        bias = model.task_bias(v)
+        plant.SetPositionsAndVelocities(ctx, x)
+        plant.SetVelocities(ctx, v)
+        W = plant.world_frame()
+        ref = plant.CalcBiasCenterOfMassTranslationalAcceleration(
+            ctx, JacobianWrtVariable.kV, W, W
+        )
+        np.testing.assert_allclose(bias[0:3], ref, rtol=1e-9, atol=1e-9)
+        np.testing.assert_array_equal(bias[3:6], 0.0)
+
+
+def test_feedforward_applies_the_damped_pseudo_inverse_of_36(toro, rng):
+    """feedforward's implicit calT^+ equals core.torque.damped_pinv (wide calT: TORO)."""
+    from toro_balance.core.torque import damped_pinv
+
+    plant, model = toro
+    x = _random_state(plant, rng)
+    model.set_state(x)
+    calT = model.task_jacobian()
+    v_task = rng.normal(size=calT.shape[0])
+    a_task = rng.normal(size=calT.shape[0])
+    ff1, ff2 = model.feedforward(x, v_task, a_task, rho=0.05, coriolis="bias_at_desired")
+    # The same steps with the explicit pseudo-inverse.
+    Tp = damped_pinv(calT, 0.05)
+    vD = Tp @ v_task
+    model.set_state(x)
+    vdD = Tp @ (a_task - model.task_bias(vD))
+    ctx = plant.CreateDefaultContext()
+    plant.SetPositionsAndVelocities(ctx, x)
+    M = plant.CalcMassMatrix(ctx)
+    plant.SetVelocities(ctx, vD)
+    h = Tp.T @ (M @ vdD + plant.CalcBiasTerm(ctx))
+    np.testing.assert_allclose(np.concatenate((ff1, ff2)), h, rtol=1e-8, atol=1e-8)

@@ -140,6 +140,7 @@ class BalancerAlgorithm:
             self.kernel = "native"
         elif cfg.kernel == "native":
             raise ValueError(f"'kernel': 'native' was asked for, but {native.status()}")
+        model.use_kernel = self.kernel == "native"
 
     def _make_workspace(self) -> native.TickWorkspace:
         m = self.model

@@ -124,6 +124,14 @@ class _Library:
         lib.tb_estimate.argtypes = [ctypes.c_int, ctypes.c_double] + [ctypes.c_void_p] * 10
         lib.tb_estimate.restype = ctypes.c_int
         self.estimate = lib.tb_estimate
+        lib.tb_pinv_factor.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_void_p]
+        lib.tb_pinv_factor.argtypes += [ctypes.c_double, ctypes.c_void_p]
+        lib.tb_pinv_factor.restype = ctypes.c_int
+        for name in ("tb_pinv_apply", "tb_pinv_apply_t"):
+            getattr(lib, name).argtypes = [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 5
+            getattr(lib, name).restype = None
+        self.pinv_factor, self.pinv_apply = lib.tb_pinv_factor, lib.tb_pinv_apply
+        self.pinv_apply_t = lib.tb_pinv_apply_t
         self.lib = lib
 
 
@@ -282,3 +290,72 @@ class EstimatorWorkspace:
         """True on success; False when no weight is positive or the orientations cancel
         (the numpy path then decides)."""
         return self._fn(self.k, self.alpha_imu, *self._args) == 0
+
+
+class DampedPinv:
+    """The damped pseudo-inverse J^+ of (36) for an (m, n) matrix, applied without
+    forming it (``core.torque.damped_pinv``'s two forms).
+
+    Fill ``J``, call :meth:`factor`, then :meth:`apply` gives J^+ y and :meth:`apply_t`
+    (J^+)^T g. With ``native`` (and the compiled kernel built) the damped Gram matrix is
+    Cholesky-factored in C, else inverted in numpy; if it is singular (rho = 0 at a
+    singular J) the SVD pseudo-inverse is used.
+    """
+
+    def __init__(self, m: int, n: int, native: bool = True) -> None:
+        self.m, self.n, self.native = m, n, native
+        self.J = np.zeros((m, n))
+        s = min(m, n)
+        self._L = np.zeros((s, s))
+        self._y = np.zeros(max(m, n))
+        self._out = np.zeros(max(m, n))
+        self._work = np.zeros(max(m, n))
+        self._lib = _load() if native else None
+        self._mode = "native" if self._lib is not None else "inv"
+        self._M: np.ndarray | None = None  # A^-1 ("inv") or J^+ itself ("svd")
+        self._p = [a.ctypes.data for a in (self.J, self._L, self._y, self._out, self._work)]
+
+    def factor(self, rho: float) -> None:
+        """Factor J J^T + rho^2 I (J^T J + rho^2 I when J is tall)."""
+        if self._lib is not None:
+            ok = self._lib.pinv_factor(self.m, self.n, self._p[0], rho, self._p[1]) == 0
+            self._mode = "native" if ok else "svd"
+        else:
+            J, s = self.J, min(self.m, self.n)
+            A = (J @ J.T if self.m <= self.n else J.T @ J) + rho * rho * np.eye(s)
+            try:
+                self._M, self._mode = np.linalg.inv(A), "inv"
+            except np.linalg.LinAlgError:
+                self._mode = "svd"
+        if self._mode == "svd":
+            self._M = np.linalg.pinv(self.J)
+
+    def apply(self, y: np.ndarray) -> np.ndarray:
+        """J^+ y, (n,)."""
+        if self._mode == "native":
+            assert self._lib is not None
+            self._y[: self.m] = y
+            J, L, yy, out, work = self._p
+            self._lib.pinv_apply(self.m, self.n, J, L, yy, out, work)
+            return self._out[: self.n].copy()
+        assert self._M is not None
+        if self._mode == "svd":
+            return np.asarray(self._M @ y)
+        if self.m <= self.n:
+            return np.asarray(self.J.T @ (self._M @ y))
+        return np.asarray(self._M @ (self.J.T @ y))
+
+    def apply_t(self, g: np.ndarray) -> np.ndarray:
+        """(J^+)^T g, (m,)."""
+        if self._mode == "native":
+            assert self._lib is not None
+            self._y[: self.n] = g
+            J, L, yy, out, work = self._p
+            self._lib.pinv_apply_t(self.m, self.n, J, L, yy, out, work)
+            return self._out[: self.m].copy()
+        assert self._M is not None
+        if self._mode == "svd":
+            return np.asarray(self._M.T @ g)
+        if self.m <= self.n:
+            return np.asarray(self._M @ (self.J @ g))
+        return np.asarray(self.J @ (self._M @ g))

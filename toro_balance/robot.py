@@ -30,7 +30,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, JointIndex, ModelInstanceIndex
 
 from .core.spatial import rotated_grasp_matrix, skew
-from .core.torque import damped_pinv
+from .kernel import DampedPinv
 
 
 @dataclass
@@ -148,6 +148,10 @@ class RobotModel:
         contiguous = bool(np.all(np.diff(jv) == 1))
         self._jv = slice(int(jv[0]), int(jv[-1]) + 1) if contiguous else jv
         self.mass = plant.CalcTotalMass(self.ctx)
+        # The feed-forward's damped pseudo-inverse (36); in the compiled kernel when
+        # use_kernel (the balancer sets it from BalancerConfig.kernel).
+        self.use_kernel = True
+        self._pinv: DampedPinv | None = None
 
     @property
     def num_ee(self) -> int:
@@ -322,12 +326,17 @@ class RobotModel:
         return np.vstack(rows)
 
     def task_bias(self, v_D: np.ndarray) -> np.ndarray:
-        """calTdot v_D: the task accelerations' bias at velocity ``v_D`` (context's q)."""
+        """calTdot v_D: the task accelerations' bias at velocity ``v_D`` (context's q).
+
+        The CoM's comes from the bias term, as J_com comes from the mass matrix: the base
+        translation's rows of the equations of motion are Newton's law for the whole
+        robot, M_D[v_WB] vdot + b(v)[v_WB] = m a_com, so m Jdot_com v = b(v)[v_WB]
+        (b = C(q, v) v; a test checks it against Drake's
+        ``CalcBiasCenterOfMassTranslationalAcceleration``, ~8x slower here).
+        """
         plant, ctx, W = self.plant, self.ctx, self.W
         plant.SetVelocities(ctx, v_D)
-        out = [
-            plant.CalcBiasCenterOfMassTranslationalAcceleration(ctx, JacobianWrtVariable.kV, W, W)
-        ]
+        out = [plant.CalcBiasTerm(ctx)[self.v_idx] / self.mass]
         out.append(np.zeros(3))  # w_c = w_WB is a generalized velocity: no bias
         for frame in self.frames:
             A = plant.CalcBiasSpatialAcceleration(
@@ -355,24 +364,27 @@ class RobotModel:
                 (xdot_c, w_c, v_1, ..., v_Psi) (6 + 6 Psi,), twists (linear, angular).
             rho: damping of the pseudo-inverse (36).
             coriolis: "polarization" or "bias_at_desired" (module docstring).
-            kin: ``update(x)``'s result, to reuse its Jacobians and mass matrix.
+            kin: the result of ``update(x)`` (or of ``query_into`` + ``kinematics_from``) with
+                the model's context still at ``x``, to reuse its queries.
         """
         plant, ctx = self.plant, self.ctx
-        plant.SetPositionsAndVelocities(ctx, x)
+        if self._pinv is None or self._pinv.native != self.use_kernel:
+            self._pinv = DampedPinv(6 + 6 * self.num_ee, self.nv, native=self.use_kernel)
+        P = self._pinv
         v = x[self.nq :].copy()
         if kin is None:
-            calT = self.task_jacobian()
+            plant.SetPositionsAndVelocities(ctx, x)
+            P.J[:] = self.task_jacobian()
             M_D = None
-        else:  # the same rows from update()'s queries at this x
-            calT = np.empty((6 + 6 * self.num_ee, self.nv))
-            calT[0:3] = kin.J_com
-            calT[3:6] = 0.0
-            calT[3:6, self.w_idx] = np.eye(3)
-            calT[6:] = kin.J_D[self._row_perm]
+        else:  # the same rows from update()'s queries at this x (the context holds x)
+            P.J[0:3] = kin.J_com
+            P.J[3:6] = 0.0
+            P.J[3:6, self.w_idx] = np.eye(3)
+            P.J[6:] = kin.J_D[self._row_perm]
             M_D = kin.M_D
-        Tp = damped_pinv(calT, rho)
-        vD_d = Tp @ v_task_d
-        vdD_d = Tp @ (vdot_task_d - self.task_bias(vD_d))
+        P.factor(rho)  # calT^+ of (36), applied without forming it
+        vD_d = P.apply(v_task_d)
+        vdD_d = P.apply(vdot_task_d - self.task_bias(vD_d))
         if coriolis == "polarization":
             plant.SetVelocities(ctx, v + vD_d)
             b_plus = plant.CalcBiasTerm(ctx)
@@ -385,7 +397,7 @@ class RobotModel:
         plant.SetVelocities(ctx, v)
         if M_D is None:
             M_D = plant.CalcMassMatrix(ctx)
-        h = Tp.T @ (M_D @ vdD_d + Cw)
+        h = P.apply_t(M_D @ vdD_d + Cw)
         return h[0:6], h[6:]
 
     def actuation_from_joint_torques(self, tau: np.ndarray) -> np.ndarray:

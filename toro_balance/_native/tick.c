@@ -636,3 +636,63 @@ int tb_estimate(int k, double alpha_imu, const double *alpha, const double *R_WE
     }
     return 0;
 }
+
+/* ------------------------------------------------- damped pseudo-inverse (36) */
+
+/* Factor the damped Gram matrix of J (m x n): L L^T = J J^T + rho^2 I (m <= n) or
+ * J^T J + rho^2 I (m > n), as core.torque.damped_pinv's two forms. 0, or -1 if it is
+ * not positive definite. */
+int tb_pinv_factor(int m, int n, const double *J, double rho, double *L) {
+    const int wide = m <= n, s = wide ? m : n;
+    for (int i = 0; i < s; i++)
+        for (int j = 0; j <= i; j++) {
+            double acc = 0.0;
+            if (wide) {
+                const double *a = J + i * n, *b = J + j * n;
+                for (int c = 0; c < n; c++) acc += a[c] * b[c];
+            } else {
+                for (int r = 0; r < m; r++) acc += J[r * n + i] * J[r * n + j];
+            }
+            L[i * s + j] = acc + (i == j ? rho * rho : 0.0);
+        }
+    return chol(s, L);
+}
+
+/* out (n) = J^+ y (y: m), J^+ = J^T (J J^T + rho^2 I)^-1 or (J^T J + rho^2 I)^-1 J^T;
+ * work: max(m, n). */
+void tb_pinv_apply(int m, int n, const double *J, const double *L, const double *y,
+                   double *out, double *work) {
+    if (m <= n) {
+        memcpy(work, y, sizeof(double) * m);
+        chol_solve(m, L, 1, work);
+        for (int c = 0; c < n; c++) out[c] = 0.0;
+        for (int r = 0; r < m; r++)
+            for (int c = 0; c < n; c++) out[c] += J[r * n + c] * work[r];
+    } else {
+        for (int c = 0; c < n; c++) out[c] = 0.0;
+        for (int r = 0; r < m; r++)
+            for (int c = 0; c < n; c++) out[c] += J[r * n + c] * y[r];
+        chol_solve(n, L, 1, out);
+    }
+}
+
+/* out (m) = (J^+)^T g (g: n); work: max(m, n). */
+void tb_pinv_apply_t(int m, int n, const double *J, const double *L, const double *g,
+                     double *out, double *work) {
+    if (m <= n) {
+        for (int r = 0; r < m; r++) {
+            double acc = 0.0;
+            for (int c = 0; c < n; c++) acc += J[r * n + c] * g[c];
+            out[r] = acc;
+        }
+        chol_solve(m, L, 1, out);
+    } else {
+        memcpy(work, g, sizeof(double) * n);
+        chol_solve(n, L, 1, work);
+        for (int r = 0; r < m; r++) {
+            double acc = 0.0;
+            for (int c = 0; c < n; c++) acc += J[r * n + c] * work[c];
+            out[r] = acc;
+        }
+    }
+}

@@ -89,6 +89,8 @@ class BalancePlanner(LeafSystem):
         # After the last scheduled event every output is constant: computed once then.
         self._static_from = self._last_event_time()
         self._static: dict[str, np.ndarray] = {}
+        self._ref_key: bytes | None = None
+        self._ref_base = np.zeros(0)
         self.DeclareVectorOutputPort("reference", self._layout.size, self._calc_reference)
         self.DeclareVectorOutputPort("task_assignment", 6 * self._num_ee, self._calc_tasks)
         self.DeclareVectorOutputPort("contact_weights", self._num_ee, self._calc_alpha)
@@ -158,24 +160,36 @@ class BalancePlanner(LeafSystem):
 
     def reference(self, t: float) -> np.ndarray:
         """The ``reference`` vector at ``t`` (without the ``com_offset`` input)."""
+        w = self.weights(t)
+        key = w.tobytes()
+        if key != self._ref_key:  # the parts fixed while the assignment holds
+            self._ref_key, self._ref_base = key, self._reference_base(w)
+        x = self._ref_base.copy()
+        x[0:3], x[3:6], x[6:9] = self.com_reference(t)
+        if self._sched:
+            r = self._layout.unpack(x)
+            for i, (wt, wp, ft, fp, _) in self._sched.items():
+                p, v, a = waypoint_path(t, wt, wp, "minimum_jerk")
+                r["ee_p"][i] += p
+                r["ee_v"][i] = v
+                r["ee_a"][i] = a
+                if len(ft):
+                    F, _, _ = waypoint_path(t, ft, fp, "minimum_jerk")
+                    r["F_d"][i] += F
+        return x
+
+    def _reference_base(self, w: np.ndarray) -> np.ndarray:
+        """The reference without the CoM motion and the scheduled end-effector motions:
+        hip and end-effector poses held, and F_bal^d, m g0 split evenly over the end
+        effectors that balance fully under the assignment ``w``."""
         x = self._layout.zeros()
         r = self._layout.unpack(x)
-        r["com_p"][:], r["com_v"][:], r["com_a"][:] = self.com_reference(t)
         r["hip_q"][:] = self._init.quat_WB
-        w = self.weights(t)
         full = np.clip(np.min(w, axis=1), 0.0, 1.0)  # how fully each one balances
         share = self._init.mass * G0 / max(float(full.sum()), 1e-9)
         r["ee_p"][:] = self._ee_p0
         r["ee_q"][:] = self._ee_q0
         r["F_d"][:, 0:3] = full[:, None] * share
-        for i, (wt, wp, ft, fp, _) in self._sched.items():
-            p, v, a = waypoint_path(t, wt, wp, "minimum_jerk")
-            r["ee_p"][i] += p
-            r["ee_v"][i] = v
-            r["ee_a"][i] = a
-            if len(ft):
-                F, _, _ = waypoint_path(t, ft, fp, "minimum_jerk")
-                r["F_d"][i] += F
         return x
 
     def _calc_tasks(self, context: Context, output: BasicVector) -> None:
