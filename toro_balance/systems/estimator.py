@@ -185,10 +185,14 @@ class BaseStateEstimator(LeafSystem):
         output.SetFromVector(x)
 
     def _recapture(self, context: Context, discrete: DiscreteValues) -> EventStatus:
-        poses = context.get_discrete_state(self._poses).get_value().copy()
-        valid = poses[7 * self._n_ee :].copy()
+        current = context.get_discrete_state(self._poses).get_value()
         alpha = self._alpha_in.Eval(context)
-        stale = (alpha > 0.0) & (valid < 0.5)
+        valid = current[7 * self._n_ee :] > 0.5
+        stale = (alpha > 0.0) & ~valid
+        if not stale.any() and not (valid & (alpha <= 0.0)).any():
+            return EventStatus.Succeeded()  # nothing to capture or drop: the state holds
+        poses = current.copy()
+        valid = poses[7 * self._n_ee :].copy()
         if np.any(stale):
             _, est, R_BE, p_BE, _, _ = self._estimate(context, valid)
             if est is not None:
