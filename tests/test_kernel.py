@@ -154,9 +154,7 @@ def test_estimation_equals_numpy(rng):
         ews.w_BE[:] = rng.normal(size=(k, 3))
         ews.v_BE[:] = rng.normal(size=(k, 3))
         # Captured poses consistent with R_WB up to a few degrees of kinematic error.
-        ews.R_WE[:] = [
-            axis_angle_to_matrix(rng.normal(size=3) * 0.03) @ R_WB @ R for R in ews.R_BE
-        ]
+        ews.R_WE[:] = [axis_angle_to_matrix(rng.normal(size=3) * 0.03) @ R_WB @ R for R in ews.R_BE]
         ews.p_WE[:] = rng.normal(size=(k, 3))
         ews.alpha[:] = [1.0, 0.0, 0.5, 2.0]
         R_WI = axis_angle_to_matrix(rng.normal(size=3) * 0.05) @ R_WB @ R_BI
@@ -248,3 +246,27 @@ def test_a_library_from_another_source_is_refused(monkeypatch):
     monkeypatch.setattr(kernel, "source_hash", lambda: "0" * 16)
     assert not kernel.available()
     assert "another tick.c" in kernel.status()
+
+
+def test_damped_pinv_forms_agree_with_core(rng):
+    from toro_balance.core.torque import damped_pinv
+
+    for m, n in ((6, 9), (9, 6)):  # wide and tall
+        J = rng.normal(size=(m, n))
+        y, g = rng.normal(size=m), rng.normal(size=n)
+        ref = damped_pinv(J, 0.1)
+        for native in (True, False):
+            P = kernel.DampedPinv(m, n, native=native)
+            P.J[:] = J
+            P.factor(0.1)
+            np.testing.assert_allclose(P.apply(y), ref @ y, atol=1e-10)
+            np.testing.assert_allclose(P.apply_t(g), ref.T @ g, atol=1e-10)
+    # rho = 0 at a rank-deficient J: the SVD pseudo-inverse, in both paths.
+    J = rng.normal(size=(3, 6))
+    J = np.vstack((J, J[0:1]))  # (4, 6), rank 3
+    for native in (True, False):
+        P = kernel.DampedPinv(4, 6, native=native)
+        P.J[:] = J
+        P.factor(0.0)
+        y = rng.normal(size=4)
+        np.testing.assert_allclose(P.apply(y), np.linalg.pinv(J) @ y, atol=1e-9)

@@ -78,22 +78,15 @@ def test_wheel_installs_and_runs_outside_checkout(tmp_path):
     assert run.returncode == 0, run.stderr
     s = json.loads((work / "s.json").read_text())
     assert s["fell"] is False
-    # It really ran the installed copy, not the checkout.
-    where = subprocess.run(
-        [str(py), "-c", "import toro_balance, sys; print(toro_balance.__file__)"],
-        capture_output=True,
-        text=True,
-        cwd=work,
-        env=env,
-    ).stdout
-    assert str(ROOT) not in where
+
+    # It really ran the installed copy, not the checkout ...
+    def installed(code):
+        return subprocess.run(
+            [str(py), "-c", code], capture_output=True, text=True, cwd=work, env=env
+        ).stdout
+
+    assert str(ROOT) not in installed("import toro_balance; print(toro_balance.__file__)")
     # ... and that copy runs the compiled kernel it carries.
     if find_compiler() is not None:
-        kernel = subprocess.run(
-            [str(py), "-c", "from toro_balance import kernel; print(kernel.status())"],
-            capture_output=True,
-            text=True,
-            cwd=work,
-            env=env,
-        ).stdout
+        kernel = installed("from toro_balance import kernel; print(kernel.status())")
         assert kernel.startswith("native:") and str(ROOT) not in kernel, kernel

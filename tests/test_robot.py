@@ -155,9 +155,7 @@ def test_task_bias_com_rows_equal_drakes_com_bias(toro, rng):
         plant.SetPositionsAndVelocities(ctx, x)
         plant.SetVelocities(ctx, v)
         W = plant.world_frame()
-        ref = plant.CalcBiasCenterOfMassTranslationalAcceleration(
-            ctx, JacobianWrtVariable.kV, W, W
-        )
+        ref = plant.CalcBiasCenterOfMassTranslationalAcceleration(ctx, JacobianWrtVariable.kV, W, W)
         np.testing.assert_allclose(bias[0:3], ref, rtol=1e-9, atol=1e-9)
         np.testing.assert_array_equal(bias[3:6], 0.0)
 

@@ -323,39 +323,47 @@ class DampedPinv:
         else:
             J, s = self.J, min(self.m, self.n)
             A = (J @ J.T if self.m <= self.n else J.T @ J) + rho * rho * np.eye(s)
+            # As the C factorization: singular when a Cholesky pivot is below 1e-12 of
+            # its diagonal entry.
             try:
-                self._M, self._mode = np.linalg.inv(A), "inv"
+                L = np.linalg.cholesky(A)
+                singular = bool(np.any(np.diag(L) ** 2 <= 1e-12 * np.diag(A)))
             except np.linalg.LinAlgError:
-                self._mode = "svd"
+                singular = True
+            self._mode = "svd" if singular else "inv"
+            if not singular:
+                self._M = np.linalg.inv(A)
         if self._mode == "svd":
             self._M = np.linalg.pinv(self.J)
 
     def apply(self, y: np.ndarray) -> np.ndarray:
         """J^+ y, (n,)."""
-        if self._mode == "native":
-            assert self._lib is not None
-            self._y[: self.m] = y
-            J, L, yy, out, work = self._p
-            self._lib.pinv_apply(self.m, self.n, J, L, yy, out, work)
-            return self._out[: self.n].copy()
-        assert self._M is not None
-        if self._mode == "svd":
-            return np.asarray(self._M @ y)
-        if self.m <= self.n:
-            return np.asarray(self.J.T @ (self._M @ y))
-        return np.asarray(self._M @ (self.J.T @ y))
+        return self._native_apply(y, False) if self._mode == "native" else self._numpy_apply(y)
 
     def apply_t(self, g: np.ndarray) -> np.ndarray:
         """(J^+)^T g, (m,)."""
         if self._mode == "native":
-            assert self._lib is not None
-            self._y[: self.n] = g
-            J, L, yy, out, work = self._p
-            self._lib.pinv_apply_t(self.m, self.n, J, L, yy, out, work)
-            return self._out[: self.m].copy()
-        assert self._M is not None
+            return self._native_apply(g, True)
+        return self._numpy_apply_t(g)
+
+    def _native_apply(self, y: np.ndarray, transposed: bool) -> np.ndarray:
+        assert self._lib is not None
+        size_in, size_out = (self.n, self.m) if transposed else (self.m, self.n)
+        self._y[:size_in] = y
+        fn = self._lib.pinv_apply_t if transposed else self._lib.pinv_apply
+        fn(self.m, self.n, *self._p)
+        return self._out[:size_out].copy()
+
+    def _numpy_apply(self, y: np.ndarray) -> np.ndarray:
+        M, J = self._M, self.J
+        assert M is not None
         if self._mode == "svd":
-            return np.asarray(self._M.T @ g)
-        if self.m <= self.n:
-            return np.asarray(self._M @ (self.J @ g))
-        return np.asarray(self.J @ (self._M @ g))
+            return np.asarray(M @ y)
+        return np.asarray(J.T @ (M @ y) if self.m <= self.n else M @ (J.T @ y))
+
+    def _numpy_apply_t(self, g: np.ndarray) -> np.ndarray:
+        M, J = self._M, self.J
+        assert M is not None
+        if self._mode == "svd":
+            return np.asarray(M.T @ g)
+        return np.asarray(M @ (J @ g) if self.m <= self.n else J @ (M @ g))

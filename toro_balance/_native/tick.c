@@ -90,12 +90,14 @@ int tb_struct_size(void) { return (int)sizeof(tb_ws); }
 
 /* ------------------------------------------------------------------ dense helpers */
 
-/* In-place Cholesky A = L L^T of an n x n SPD matrix (lower triangle). 0 on success. */
+/* In-place Cholesky A = L L^T of an n x n SPD matrix (lower triangle). 0 on success;
+ * -1 when a pivot falls below 1e-12 of its diagonal entry (numerically singular). */
 static int chol(int n, double *A) {
     for (int j = 0; j < n; j++) {
-        double s = A[j * n + j];
+        const double a_jj = A[j * n + j];
+        double s = a_jj;
         for (int p = 0; p < j; p++) s -= A[j * n + p] * A[j * n + p];
-        if (!(s > 0.0) || !isfinite(s)) return -1;
+        if (!(s > 1e-12 * a_jj) || !isfinite(s)) return -1;
         double d = sqrt(s);
         A[j * n + j] = d;
         for (int i = j + 1; i < n; i++) {
