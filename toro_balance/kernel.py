@@ -1,12 +1,16 @@
-"""The compiled tick: ``_native/tick.c`` loaded with ctypes, and its workspace.
+"""The compiled tick: ``_native/tick.c`` loaded with ctypes, and its workspaces.
 
-The balancer's arithmetic after the plant queries (robot quantities in CoM
-coordinates, impedances, null-space torque, QP assembly, torque mapping) runs in C
-when the library was built at install time; the numpy modules remain the reference,
-and the tests check that both give the same torques and QPs. Without a C compiler at
-install time, or with ``BalancerConfig.kernel = "numpy"``, the numpy path runs.
+When the library was built at install time, C runs:
+- the balancer's arithmetic after the plant queries (robot quantities in CoM
+  coordinates, impedances, null-space torque, QP assembly, torque mapping;
+  :class:`TickWorkspace`);
+- the base estimation of section 4.2 (:class:`EstimatorWorkspace`);
+- the feed-forward's damped pseudo-inverse (36) (:class:`DampedPinv`).
 
-:func:`status` says which is available and why.
+The numpy modules remain the reference, and ``tests/test_kernel.py`` checks that both
+give the same QPs, torques and estimates. Without a C compiler at install time, or
+with ``kernel: numpy`` in the balancer's or estimator's configuration, the numpy path
+runs. :func:`status` says which is available and why.
 """
 
 from __future__ import annotations
