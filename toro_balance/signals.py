@@ -82,7 +82,8 @@ class DiagnosticsLayout:
     qp_failures_total, torque_clamped_total, contacts_lost, F_c_des (6)]``. ``qp_status``
     0 = solved, 1 = failed (last valid solution reused), 2 = skipped (safe mode);
     ``contacts_lost`` the number of balancing contacts declared lost (see
-    ``BalancerConfig.contact_loss_distance``).
+    ``BalancerConfig.contact_loss_distance``); ``tick_time_s`` the update's wall time
+    with the estimator it evaluates, without the simulated sensors (``SensorClock``).
     """
 
     NAMES = (
