@@ -3,8 +3,10 @@ and a real browser rendering a replay."""
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 
@@ -93,32 +95,47 @@ def test_headless_chromium_renders_the_robot(replay, tmp_path):
             "chromium is not installed here (.ci/run installs Debian's chromium; apt failed or was skipped)"
         )
     shot = tmp_path / "shot.png"
-    cmd = [
-        browser,
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--use-gl=swiftshader",
-        "--enable-unsafe-swiftshader",
-        "--disable-quic",
-        "--no-first-run",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        f"--user-data-dir={tmp_path / 'profile'}",
-        "--window-size=800,600",
-        "--virtual-time-budget=5000",
-        "--timeout=30000",
-        f"--screenshot={shot}",
-        replay[4].as_uri(),
-    ]
+
+    def command(attempt):
+        return [
+            browser,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--use-gl=swiftshader",
+            "--enable-unsafe-swiftshader",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            # A fresh profile per attempt: a stalled first attempt's leftovers would
+            # hold the profile's lock and stall the retry too.
+            f"--user-data-dir={tmp_path / f'profile{attempt}'}",
+            "--window-size=800,600",
+            "--virtual-time-budget=5000",
+            "--timeout=30000",
+            f"--screenshot={shot}",
+            replay[4].as_uri(),
+        ]
+
     p = None
-    for _ in range(2):  # a loaded machine can stall chromium's first start: one retry
+    for attempt in range(2):  # a loaded machine can stall chromium's first start: one retry
+        proc = subprocess.Popen(
+            command(attempt),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,  # its own process group, killed whole on a stall
+        )
         try:
-            p = subprocess.run(cmd, capture_output=True, text=True, timeout=150)
-            break
+            out, err = proc.communicate(timeout=150)
         except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
             continue
+        p = subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+        break
     assert p is not None, "headless chromium did not finish twice in 150 s"
     assert shot.exists(), p.stderr[-2000:]
     from matplotlib import image
