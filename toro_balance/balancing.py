@@ -342,12 +342,12 @@ class BalancerAlgorithm:
         assert ws is not None
         b = ws.b
         t0 = time.perf_counter()
-        m.query_into(x, b)
+        p_WB = m.query_into(x, b)
         b["ref"][:] = ref
         moving = ws.stage1()
         if cfg.feedforward and moving:
             v_d, a_d = self._desired_task_motion(ref)
-            k = m.kinematics_from(b)
+            k = m.kinematics_from(b, p_WB)
             b["ff1"][:], b["ff2"][:] = m.feedforward(
                 x, v_d, a_d, cfg.pinv_damping, cfg.coriolis_feedforward, kin=k
             )

@@ -22,13 +22,15 @@ from typing import Any
 import numpy as np
 
 from ._native.build import LIBRARY, SOURCE, source_hash
+from .core.contact import ROWS_PER_CONTACT
+from .signals import ReferenceLayout
 
 _NDIM, _NSCAL = 6, 2
 
 
 def _buffer_sizes(nv: int, n: int, k: int, nkeep: int) -> dict[str, tuple[int, ...]]:
     """Shape of every workspace buffer, by the names the library reports."""
-    m, nr = 6 * k, 17 * k + nkeep
+    m, nr = 6 * k, ROWS_PER_CONTACT * k + nkeep
     return {
         "M_D": (nv, nv),
         "J_D": (m, nv),
@@ -40,10 +42,10 @@ def _buffer_sizes(nv: int, n: int, k: int, nkeep: int) -> dict[str, tuple[int, .
         "w_WB": (3,),
         "q_j": (n,),
         "v_j": (n,),
-        "ref": (19 + 25 * k,),
+        "ref": (ReferenceLayout(k).size,),
         "qb": (k, 6),
         "qi": (k, 6),
-        "ub_c": (17 * k,),
+        "ub_c": (ROWS_PER_CONTACT * k,),
         "w": (k, 6),
         "ff1": (6,),
         "ff2": (m,),
@@ -56,7 +58,7 @@ def _buffer_sizes(nv: int, n: int, k: int, nkeep: int) -> dict[str, tuple[int, .
         "L": (k, 3),
         "B": (k, 3),
         "Q_c": (6,),
-        "C": (k, 17, 6),
+        "C": (k, ROWS_PER_CONTACT, 6),
         "mg": (6,),
         "q0": (n,),
         "K_null": (n,),
@@ -220,7 +222,8 @@ class TickWorkspace:
             np.ascontiguousarray(servo, dtype=np.int32),
         ]
         ws = lib.Workspace()
-        for i, d in enumerate((nv, n, k, vs, len(keep_idx), 17 * k + len(keep_idx))):
+        nrows = ROWS_PER_CONTACT * k + len(keep_idx)
+        for i, d in enumerate((nv, n, k, vs, len(keep_idx), nrows)):
             ws.dim[i] = d
         ws.scal[0], ws.scal[1] = mass, rho
         for i, a in enumerate(self._ints):

@@ -188,27 +188,12 @@ class RobotModel:
         momentum, so ``M_D[v_WB rows] = m J_com`` (a test checks it against Drake's
         ``CalcJacobianCenterOfMassTranslationalVelocity``).
         """
-        plant, ctx, W = self.plant, self.ctx, self.W
-        plant.SetPositionsAndVelocities(ctx, x)
-        v = x[self.nq :]
-        X_WB = self.base.EvalPoseInWorld(ctx)
-        p_WB = X_WB.translation()
-        p_WC = plant.CalcCenterOfMassPositionInWorld(ctx)
-        M_D = plant.CalcMassMatrix(ctx)
+        b = self.query_buffers()
+        p_WB = self.query_into(x, b)
+        v, p_WC, M_D, p_WE, J_D = b["v"], b["p_WC"], b["M_D"], b["p_WE"], b["J_D"]
         mass = self.mass
         J_com = M_D[self.v_idx] / mass
         k = len(self.frames)
-        p_WE = np.empty((k, 3))
-        R_WE = np.empty((k, 3, 3))
-        J_D = np.empty((6 * k, self.nv))  # rows (w, v) per frame, Drake's order
-        zero = self._zero3
-        for i, frame in enumerate(self.frames):
-            X = frame.CalcPoseInWorld(ctx)
-            p_WE[i] = X.translation()
-            R_WE[i] = X.rotation().matrix()
-            J_D[6 * i : 6 * i + 6] = plant.CalcJacobianSpatialVelocity(
-                ctx, JacobianWrtVariable.kV, frame, zero, W, W
-            )
         # Paper order: rows (v, w) per frame, columns nu = (v_WB, w_WB, qdot).
         J_rows = J_D[self._row_perm]
         Jn = J_rows[:, self.perm]
@@ -224,35 +209,53 @@ class RobotModel:
         return Kinematics(
             mass=mass,
             p_WB=p_WB,
-            R_WB=X_WB.rotation().matrix(),
-            w_WB=v[self.w_idx].copy(),
+            R_WB=b["R_WB"],
+            w_WB=b["w_WB"],
             p_WC=p_WC,
             v_WC=J_com @ v,
             p_WE=p_WE,
-            R_WE=R_WE,
+            R_WE=b["R_WE"],
             V_WE=V_WE,
             G=rotated_grasp_matrix(p_WC, p_WE),
             J=J,
             J_bc=J_bc,
             M22=M22,
-            q_joints=x[self.joint_q].copy(),
-            v_joints=v[self.joint_v].copy(),
+            q_joints=b["q_j"],
+            v_joints=b["v_j"],
             J_D=J_D,
             J_com=J_com,
             M_D=M_D,
         )
 
-    def query_into(self, x: np.ndarray, b: dict[str, np.ndarray]) -> None:
-        """The plant queries of :meth:`update`, written into the compiled kernel's
-        buffers ``b`` (``kernel.TickWorkspace``): M_D, J_D, v, p_WC, p_WE, R_WE, R_WB,
-        w_WB, q_j, v_j. The arithmetic on them runs in ``kernel`` (stage 1)."""
+    def query_buffers(self) -> dict[str, np.ndarray]:
+        """Fresh arrays for :meth:`query_into` (the compiled kernel's workspace has the
+        same names and shapes)."""
+        k, nv, n = len(self.frames), self.nv, self.n
+        shapes = {
+            "v": (nv,),
+            "R_WB": (3, 3),
+            "p_WC": (3,),
+            "M_D": (nv, nv),
+            "p_WE": (k, 3),
+            "R_WE": (k, 3, 3),
+            "J_D": (6 * k, nv),  # rows (w, v) per frame, Drake's order
+            "w_WB": (3,),
+            "q_j": (n,),
+            "v_j": (n,),
+        }
+        return {name: np.empty(shape) for name, shape in shapes.items()}
+
+    def query_into(self, x: np.ndarray, b: dict[str, np.ndarray]) -> np.ndarray:
+        """The plant queries at state ``x``, written into ``b`` (:meth:`query_buffers`, or
+        the compiled kernel's ``kernel.TickWorkspace`` buffers): M_D, J_D, v, p_WC, p_WE,
+        R_WE, R_WB, w_WB, q_j, v_j. Returns p_WB. :meth:`update` does the arithmetic on
+        them in numpy, the kernel's stage 1 in C."""
         plant, ctx, W = self.plant, self.ctx, self.W
         plant.SetPositionsAndVelocities(ctx, x)
         v = x[self.nq :]
         b["v"][:] = v
         X_WB = self.base.EvalPoseInWorld(ctx).GetAsMatrix34()
         b["R_WB"][:] = X_WB[:, 0:3]
-        self._p_WB = X_WB[:, 3].copy()
         b["p_WC"][:] = plant.CalcCenterOfMassPositionInWorld(ctx)
         b["M_D"][:] = plant.CalcMassMatrix(ctx)
         p_WE, R_WE, J_D, zero = b["p_WE"], b["R_WE"], b["J_D"], self._zero3
@@ -266,14 +269,15 @@ class RobotModel:
         b["w_WB"][:] = v[self.w_idx]
         b["q_j"][:] = x[self.joint_q]
         b["v_j"][:] = v[self.joint_v]
+        return X_WB[:, 3].copy()
 
-    def kinematics_from(self, b: dict[str, np.ndarray]) -> Kinematics:
+    def kinematics_from(self, b: dict[str, np.ndarray], p_WB: np.ndarray) -> Kinematics:
         """The :class:`Kinematics` that :meth:`update` returns, from the kernel's buffers
-        after stage 1 (copies)."""
+        after stage 1 (copies) and :meth:`query_into`'s p_WB."""
         M_D = b["M_D"].copy()
         return Kinematics(
             mass=self.mass,
-            p_WB=self._p_WB,
+            p_WB=p_WB,
             R_WB=b["R_WB"].copy(),
             w_WB=b["w_WB"].copy(),
             p_WC=b["p_WC"].copy(),

@@ -108,7 +108,19 @@ class WrenchQpSolver:
         as they are; the other back ends get ``make_qp()``."""
         if self.backend != "daqp":
             return self.solve(make_qp(), x0)
-        t0 = time.perf_counter()
+        return self._solve_daqp(H, g_s, A, lo, hi, x_shift, time.perf_counter())
+
+    def _solve_daqp(
+        self,
+        H: np.ndarray,
+        g_s: np.ndarray,
+        A: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        x_shift: np.ndarray,
+        t0: float,
+    ) -> QpSolution:
+        """DAQP on the shifted QP (bounds finite, +-1e30 for none); x = y + x_shift."""
         y, _, exitflag, info = self._daqp.solve(H, g_s, A, hi, lo, self._sense.copy())
         x = np.asarray(y, dtype=float) + x_shift
         ok = exitflag >= 1 and bool(np.isfinite(x).all())
@@ -123,11 +135,7 @@ class WrenchQpSolver:
         if self.backend == "daqp":
             lo = np.where(np.isfinite(lb), lb, -1e30)
             hi = np.where(np.isfinite(ub), ub, 1e30)
-            y, _, exitflag, info = self._daqp.solve(qp.H, g, qp.A, hi, lo, self._sense.copy())
-            x = np.asarray(y, dtype=float) + shift
-            ok = exitflag >= 1 and bool(np.all(np.isfinite(x)))
-            iters = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
-            return QpSolution(x, ok, iters, time.perf_counter() - t0, f"daqp exitflag {exitflag}")
+            return self._solve_daqp(qp.H, g, qp.A, lo, hi, shift, t0)
         self._cost.evaluator().UpdateCoefficients(qp.H, g, 0.0, is_convex=True)
         self._con.evaluator().UpdateCoefficients(qp.A, lb, ub)
         guess = np.zeros(self.num_vars) if x0 is None else x0 - shift

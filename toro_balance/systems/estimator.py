@@ -187,9 +187,9 @@ class BaseStateEstimator(LeafSystem):
     def _recapture(self, context: Context, discrete: DiscreteValues) -> EventStatus:
         current = context.get_discrete_state(self._poses).get_value()
         alpha = self._alpha_in.Eval(context)
-        valid = current[7 * self._n_ee :] > 0.5
-        stale = (alpha > 0.0) & ~valid
-        if not stale.any() and not (valid & (alpha <= 0.0)).any():
+        captured = current[7 * self._n_ee :] > 0.5
+        stale = (alpha > 0.0) & ~captured
+        if not stale.any() and not (captured & (alpha <= 0.0)).any():
             return EventStatus.Succeeded()  # nothing to capture or drop: the state holds
         poses = current.copy()
         valid = poses[7 * self._n_ee :].copy()
