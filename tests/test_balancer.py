@@ -32,7 +32,7 @@ def test_ports_and_isolated_evaluation():
     names_in = [bal.get_input_port(i).get_name() for i in range(bal.num_input_ports())]
     names_out = [bal.get_output_port(i).get_name() for i in range(bal.num_output_ports())]
     assert names_in == ["estimated_state", "reference", "task_assignment"]
-    assert names_out == ["actuation", "contact_wrench_command", "diagnostics"]
+    assert names_out == ["actuation", "contact_wrench_command", "diagnostics", "contact_lost"]
     assert bal.GetOutputPort("actuation").size() == 27
     assert bal.GetOutputPort("contact_wrench_command").size() == 24
     # FixValue every input and run the update once.

@@ -315,6 +315,67 @@ def test_static_case_of_remark_4():
     assert F[1, 2] > F[0, 2]
 
 
+def _feet_and_free_hand(free):
+    """Both feet balancing, a hand 1.4 m up and 0.4 m out in the impedance task (target
+    wrench 0), and a CoM wrench the feet cannot give: a 150 N sideways force at the
+    CoM, whose moment needs a CoP 0.19 m beyond the CoM, outside both soles."""
+    specs, p_feet = _feet()
+    hand = ContactSpec(20.0, 0.4, (-0.03, 0.03), (-0.03, 0.03), np.full(6, 1 / 40), np.full(6, 1e3))
+    p_WC = np.array([0.0, 0.0, 0.96])
+    p_WE = np.vstack((p_feet, [0.3, -0.4, 1.4]))
+    G = rotated_grasp_matrix(p_WC, p_WE)
+    W_c = np.array([0.0, 150.0, MG, 0.0, 0.0, 0.0])
+    w = np.vstack((np.ones((2, 6)), np.zeros((1, 6))))
+    targets = np.zeros((3, 6))
+    qp = build_qp(
+        G, W_c, np.full(6, 1e6), [np.eye(3)] * 3, w, specs + [hand], targets, targets,
+        free=np.array([False, False, free]),
+    )
+    sol = WrenchQpSolver("daqp", 18, qp.A.shape[0]).solve(qp)
+    assert sol.success
+    return sol.x.reshape(3, 6), G, W_c, qp
+
+
+def test_a_free_end_effector_keeps_its_impedance_wrench():
+    """With Table 1's Q_c = 1e6 against Q_int = 1e3, the QP meets an infeasible CoM
+    wrench (29) by relaxing (28) at a hand in the air: tens of N a limb in free space
+    cannot exert. Marked free (weight 1e8), the hand keeps its impedance wrench to within
+    Q_c / free_weight of the CoM residual, and (29) is relaxed instead."""
+    F_used, G, W_c, _ = _feet_and_free_hand(free=False)
+    F_free, _, _, qp = _feet_and_free_hand(free=True)
+    assert np.abs(F_used[2]).max() > 10.0  # relaxed (28): the hand "pushes" on the air
+    residual = np.linalg.norm(G @ F_free.ravel() - W_c)
+    assert residual > 10.0  # the CoM wrench is what gives way now
+    # Q_c / free_weight = 1e-2, times the hand's lever about the CoM (~1.5 m):
+    assert np.abs(F_free[2]).max() < 0.03 * residual
+    assert max_violation(qp, F_free.ravel()) < 1e-6  # the feet's contact model holds
+
+
+def test_free_weight_blends_continuously_to_balancing():
+    """A free end effector blended towards balancing (it reaches a support): its (28)
+    weight moves from free_weight back to Q_int with the assignment, log-linearly, so the
+    log of the blended DoF's total weight is the quadratic (1-s)^2 a + s(1-s) b + s c in
+    the blend s (a = ln 1e8, b = ln Q_int = ln 1e3, c = ln Q_bal = ln 1e-3), without jumps;
+    its slope is largest at s = 0: |-2a + b + c| = 36.8, i.e. 0.074 per 1 ms tick of a
+    0.5 s blend."""
+    specs, _ = _feet()
+    b = WrenchQpBuilder(specs[:1], free_weight=1e8)
+    free = np.array([True])
+    prev = None
+    worst = 0.0
+    for s in np.linspace(0.0, 1.0, 501):
+        w = np.array([[0.0, 0.0, s, 0.0, 0.0, 0.0]])
+        qb, qi, _ = b.weights(w, free)
+        total = qb + qi
+        if prev is not None:
+            worst = max(worst, float(np.max(np.abs(np.log(total / prev)))))
+        prev = total
+    assert b.weights(np.zeros((1, 6)), free)[1] == pytest.approx(np.full((1, 6), 1e8))
+    assert worst < 0.075
+    # Not free: exactly Table 1's weights.
+    np.testing.assert_allclose(b.weights(np.zeros((1, 6)), None)[1], np.full((1, 6), 1e3))
+
+
 # ------------------------------------------------------------------ batched forms (tick)
 
 

@@ -76,6 +76,56 @@ def test_perfect_sensors_give_the_true_state(rng):
         np.testing.assert_allclose(out, x_true, atol=1e-9)
 
 
+def _standing_estimator(shift_left):
+    """The estimator on TORO's default posture with exact sensors; the left sole's
+    captured pose is moved by ``shift_left`` [m] (as if that foot had slid since)."""
+    plant = _toro()
+    ctx = plant.CreateDefaultContext()
+    X_WE = [plant.GetFrameByName(f).CalcPoseInWorld(ctx) for f in FRAMES]
+    il = FRAMES.index("l_sole")
+    X_WE[il].set_translation(X_WE[il].translation() + shift_left)
+    est = BaseStateEstimator(plant, EstimatorConfig(), FRAMES, X_WE)
+    ectx = est.CreateDefaultContext()
+    model = est._model
+    x = plant.GetPositionsAndVelocities(ctx)
+    est.GetInputPort("joint_state").FixValue(
+        ectx, np.concatenate((x[model.joint_q], x[model.nq + model.joint_v]))
+    )
+    X_WI = plant.GetFrameByName("imu").CalcPoseInWorld(ctx)
+    est.GetInputPort("imu").FixValue(
+        ectx, np.concatenate((X_WI.rotation().ToQuaternion().wxyz(), np.zeros(3)))
+    )
+    est.GetInputPort("contact_weights").FixValue(ectx, [1.0, 1.0, 0.0, 0.0])
+    p_true = x[4:7]
+    return est, ectx, p_true
+
+
+def test_lost_and_unloaded_contacts_leave_the_estimate():
+    """Section 4.2: "if one end effector is not in contact with the environment, then
+    the corresponding weight must be set to alpha_i = 0". The left foot's captured pose
+    is 3 cm off (it moved). Both feet weighted: the base estimate is off by half of
+    that. Declared lost by the balancer (``contact_lost``), or measured unloaded
+    (``contact_loads`` below load_range[0] = 10 N): exact. At 35 N its weight is
+    (35 - 10) / (60 - 10) = 0.5: one third of the error. Every load below 10 N (at the
+    start, in flight): the unscaled weights, rather than none."""
+    shift = np.array([0.0, 0.03, 0.0])
+
+    def base_error(**inputs):
+        est, ectx, p_true = _standing_estimator(shift)
+        for name, value in inputs.items():
+            est.GetInputPort(name).FixValue(ectx, value)
+        out = est.GetOutputPort("estimated_state").Eval(ectx)
+        return out[4:7] - p_true
+
+    nan = float("nan")
+    np.testing.assert_allclose(base_error(), shift / 2, atol=1e-9)
+    np.testing.assert_allclose(base_error(contact_lost=[0, 1, 0, 0]), 0.0, atol=1e-9)
+    np.testing.assert_allclose(base_error(contact_loads=[375, 5, nan, nan]), 0.0, atol=1e-9)
+    np.testing.assert_allclose(base_error(contact_loads=[375, 35, nan, nan]), shift / 3, atol=1e-9)
+    np.testing.assert_allclose(base_error(contact_loads=[375, 375, nan, nan]), shift / 2, atol=1e-9)
+    np.testing.assert_allclose(base_error(contact_loads=[2, 5, nan, nan]), shift / 2, atol=1e-9)
+
+
 def test_alpha_imu_selects_the_tilt_source():
     """alpha_IMU = 1 takes the horizontal rotation (tilt) from the IMU only, 0 from the
     kinematics only; the vertical rotation (yaw) always comes from the kinematics."""
@@ -121,3 +171,35 @@ def test_closed_loop_with_nominal_noise(scenario, duration):
     assert not s["fell"]
     assert s["estimator_position_error_max_m"] < 0.01
     assert s["estimator_orientation_error_max_deg"] < 0.25
+
+
+def test_contact_loads_pick_each_sensors_normal_force():
+    """ContactLoads: f_z (row 2) of the mapped sensor per end effector, NaN where there
+    is none; in the stand diagram both feet read about half the weight (375 N)."""
+    from pydrake.systems.analysis import Simulator
+
+    from toro_balance.config import load_scenario
+    from toro_balance.diagram import build_diagram
+    from toro_balance.resources import scenario_path
+    from toro_balance.systems.sensors import ContactLoads
+
+    sys_ = ContactLoads(4, {0: 1, 1: 0}, 2)
+    ctx = sys_.CreateDefaultContext()
+    sys_.GetInputPort("wrenches").FixValue(ctx, np.arange(12.0))
+    out = sys_.GetOutputPort("contact_loads").Eval(ctx)
+    np.testing.assert_array_equal(out[:2], [8.0, 2.0])
+    assert np.isnan(out[2:]).all()
+    st = build_diagram(load_scenario(scenario_path("stand"), ["duration=0.3"]))
+    sim = Simulator(st.diagram)
+    sim.AdvanceTo(0.3)
+    loads_sys = st.diagram.GetSubsystemByName("contact_loads")
+    loads = loads_sys.GetOutputPort("contact_loads").Eval(
+        loads_sys.GetMyContextFromRoot(sim.get_context())
+    )
+    # 76.4 kg on two feet, less the 0.3 kg sole plate below each sensor: the sum within
+    # 2 % (0.3 s in, the contact still settles by ~1 %); the split even within 10 %
+    # (the nominal CoM is not exactly midway).
+    weight = (76.4 - 0.6) * 9.81
+    assert loads[:2].sum() == pytest.approx(weight, rel=0.02)
+    assert np.all(np.abs(loads[:2] / loads[:2].sum() - 0.5) < 0.05)
+    assert np.isnan(loads[2:]).all()

@@ -27,7 +27,14 @@ from .core.contact import ROWS_PER_CONTACT
 from .core.impedance import impedance_wrenches
 from .core.rotation import quat_to_matrix, quats_to_matrices
 from .core.torque import null_space_pd, null_space_torque
-from .core.wrench_qp import ContactSpec, QpData, WrenchQpBuilder, residuals
+from .core.wrench_qp import (
+    ContactSpec,
+    QpData,
+    WrenchQpBuilder,
+    pinned_values,
+    residuals,
+    shift_point,
+)
 from .robot import RobotModel
 from .signals import ReferenceLayout
 from .solvers import WrenchQpSolver
@@ -115,7 +122,11 @@ class BalancerAlgorithm:
         self.D_null = np.full(model.n, cfg.D_null)
         n_rows = ROWS_PER_CONTACT * model.num_ee + int(np.sum(np.isfinite(self.tau_max_rows)))
         self.solver = WrenchQpSolver(cfg.qp_solver, 6 * model.num_ee, n_rows)
-        self.qp_builder = WrenchQpBuilder(self.specs, cfg.relax_force, cfg.relax_torque)
+        self.qp_builder = WrenchQpBuilder(
+            self.specs, cfg.relax_force, cfg.relax_torque, cfg.free_weight
+        )
+        # End effectors pushing on nothing fixed in the impedance task (``free``).
+        self.free = np.array([e.free for e in ees], dtype=bool)
         self._mg = np.concatenate((model.mass * G0, np.zeros(3)))
         self._Kc, self._Dc = self.K_c[None], self.D_c[None]
         self._Lc, self._Bc = self.L_c[None], self.B_c[None]
@@ -135,6 +146,7 @@ class BalancerAlgorithm:
         self._ws: native.TickWorkspace | None = None
         self._ws_weights: object = None  # the assignment's weights last copied into it
         self._ws_ff = False  # whether its feed-forward buffers hold nonzero values
+        self._free_now = self.free  # the free mask of the kernel's current QP
         if cfg.kernel != "numpy" and native.available():
             self._ws = self._make_workspace()
             self.kernel = "native"
@@ -183,18 +195,25 @@ class BalancerAlgorithm:
         weights: np.ndarray,
         F_warm: np.ndarray | None,
         F_fallback: np.ndarray | None,
+        lost: np.ndarray | None = None,
     ) -> TickOutput:
         """Compute the actuation for state ``x``, reference vector ``ref`` and the
         (already blended) assignment ``weights`` (Psi, 6).
 
         ``F_fallback``: the wrench used if the QP fails (last valid solution).
+        ``lost``: (Psi,) contacts known to touch nothing any more; like the free end
+        effectors, the QP keeps their wrench at the impedance's (weight free_weight).
         Runs the compiled kernel when there is one (``self.kernel``), else numpy.
         """
         if self._ws is not None:
-            out = self._tick_native(x, ref, weights, F_warm, F_fallback)
+            out = self._tick_native(x, ref, weights, F_warm, F_fallback, lost)
             if out is not None:
                 return out
-        return self.tick_numpy(x, ref, weights, F_warm, F_fallback)
+        return self.tick_numpy(x, ref, weights, F_warm, F_fallback, lost)
+
+    def _free(self, lost: np.ndarray | None) -> np.ndarray:
+        """The end effectors whose (28) the QP keeps: the free ones and the lost."""
+        return self.free if lost is None else self.free | lost
 
     def tick_numpy(
         self,
@@ -203,6 +222,7 @@ class BalancerAlgorithm:
         weights: np.ndarray,
         F_warm: np.ndarray | None,
         F_fallback: np.ndarray | None,
+        lost: np.ndarray | None = None,
     ) -> TickOutput:
         """:meth:`tick` in numpy: the reference implementation of the equations."""
         m, cfg = self.model, self.cfg
@@ -281,6 +301,7 @@ class BalancerAlgorithm:
             ff=ff2,
             tau_offset=tau_null,
             tau_max=self.tau_max_rows,
+            free=self._free(lost),
         )
         if self.qp_recorder is not None:
             self.qp_recorder.append(qp)
@@ -334,6 +355,7 @@ class BalancerAlgorithm:
         weights: np.ndarray,
         F_warm: np.ndarray | None,
         F_fallback: np.ndarray | None,
+        lost: np.ndarray | None = None,
     ) -> TickOutput | None:
         """:meth:`tick_numpy`'s steps with the arithmetic in the compiled kernel; the
         plant queries, the feed-forward (when the reference moves) and the QP solve
@@ -357,7 +379,9 @@ class BalancerAlgorithm:
             b["ff2"][:] = 0.0
             self._ws_ff = False
         t1 = time.perf_counter()
-        w = self.qp_builder.weights(weights)  # cached while the assignment holds
+        free = self._free(lost)
+        self._free_now = free
+        w = self.qp_builder.weights(weights, free)  # cached while they hold
         if w is not self._ws_weights:
             b["qb"][:], b["qi"][:], b["ub_c"][:] = w
             b["w"][:] = weights
@@ -404,6 +428,7 @@ class BalancerAlgorithm:
         assert self._ws is not None
         b = self._ws.b
         nc = ROWS_PER_CONTACT * self.model.num_ee
+        pinned = pinned_values(b["w"], self._free_now, b["targets"])
         return QpData(
             H=b["H"].copy(),
             g=b["g"].copy(),
@@ -411,5 +436,6 @@ class BalancerAlgorithm:
             lb=b["lb"].copy(),
             ub=b["ub"].copy(),
             blocks={"contact": slice(0, nc), "torque": slice(nc, b["A"].shape[0])},
-            x_shift=b["x_shift"].copy(),
+            x_shift=b["x_shift"].copy() if pinned is None else shift_point(b["G"], b["W_c"], pinned),
+            pinned=pinned,
         )

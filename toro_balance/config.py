@@ -53,6 +53,13 @@ class EndEffectorConfig:
     torsional_friction: bool = True  # |tz| <= mu r fz rows (an extension, core/contact.py)
     # Default task assignment per local wrench DoF: 1 = balancing, 0 = interaction.
     balance: list[float] = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+    # True: in the impedance task the end effector pushes on nothing fixed (a hand in the
+    # air, or holding a free object): the wrench the QP gives it beyond its impedance
+    # F_int^ctrl could only accelerate the limb, so (28) gets BalancerConfig.free_weight
+    # instead of Q_int and is not relaxed for the CoM wrench (29). (Table 1's Q_c = 1e6
+    # against Q_int = 1e3 would relax it first: the paper's "choosing the ratio between
+    # Q_c and Q_int", section 3.3.) False for one touching a wall or a table.
+    free: bool = False
 
 
 def _foot(side: str) -> EndEffectorConfig:
@@ -74,6 +81,7 @@ def _hand(side: str) -> EndEffectorConfig:
         cop_x=[-0.03, 0.03],
         cop_y=[-0.03, 0.03],
         balance=[0.0] * 6,
+        free=True,
     )
 
 
@@ -114,6 +122,10 @@ class BalancerConfig:
     contact_loss_distance: float = 0.02
     contact_loss_blend_time: float = 0.05
     contact_loss_polygon_margin: float = 0.03  # [m] inside the (margin-shrunk) rectangles
+    # Q_int of (28) for the end effectors marked ``free`` and for contacts declared lost:
+    # far above Q_c, so the QP keeps their wrench at the impedance's F_int^ctrl instead
+    # of relaxing (28) to meet (29) (see EndEffectorConfig.free).
+    free_weight: float = 1e8
     K_null: float = 20.0  # [N m/rad] (39), on every joint
     D_null: float = 2.0  # [N m s/rad]
     # Joints driven by position servos in the plant (TORO's neck): the balancer leaves
@@ -182,6 +194,14 @@ class EstimatorConfig:
 
     enabled: bool = True
     alpha_imu: float = 1.0
+    # Load weighting (an extension within Table 2's alpha_i in [0, 1]): each alpha_i is
+    # scaled by the measured normal load f of its contact (``contact_loads`` input, the
+    # ankle F/T), linearly from 0 at load_range[0] to 1 at load_range[1] [N]. A foot that
+    # unloads and starts to lift or tip stops moving the base estimate, and is captured
+    # again (section 4.2's repositioning) when it carries load again. Unmeasured
+    # contacts (NaN) keep their alpha_i.
+    load_weighting: bool = True
+    load_range: list[float] = _vec(10.0, 60.0)
     # "auto": the compiled estimation when built (toro_balance.kernel), else numpy;
     # "numpy" or "native" force one (as BalancerConfig.kernel).
     kernel: str = "auto"
@@ -545,12 +565,7 @@ def validate_scenario(s: Scenario) -> None:
     need(c.type in ("balancer", "joint_pd"), "controller.type", "must be balancer or joint_pd")
     need(c.joint_pd.kp >= 0 and c.joint_pd.kd >= 0, "controller.joint_pd", "gains must be >= 0")
     validate_balancer(c.balancer, "controller.balancer")
-    need(0.0 <= s.estimator.alpha_imu <= 1.0, "estimator.alpha_imu", "must be in [0, 1]")
-    need(
-        s.estimator.kernel in ("auto", "native", "numpy"),
-        "estimator.kernel",
-        "must be auto, native or numpy",
-    )
+    validate_estimator(s.estimator, "estimator")
     se = s.sensors
     need(se.period > 0, "sensors.period", "must be > 0")
     for key, value in (
@@ -618,6 +633,21 @@ def validate_scenario(s: Scenario) -> None:
         need(p.start_time >= 0, f"{key}.start_time", "must be >= 0")
 
 
+def validate_estimator(e: EstimatorConfig, key: str = "estimator") -> None:
+    def need(ok: bool, sub: str, msg: str) -> None:
+        if not ok:
+            raise ConfigError(f"'{key}.{sub}': {msg}")
+
+    need(0.0 <= e.alpha_imu <= 1.0, "alpha_imu", "must be in [0, 1]")
+    need(e.kernel in ("auto", "native", "numpy"), "kernel", "must be auto, native or numpy")
+    r = e.load_range
+    need(
+        len(r) == 2 and all(math.isfinite(x) for x in r) and 0.0 <= r[0] < r[1],
+        "load_range",
+        f"must be [f0, f1] [N] with 0 <= f0 < f1, got {r}",
+    )
+
+
 def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
     def need(ok: bool, sub: str, msg: str) -> None:
         if not ok:
@@ -650,6 +680,11 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
     need(b.contact_loss_distance >= 0, "contact_loss_distance", "must be >= 0 (0: off)")
     need(b.contact_loss_blend_time > 0, "contact_loss_blend_time", "must be > 0")
     need(b.contact_loss_polygon_margin >= 0, "contact_loss_polygon_margin", "must be >= 0")
+    need(
+        math.isfinite(b.free_weight) and b.free_weight > 0,
+        "free_weight",
+        f"must be a finite number > 0, got {b.free_weight}",
+    )
     need(b.K_null >= 0 and b.D_null >= 0, "K_null", "null-space gains must be >= 0")
     need(b.torque_limit_scale > 0, "torque_limit_scale", "must be > 0")
     need(b.max_failed_solves >= 0, "max_failed_solves", "must be >= 0")

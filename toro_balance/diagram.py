@@ -218,7 +218,7 @@ def _add_controller_stack(builder, plant, robot, scenario: Scenario, planner, in
     """Sensors -> BaseStateEstimator -> MultiContactBalancer -> plant, for TORO."""
     from .systems.balancer import AddBalancingController
     from .systems.estimator import BaseStateEstimator
-    from .systems.sensors import AnkleForceTorque, Imu, JointEncoders
+    from .systems.sensors import AnkleForceTorque, ContactLoads, Imu, JointEncoders
 
     cfg = scenario.controller.balancer
     ctrl_plant = make_toro_controller_plant(plant, robot)
@@ -266,6 +266,14 @@ def _add_controller_stack(builder, plant, robot, scenario: Scenario, planner, in
             planner.GetOutputPort("contact_weights"), estimator.GetInputPort("contact_weights")
         )
         builder.Connect(estimator.GetOutputPort("estimated_state"), ports.estimated_state)
+        builder.Connect(
+            ports.balancer.GetOutputPort("contact_lost"), estimator.GetInputPort("contact_lost")
+        )
+        names = [e.name for e in cfg.end_effectors]
+        sensor_of = {names.index(f): j for j, f in enumerate(("r_foot", "l_foot")) if f in names}
+        loads = builder.AddNamedSystem("contact_loads", ContactLoads(len(names), sensor_of, 2))
+        builder.Connect(ft.GetOutputPort("wrenches"), loads.GetInputPort("wrenches"))
+        builder.Connect(loads.GetOutputPort("contact_loads"), estimator.GetInputPort("contact_loads"))
         sensor_ports.update(
             imu=imu.GetOutputPort("imu"), joint_state=enc.GetOutputPort("joint_state")
         )

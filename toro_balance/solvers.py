@@ -41,12 +41,14 @@ class WrenchQpSolver:
     Args:
         backend: "daqp", "osqp" or "clarabel".
         num_vars, num_rows: problem size (fixed per contact layout).
-        osqp_eps: absolute and relative tolerance of OSQP. With warm starts and
-            the shifted variables of ``QpData``, 5e-8 keeps the forces within 1 N of the
-            exact active-set answer on recorded QPs (~1 ms per solve; ``bench``).
+        osqp_eps: absolute and relative tolerance of OSQP. With warm starts, the
+            pinned wrenches decoupled and the shifted variables of ``QpData``, 1e-5
+            keeps the forces within 0.05 N of the exact active-set answer on recorded
+            QPs of ``tracking`` (1000-2500 ADMM iterations, ~3 ms per solve; 1e-6:
+            0.01 N in ~10 ms; ``bench``).
     """
 
-    def __init__(self, backend: str, num_vars: int, num_rows: int, osqp_eps: float = 5e-8) -> None:
+    def __init__(self, backend: str, num_vars: int, num_rows: int, osqp_eps: float = 1e-5) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"unknown QP backend '{backend}' (choose from {', '.join(BACKENDS)})")
         self.backend = backend
@@ -136,8 +138,14 @@ class WrenchQpSolver:
             lo = np.where(np.isfinite(lb), lb, -1e30)
             hi = np.where(np.isfinite(ub), ub, 1e30)
             return self._solve_daqp(qp.H, g, qp.A, lo, hi, shift, t0)
-        self._cost.evaluator().UpdateCoefficients(qp.H, g, 0.0, is_convex=True)
-        self._con.evaluator().UpdateCoefficients(qp.A, lb, ub)
+        # The iterative back ends take the pinned wrenches as exact (QpData.decoupled):
+        # their tolerances scale with the largest terms, and the free end effectors'
+        # weight would leave tens of newtons in them. (The shift holds the pins.)
+        H, g0, A, lb0, ub0 = qp.decoupled()
+        Ax = A @ shift
+        g, lb, ub = g0 + H @ shift, lb0 - Ax, ub0 - Ax
+        self._cost.evaluator().UpdateCoefficients(H, g, 0.0, is_convex=True)
+        self._con.evaluator().UpdateCoefficients(A, lb, ub)
         guess = np.zeros(self.num_vars) if x0 is None else x0 - shift
         result = self._solver.Solve(self._prog, guess, self._options)
         x = np.asarray(result.get_x_val(), dtype=float) + shift

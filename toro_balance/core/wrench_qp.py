@@ -8,7 +8,9 @@ about the end effector's contact frame origin. The problem is
 with the cost of (26):
 
 * wrench distribution task (27): sum_i |F_i - F_i^bal|^2 weighted by w_i Q_bal,i,
-* interaction impedance task (28): sum_i |F_i - F_i^ctrl|^2 weighted by (1 - w_i) Q_int,i,
+* interaction impedance task (28): sum_i |F_i - F_i^ctrl|^2 weighted by (1 - w_i) Q_int,i
+  (Q_int,i replaced by ``free_weight`` for an end effector marked free: one that touches
+  nothing, whose (28) must not be relaxed for (29)),
 * CoM task (29): |G~ F - W_c|^2 weighted by Q_c,
 
 where w_i in [0, 1]^6 is the task assignment per local wrench DoF (1 = balancing) and
@@ -63,6 +65,35 @@ class QpData:
     # y = x - x_shift: Q_c = 1e6 against Q_bal = 1e-3 makes |g| ~ 1e9 otherwise, and
     # iterative solvers' relative tolerances then hide newtons of force.
     x_shift: FloatArray | None = None
+    # Per variable, the value it is pinned at (NaN: not pinned): the wrench of a free end
+    # effector wholly in the impedance task, whose (28) weight free_weight holds it at
+    # F_int^ctrl up to Q_c / free_weight. Iterative solvers take it as exact
+    # (:meth:`decoupled`), since that weight would otherwise set their tolerances.
+    pinned: FloatArray | None = None
+
+    def decoupled(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(H, g, A, lb, ub) of the same QP with every pinned variable fixed at its value
+        and decoupled from the others: its coupling moved into g and the bounds, its own
+        block a unit-scale quadratic with the minimum at the value, its columns of A
+        zero (rows left without coefficients dropped). Without pins: the QP itself."""
+        if self.pinned is None or not np.isfinite(self.pinned).any():
+            return self.H, self.g, self.A, self.lb, self.ub
+        p = np.isfinite(self.pinned)
+        r = ~p
+        t = self.pinned[p]
+        H, g, A = self.H.copy(), self.g.copy(), self.A.copy()
+        g[r] += H[np.ix_(r, p)] @ t
+        scale = float(np.median(np.diag(H)[r])) if r.any() else 1.0
+        H[np.ix_(r, p)] = 0.0
+        H[np.ix_(p, r)] = 0.0
+        H[np.ix_(p, p)] = scale * np.eye(int(p.sum()))
+        g[p] = -scale * t
+        At = A[:, p] @ t
+        lb, ub = self.lb - At, self.ub - At
+        A[:, p] = 0.0
+        empty = ~A.any(axis=1)
+        lb[empty], ub[empty] = -np.inf, np.inf
+        return H, g, A, lb, ub
 
     def shifted(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(g', lb', ub') of the QP in y = x - x_shift (H and A are unchanged)."""
@@ -106,8 +137,10 @@ class WrenchQpBuilder:
         specs: list[ContactSpec],
         force_slack: float = 2000.0,
         torque_slack: float = 500.0,
+        free_weight: float = 1e8,
     ) -> None:
         self.specs = specs
+        self.free_weight = free_weight
         k = len(specs)
         self.k = k
         self.force_slack = force_slack
@@ -144,12 +177,23 @@ class WrenchQpBuilder:
             self._n_keep = int(self._keep.sum())
         return self._keep
 
-    def weights(self, w: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(qb, qi, contact row bounds) for assignment ``w`` (Psi, 6); cached while it
-        holds (the same tuple object is returned)."""
-        key = w.tobytes()
+    def weights(
+        self, w: FloatArray, free: NDArray[np.bool_] | None = None
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(qb, qi, contact row bounds) for assignment ``w`` (Psi, 6) and the end
+        effectors marked ``free`` (Psi,) (their Q_int becomes ``free_weight``); cached
+        while both hold (the same tuple object is returned)."""
+        key = w.tobytes() if free is None else w.tobytes() + free.tobytes()
         if key != self._w_key or self._w_cache is None:
-            qb, qi = task_weights(w, self.Q_bal, self.Q_int)
+            Q_int = self.Q_int
+            if free is not None and free.any():
+                # A free end effector as it is blended towards balancing (it touches a
+                # contact): its (28) weight moves log-linearly back to Q_int with its
+                # largest balancing weight s, so neither the pin nor its release jumps.
+                s = w[free].max(axis=1, keepdims=True)
+                Q_int = Q_int.copy()
+                Q_int[free] = np.exp((1.0 - s) * np.log(self.free_weight) + s * np.log(Q_int[free]))
+            qb, qi = task_weights(w, self.Q_bal, Q_int)
             ub = relax(
                 self.d, self.f_min, *contact_activation(w), self.force_slack, self.torque_slack
             )
@@ -169,12 +213,13 @@ class WrenchQpBuilder:
         ff: FloatArray | None = None,
         tau_offset: FloatArray | None = None,
         tau_max: FloatArray | None = None,
+        free: NDArray[np.bool_] | None = None,
     ) -> QpData:
         """H, g, A, lb, ub of (26)-(33); arguments as in :func:`build_qp`."""
         k, nx = self.k, 6 * self.k
         R = np.asarray(R_WE, dtype=np.float64).reshape(k, 3, 3)
         RT = np.swapaxes(R, 1, 2)
-        qb, qi, ub_c = self.weights(np.asarray(weights, dtype=np.float64).reshape(k, 6))
+        qb, qi, ub_c = self.weights(np.asarray(weights, dtype=np.float64).reshape(k, 6), free)
         GQ = G.T * Q_c
         H = GQ @ G
         g = -(GQ @ W_c)
@@ -211,8 +256,42 @@ class WrenchQpBuilder:
             ub[n_contact:] = tau_max[keep] - base[keep]
             blocks["torque"] = slice(n_contact, n_rows)
         H = 0.5 * (H + H.T)
-        x_shift = G.T @ np.linalg.solve(G @ G.T, W_c)
-        return QpData(H=H, g=g, A=A, lb=lb, ub=ub, blocks=blocks, x_shift=x_shift)
+        pinned = pinned_values(np.asarray(weights).reshape(k, 6), free, F_int_target)
+        x_shift = shift_point(G, W_c, pinned)
+        return QpData(
+            H=H, g=g, A=A, lb=lb, ub=ub, blocks=blocks, x_shift=x_shift, pinned=pinned
+        )
+
+
+def shift_point(G: FloatArray, W_c: FloatArray, pinned: FloatArray | None) -> FloatArray:
+    """:attr:`QpData.x_shift`: the min-norm solution of G~ x = W_c, over the unpinned
+    variables with the pinned ones at their values (over all of them if that leaves
+    G~ rank deficient, or without pins)."""
+    if pinned is not None:
+        p = np.isfinite(pinned)
+        Gr = G[:, ~p]
+        GGt = Gr @ Gr.T
+        if np.linalg.cond(GGt) < 1e12:
+            x = pinned.copy()
+            x[~p] = Gr.T @ np.linalg.solve(GGt, W_c - G[:, p] @ pinned[p])
+            return x
+    return G.T @ np.linalg.solve(G @ G.T, W_c)
+
+
+def pinned_values(
+    w: FloatArray, free: NDArray[np.bool_] | None, F_int_target: FloatArray
+) -> FloatArray | None:
+    """:attr:`QpData.pinned`: the world target F_int^ctrl of every free end effector
+    whose assignment is wholly interaction (w = 0), NaN elsewhere; None if there is none."""
+    if free is None:
+        return None
+    whole = free & ~(w > 0.0).any(axis=1)
+    if not whole.any():
+        return None
+    out = np.full(w.size, np.nan)
+    idx = (6 * np.flatnonzero(whole)[:, None] + np.arange(6)).ravel()
+    out[idx] = np.asarray(F_int_target, dtype=np.float64).ravel()[idx]
+    return out
 
 
 def build_qp(
@@ -230,6 +309,8 @@ def build_qp(
     tau_max: FloatArray | None = None,
     force_slack: float = 2000.0,
     torque_slack: float = 500.0,
+    free: NDArray[np.bool_] | None = None,
+    free_weight: float = 1e8,
 ) -> QpData:
     """Assemble H, g, A, lb, ub of (26)-(33) (one-off; the controller keeps a
     :class:`WrenchQpBuilder`).
@@ -247,8 +328,9 @@ def build_qp(
         ff: (6 Psi,) Lambda_2 vdot_d + mu_2 v_d of (33)/(35).
         tau_offset: (n,) torque added after the mapping (null-space term).
         tau_max: (n,) torque limits [N m]; entries <= 0 or inf drop that row.
+        free: (Psi,) end effectors touching nothing: (28) weighted by ``free_weight``.
     """
-    return WrenchQpBuilder(specs, force_slack, torque_slack).build(
+    return WrenchQpBuilder(specs, force_slack, torque_slack, free_weight).build(
         G,
         W_c,
         Q_c,
@@ -260,6 +342,7 @@ def build_qp(
         ff,
         tau_offset,
         tau_max,
+        free,
     )
 
 

@@ -10,6 +10,7 @@ import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import (
+    BasicVector,
     Context,
     DiagramBuilder,
     DiscreteValues,
@@ -62,8 +63,10 @@ class MultiContactBalancer(LeafSystem):
     Torques are clamped to the actuator limits (``torque_saturated`` counts the joints).
     Contact supervision (``contact_loss_distance`` > 0): a balancing contact whose frame
     leaves its reference by more than that is declared lost (latched, ``contacts_lost``):
-    it blends to interaction within ``contact_loss_blend_time``, its F^d is dropped, and
-    the CoM reference holds at the CoM's x-y moved into the remaining feet's polygon.
+    it blends to interaction within ``contact_loss_blend_time``, its F^d is dropped, the
+    QP keeps its wrench at the impedance's (``free_weight``, as for the
+    end effectors marked ``free``), and the CoM reference holds at the CoM's x-y moved into the
+    remaining feet's polygon. ``contact_lost`` outputs the flags (for the estimator).
 
     .. pydrake_system::
 
@@ -76,6 +79,7 @@ class MultiContactBalancer(LeafSystem):
         - actuation
         - contact_wrench_command
         - diagnostics
+        - contact_lost
     """
 
     def __init__(
@@ -123,6 +127,15 @@ class MultiContactBalancer(LeafSystem):
         self.DeclareStateOutputPort("actuation", self._u)
         self.DeclareStateOutputPort("contact_wrench_command", self._F)
         self.DeclareStateOutputPort("diagnostics", self._diag)
+        # The contact supervision's lost flags (1 per end effector), from the state only
+        # (no feedthrough): the estimator sets their weights alpha_i to 0 (section 4.2:
+        # "if one end effector is not in contact ... alpha_i = 0").
+        self.DeclareVectorOutputPort(
+            "contact_lost",
+            n_ee,
+            self._calc_lost,
+            prerequisites_of_calc={self.discrete_state_ticket(self._mem)},
+        )
         # Benchmark hook (``toro-balance bench``): when a list, each tick appends
         # (tick time [s], stage timings) to it.
         self.tick_recorder: list | None = None
@@ -132,6 +145,10 @@ class MultiContactBalancer(LeafSystem):
     @property
     def model(self) -> RobotModel:
         return self._model
+
+    def _calc_lost(self, context: Context, output: BasicVector) -> None:
+        mem = context.get_discrete_state(self._mem).get_value()
+        output.SetFromVector(mem[self._L0 : self._L0 + self._n_ee])
 
     @property
     def algorithm(self) -> BalancerAlgorithm:
@@ -248,7 +265,12 @@ class MultiContactBalancer(LeafSystem):
                 r["com_a"][:] = 0.0
 
         out = self._alg.tick(
-            x, ref, w_eff, F_last if initialized else None, F_last if initialized else None
+            x,
+            ref,
+            w_eff,
+            F_last if initialized else None,
+            F_last if initialized else None,
+            lost if any_lost else None,
         )
         if self._cfg.contact_loss_distance > 0 and initialized:
             newly = self._detect_lost(out, ref, w_eff, lost)

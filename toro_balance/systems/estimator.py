@@ -8,7 +8,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
 
 from .. import kernel as native
-from ..config import ConfigError, EstimatorConfig
+from ..config import ConfigError, EstimatorConfig, validate_estimator
 from ..core.estimation import estimate_base
 from ..core.rotation import matrix_to_quat, quat_to_matrix
 from ..robot import RobotModel
@@ -31,6 +31,8 @@ class BaseStateEstimator(LeafSystem):
         - joint_state
         - imu
         - contact_weights
+        - contact_lost (optional)
+        - contact_loads (optional)
         output_ports:
         - estimated_state
     """
@@ -46,6 +48,7 @@ class BaseStateEstimator(LeafSystem):
         period: float = 0.001,
     ) -> None:
         super().__init__()
+        validate_estimator(config)
         self._model = RobotModel(plant, ee_frames, base_body)
         self._cfg = config
         self._plant = plant
@@ -58,6 +61,12 @@ class BaseStateEstimator(LeafSystem):
         self._joint_in = self.DeclareVectorInputPort("joint_state", 2 * n)
         self._imu_in = self.DeclareVectorInputPort("imu", 7)
         self._alpha_in = self.DeclareVectorInputPort("contact_weights", n_ee)
+        # Optional: the balancer's contact supervision flags; a lost contact's alpha_i is
+        # 0 (section 4.2). Unconnected: none lost.
+        self._lost_in = self.DeclareVectorInputPort("contact_lost", n_ee)
+        # Optional: measured normal loads [N] (NaN: not measured), for load_weighting.
+        self._loads_in = self.DeclareVectorInputPort("contact_loads", n_ee)
+        self._f0, self._f1 = (float(v) for v in config.load_range)
         # captured poses (quat 4 + p 3 per end effector) | valid flags
         init = np.zeros(8 * n_ee)
         for i, X in enumerate(initial_ee_poses):
@@ -124,12 +133,29 @@ class BaseStateEstimator(LeafSystem):
             self._p_WE = poses[0 : 7 * k].reshape(k, 7)[:, 4:7].copy()
         return self._R_WE, self._p_WE
 
+    def _alpha(self, context: Context) -> np.ndarray:
+        """The weights alpha_i >= 0: zero for contacts the balancer declared lost, and
+        scaled by the measured load (``load_weighting``) where it is measured, unless
+        that leaves no weight at all (no load measured yet at the start, or in flight):
+        then unscaled."""
+        alpha = np.maximum(self._alpha_in.Eval(context), 0.0)
+        if self._lost_in.HasValue(context):
+            alpha[self._lost_in.Eval(context) > 0.5] = 0.0
+        if self._cfg.load_weighting and self._loads_in.HasValue(context):
+            f = self._loads_in.Eval(context)
+            known = np.isfinite(f)
+            scaled = alpha.copy()
+            scaled[known] *= np.clip((f[known] - self._f0) / (self._f1 - self._f0), 0.0, 1.0)
+            if scaled.sum() > 0.0:
+                return scaled
+        return alpha
+
     def _estimate(self, context: Context, valid_mask: np.ndarray):
         js = self._joint_in.Eval(context)
         n = self._model.n
         q, qd = js[:n], js[n:]
         imu = self._imu_in.Eval(context)
-        alpha = np.clip(self._alpha_in.Eval(context), 0.0, None)
+        alpha = self._alpha(context)
         poses = context.get_discrete_state(self._poses).get_value()
         x, R_BE, p_BE, w_BE, v_BE = self._relative(q, qd)
         R_WE, p_WE = self._captured(poses)
@@ -174,7 +200,7 @@ class BaseStateEstimator(LeafSystem):
             ews.R_WE[:] = R_WE
             ews.p_WE[:] = p_WE
             self._ews_key = self._poses_key
-        ews.alpha[:] = np.maximum(self._alpha_in.Eval(context), 0.0) * poses[7 * n_ee :]
+        ews.alpha[:] = self._alpha(context) * poses[7 * n_ee :]
         ews.imu[:] = self._imu_in.Eval(context)
         if not ews.estimate():  # no contact to lean on (or a degenerate average): numpy
             self._calc(context, output)
@@ -186,7 +212,7 @@ class BaseStateEstimator(LeafSystem):
 
     def _recapture(self, context: Context, discrete: DiscreteValues) -> EventStatus:
         current = context.get_discrete_state(self._poses).get_value()
-        alpha = self._alpha_in.Eval(context)
+        alpha = self._alpha(context)
         captured = current[7 * self._n_ee :] > 0.5
         stale = (alpha > 0.0) & ~captured
         if not stale.any() and not (captured & (alpha <= 0.0)).any():

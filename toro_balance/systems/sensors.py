@@ -198,3 +198,34 @@ class AnkleForceTorque(LeafSystem):
                 -F.rotational() + self._cfg.torque_noise * n[6 * j + 3 : 6 * j + 6]
             )
         output.SetFromVector(out)
+
+
+class ContactLoads(LeafSystem):
+    """The measured normal load per end effector, from the force/torque sensors.
+
+    Input ``wrenches`` (6 per sensor, as :class:`AnkleForceTorque` outputs them, the
+    sensor's z axis along the contact normal); output ``contact_loads`` (one per end
+    effector) [N]: the sensor's f_z for an end effector with a sensor (``sensor_of``
+    maps end-effector index -> sensor index), NaN for one without (not measured).
+
+    .. pydrake_system::
+
+        name: ContactLoads
+        input_ports:
+        - wrenches
+        output_ports:
+        - contact_loads
+    """
+
+    def __init__(self, num_ee: int, sensor_of: dict[int, int], num_sensors: int) -> None:
+        super().__init__()
+        self._ee = np.array(sorted(sensor_of), dtype=int)
+        self._rows = np.array([6 * sensor_of[i] + 2 for i in self._ee], dtype=int)
+        self._n = num_ee
+        self._in = self.DeclareVectorInputPort("wrenches", 6 * num_sensors)
+        self.DeclareVectorOutputPort("contact_loads", num_ee, self._calc)
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        out = np.full(self._n, np.nan)
+        out[self._ee] = self._in.Eval(context)[self._rows]
+        output.SetFromVector(out)
