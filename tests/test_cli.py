@@ -49,6 +49,14 @@ def test_list_names_every_scenario():
             ["run", "stand", "--set", "sensors.imu.gyro_noise=-1"],
             "'sensors.imu.gyro_noise': must be >= 0",
         ),
+        (
+            ["run", "stand", "--set", "controller.balancer.free_weight=-1e8"],
+            "'controller.balancer.free_weight': must be a finite number > 0",
+        ),
+        (
+            ["run", "stand", "--set", "estimator.load_range=[60, 10]"],
+            "'estimator.load_range': must be [f0, f1] [N] with 0 <= f0 < f1",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_one_line(args, needle):

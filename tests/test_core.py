@@ -328,7 +328,14 @@ def _feet_and_free_hand(free):
     w = np.vstack((np.ones((2, 6)), np.zeros((1, 6))))
     targets = np.zeros((3, 6))
     qp = build_qp(
-        G, W_c, np.full(6, 1e6), [np.eye(3)] * 3, w, specs + [hand], targets, targets,
+        G,
+        W_c,
+        np.full(6, 1e6),
+        [np.eye(3)] * 3,
+        w,
+        specs + [hand],
+        targets,
+        targets,
         free=np.array([False, False, free]),
     )
     sol = WrenchQpSolver("daqp", 18, qp.A.shape[0]).solve(qp)

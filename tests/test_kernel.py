@@ -60,13 +60,13 @@ def _failed(nx):
     return QpSolution(np.full(nx, np.nan), False, 0, 0.0, "failed (test)")
 
 
-def _compare_ticks(alg, x, ref, w, F_warm=None):
+def _compare_ticks(alg, x, ref, w, F_warm=None, lost=None):
     alg.qp_recorder = []
-    a = alg.tick_numpy(x, ref, w, F_warm, F_warm)
-    b = alg.tick(x, ref, w, F_warm, F_warm)
+    a = alg.tick_numpy(x, ref, w, F_warm, F_warm, lost)
+    b = alg.tick(x, ref, w, F_warm, F_warm, lost)
     qp_a, qp_b = alg.qp_recorder
     alg.qp_recorder = None
-    for f in ("H", "g", "A", "lb", "ub", "x_shift"):
+    for f in ("H", "g", "A", "lb", "ub", "x_shift", "pinned"):
         _close(getattr(qp_a, f), getattr(qp_b, f))
     _close(a.W_c, b.W_c)
     for f in ("u", "F_world", "F_local"):
@@ -87,6 +87,19 @@ def test_tick_equals_numpy_standing_blending_and_moving(rng):
     _compare_ticks(alg, x, ref, w)
     # Partial assignments (log-linear weight blends, relaxed contact rows).
     _compare_ticks(alg, x, ref, rng.uniform(0.0, 1.0, w.shape))
+    # A contact declared lost, half-way blended to interaction, then wholly: its (28)
+    # weight moves towards free_weight, then its wrench is pinned (QpData.pinned).
+    lost = np.array([True, False, False, False])
+    half = w.copy()
+    half[0] = 0.5
+    _compare_ticks(alg, x, ref, half, lost=lost)
+    gone = w.copy()
+    gone[0] = 0.0
+    dropped = ref.copy()  # the balancer drops a lost contact's F^d
+    alg.layout.unpack(dropped)["F_d"][0] = 0.0
+    a, _ = _compare_ticks(alg, x, dropped, gone, lost=lost)
+    # Pinned at the impedance (20), ~0 at the reference pose: not the 375 N it carried.
+    assert np.abs(a.F_world[0:6]).max() < 1.0
     # A moving reference: the feed-forward of (25)/(35) enters W_c, (33) and (35).
     moving = ref.copy()
     moving[3:9] = rng.normal(size=6) * 0.1

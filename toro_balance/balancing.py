@@ -436,6 +436,8 @@ class BalancerAlgorithm:
             lb=b["lb"].copy(),
             ub=b["ub"].copy(),
             blocks={"contact": slice(0, nc), "torque": slice(nc, b["A"].shape[0])},
-            x_shift=b["x_shift"].copy() if pinned is None else shift_point(b["G"], b["W_c"], pinned),
+            x_shift=b["x_shift"].copy()
+            if pinned is None
+            else shift_point(b["G"], b["W_c"], pinned),
             pinned=pinned,
         )

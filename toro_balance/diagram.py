@@ -273,7 +273,9 @@ def _add_controller_stack(builder, plant, robot, scenario: Scenario, planner, in
         sensor_of = {names.index(f): j for j, f in enumerate(("r_foot", "l_foot")) if f in names}
         loads = builder.AddNamedSystem("contact_loads", ContactLoads(len(names), sensor_of, 2))
         builder.Connect(ft.GetOutputPort("wrenches"), loads.GetInputPort("wrenches"))
-        builder.Connect(loads.GetOutputPort("contact_loads"), estimator.GetInputPort("contact_loads"))
+        builder.Connect(
+            loads.GetOutputPort("contact_loads"), estimator.GetInputPort("contact_loads")
+        )
         sensor_ports.update(
             imu=imu.GetOutputPort("imu"), joint_state=enc.GetOutputPort("joint_state")
         )

@@ -258,9 +258,7 @@ class WrenchQpBuilder:
         H = 0.5 * (H + H.T)
         pinned = pinned_values(np.asarray(weights).reshape(k, 6), free, F_int_target)
         x_shift = shift_point(G, W_c, pinned)
-        return QpData(
-            H=H, g=g, A=A, lb=lb, ub=ub, blocks=blocks, x_shift=x_shift, pinned=pinned
-        )
+        return QpData(H=H, g=g, A=A, lb=lb, ub=ub, blocks=blocks, x_shift=x_shift, pinned=pinned)
 
 
 def shift_point(G: FloatArray, W_c: FloatArray, pinned: FloatArray | None) -> FloatArray:
