@@ -9,8 +9,8 @@ with the cost of (26):
 
 * wrench distribution task (27): sum_i |F_i - F_i^bal|^2 weighted by w_i Q_bal,i,
 * interaction impedance task (28): sum_i |F_i - F_i^ctrl|^2 weighted by (1 - w_i) Q_int,i
-  (Q_int,i replaced by ``free_weight`` for an end effector marked free: one that touches
-  nothing, whose (28) must not be relaxed for (29)),
+  (Q_int,i replaced by ``free_weight`` for an end effector marked free: one that pushes
+  on nothing fixed, whose (28) must not be relaxed for (29)),
 * CoM task (29): |G~ F - W_c|^2 weighted by Q_c,
 
 where w_i in [0, 1]^6 is the task assignment per local wrench DoF (1 = balancing) and
@@ -326,7 +326,8 @@ def build_qp(
         ff: (6 Psi,) Lambda_2 vdot_d + mu_2 v_d of (33)/(35).
         tau_offset: (n,) torque added after the mapping (null-space term).
         tau_max: (n,) torque limits [N m]; entries <= 0 or inf drop that row.
-        free: (Psi,) end effectors touching nothing: (28) weighted by ``free_weight``.
+        free: (Psi,) end effectors pushing on nothing fixed: (28) weighted by
+            ``free_weight``.
     """
     return WrenchQpBuilder(specs, force_slack, torque_slack, free_weight).build(
         G,
