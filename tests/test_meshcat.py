@@ -109,6 +109,11 @@ def test_headless_chromium_renders_the_robot(replay, tmp_path):
             "--disable-background-networking",
             "--disable-component-update",
             "--disable-sync",
+            "--disable-extensions",
+            "--disable-breakpad",
+            "--disable-crash-reporter",
+            "--mute-audio",
+            "--disable-features=Translate,MediaRouter,OptimizationHints",
             # A fresh profile per attempt: a stalled first attempt's leftovers would
             # hold the profile's lock and stall the retry too.
             f"--user-data-dir={tmp_path / f'profile{attempt}'}",
@@ -119,24 +124,31 @@ def test_headless_chromium_renders_the_robot(replay, tmp_path):
             replay[4].as_uri(),
         ]
 
+    # Chromium occasionally stalls on this machine (seen in 2 of ~6 fresh-clone CI runs,
+    # never when run alone, where it takes ~7 s): up to three attempts of 80 s, each
+    # with a fresh profile and its whole process group killed on a stall.
     p = None
-    for attempt in range(2):  # a loaded machine can stall chromium's first start: one retry
+    stalls = []
+    for attempt in range(3):
         proc = subprocess.Popen(
             command(attempt),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
-            start_new_session=True,  # its own process group, killed whole on a stall
+            start_new_session=True,
         )
         try:
-            out, err = proc.communicate(timeout=150)
+            out, err = proc.communicate(timeout=80)
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
-            proc.communicate()
+            _, err = proc.communicate()
+            stalls.append((err or "")[-600:])
             continue
         p = subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
         break
-    assert p is not None, "headless chromium did not finish twice in 150 s"
+    assert p is not None, "headless chromium stalled three times (80 s each); stderr tails:\n" + (
+        "\n---\n".join(stalls)
+    )
     assert shot.exists(), p.stderr[-2000:]
     from matplotlib import image
 
