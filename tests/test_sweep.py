@@ -46,6 +46,8 @@ def test_tiny_sweep_on_a_local_dask_cluster(tmp_path):
         "2",
         "--steps",
         "2",
+        "--verify",
+        "1",
         "--json",
         str(out),
         "--plot",
@@ -60,9 +62,17 @@ def test_tiny_sweep_on_a_local_dask_cluster(tmp_path):
         # Two bisection steps from [0, 1.5 bound] land on 0, 0.375, 0.75 or 1.125 bound.
         assert any(abs(d["ratio"] - x) < 1e-9 for x in (0.0, 0.375, 0.75, 1.125))
     assert r["ratio_min"] == min(d["ratio"] for d in r["directions"])
+    # --verify 1: half of each largest survived push was run too (0.375 bound: far below
+    # the 0.8 reached, so it stays up; a direction with nothing survived has no check).
+    assert r["verify_points"] == 1
+    for d in r["directions"]:
+        assert d["monotonic"] is True and d["lowest_fall_Ns"] is None
+    assert r["monotonic"] is True
     assert png.stat().st_size > 5000
 
 
 def test_sweep_bad_input_exits_2():
     p = run_cli("sweep", "pushes", "--steps", "0")
     assert p.returncode == 2 and "must be >= 1" in p.stderr
+    p = run_cli("sweep", "pushes", "--verify", "-1")
+    assert p.returncode == 2 and "--verify must be >= 0" in p.stderr

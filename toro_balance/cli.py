@@ -198,6 +198,13 @@ def main(argv: list[str] | None = None) -> int:
         "--scheduler", metavar="ADDRESS", help="a running Dask scheduler (default: a local cluster)"
     )
     sweep.add_argument("--workers", type=int, default=2, help="local cluster worker processes")
+    sweep.add_argument(
+        "--verify",
+        type=int,
+        default=0,
+        metavar="K",
+        help="also run K smaller pushes per direction (k/(K+1) of the largest survived)",
+    )
     sweep.add_argument("--json", metavar="OUT.json")
     sweep.add_argument("--plot", metavar="POLAR.png")
     args = parser.parse_args(argv)
@@ -206,6 +213,8 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.directions < 1 or args.steps < 1 or args.workers < 1:
             return _fail("--directions, --steps and --workers must be >= 1")
+        if args.verify < 0:
+            return _fail("--verify must be >= 0")
         try:
             from .config import load_scenario
             from .resources import scenario_path

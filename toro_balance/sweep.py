@@ -132,8 +132,16 @@ def sweep_pushes(
     overrides: list[str] | None = None,
     scheduler: str | None = None,
     workers: int = 2,
+    verify: int = 0,
 ) -> dict[str, Any]:
-    """Bisect the survived impulse in ``directions`` directions, in parallel on Dask."""
+    """Bisect the survived impulse in ``directions`` directions, in parallel on Dask.
+
+    Bisection assumes that every push below a survived one is survived too. ``verify``
+    > 0 tests that: each direction's pushes at k / (verify + 1) of its largest survived
+    impulse (k = 1..verify) are run as well, and ``monotonic`` (per direction and
+    overall) says whether all of them stayed up, ``lowest_fall_Ns`` the smallest that
+    fell (null if none).
+    """
     from dask.distributed import Client, LocalCluster
 
     overrides = list(overrides or [])
@@ -171,6 +179,25 @@ def sweep_pushes(
                     lo[a] = mids[a]
                 else:
                     hi[a] = mids[a]
+        checks = {
+            (a, k): client.submit(
+                survives,
+                scenario_name,
+                a,
+                lo[a] * k / (verify + 1),
+                push_duration,
+                settle,
+                overrides,
+                pure=False,
+            )
+            for a in angles
+            if lo[a] > 0
+            for k in range(1, verify + 1)
+        }
+        falls: dict[float, list[float]] = {a: [] for a in angles}
+        for (a, k), fut in checks.items():
+            if not fut.result():
+                falls[a].append(lo[a] * k / (verify + 1))
     finally:
         client.close()
         if cluster is not None:
@@ -179,13 +206,21 @@ def sweep_pushes(
         {"angle_deg": a, "max_impulse_Ns": lo[a], "bound_Ns": bounds[a], "ratio": lo[a] / bounds[a]}
         for a in angles
     ]
-    return {
+    out: dict[str, Any] = {
         "scenario": scenario_name,
         "push_duration_s": push_duration,
         "bisection_steps": steps,
         "directions": rows,
         "ratio_min": min(r["ratio"] for r in rows),
     }
+    if verify > 0:
+        for r in rows:
+            f = falls[r["angle_deg"]]
+            r["monotonic"] = not f
+            r["lowest_fall_Ns"] = min(f) if f else None
+        out["verify_points"] = verify
+        out["monotonic"] = all(r["monotonic"] for r in rows)
+    return out
 
 
 def plot_sweep(result: dict[str, Any], path: str) -> None:
@@ -216,12 +251,22 @@ def main(args) -> int:
         overrides=args.set or [],
         scheduler=args.scheduler,
         workers=args.workers,
+        verify=args.verify,
     )
     for r in result["directions"]:
+        check = ""
+        if "monotonic" in r:
+            check = (
+                ", smaller pushes all survived"
+                if r["monotonic"]
+                else f", but {r['lowest_fall_Ns']:.1f} N s fell"
+            )
         print(
-            f"{r['angle_deg']:6.1f} deg: survived {r['max_impulse_Ns']:6.1f} N s, bound {r['bound_Ns']:6.1f} N s, ratio {r['ratio']:.2f}"
+            f"{r['angle_deg']:6.1f} deg: survived {r['max_impulse_Ns']:6.1f} N s, bound {r['bound_Ns']:6.1f} N s, ratio {r['ratio']:.2f}{check}"
         )
     print(f"ratio_min {result['ratio_min']:.2f}")
+    if "monotonic" in result and not result["monotonic"]:
+        print("note: survival is not monotonic in the impulse in some direction (see above)")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
     if args.plot:
