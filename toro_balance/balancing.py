@@ -146,7 +146,6 @@ class BalancerAlgorithm:
         self._ws: native.TickWorkspace | None = None
         self._ws_weights: object = None  # the assignment's weights last copied into it
         self._ws_ff = False  # whether its feed-forward buffers hold nonzero values
-        self._free_now = self.free  # the free mask of the kernel's current QP
         if cfg.kernel != "numpy" and native.available():
             self._ws = self._make_workspace()
             self.kernel = "native"
@@ -380,7 +379,6 @@ class BalancerAlgorithm:
             self._ws_ff = False
         t1 = time.perf_counter()
         free = self._free(lost)
-        self._free_now = free
         w = self.qp_builder.weights(weights, free)  # cached while they hold
         if w is not self._ws_weights:
             b["qb"][:], b["qi"][:], b["ub_c"][:] = w
@@ -389,10 +387,17 @@ class BalancerAlgorithm:
         if not ws.stage2():
             return None
         if self.qp_recorder is not None:
-            self.qp_recorder.append(self._qp_copy())
+            self.qp_recorder.append(self._qp_copy(free))
         t2 = time.perf_counter()
         sol = self.solver.solve_arrays(
-            b["H"], b["g_s"], b["A"], b["lo"], b["hi"], b["x_shift"], F_warm, self._qp_copy
+            b["H"],
+            b["g_s"],
+            b["A"],
+            b["lo"],
+            b["hi"],
+            b["x_shift"],
+            F_warm,
+            lambda: self._qp_copy(free),
         )
         t3 = time.perf_counter()
         n_ee = m.num_ee
@@ -423,12 +428,12 @@ class BalancerAlgorithm:
             R_WE=b["R_WE"].copy(),
         )
 
-    def _qp_copy(self) -> QpData:
+    def _qp_copy(self, free: np.ndarray) -> QpData:
         """The kernel's QP (26)-(33) as a :class:`QpData` (copies)."""
         assert self._ws is not None
         b = self._ws.b
         nc = ROWS_PER_CONTACT * self.model.num_ee
-        pinned = pinned_values(b["w"], self._free_now, b["targets"])
+        pinned = pinned_values(b["w"], free, b["targets"])
         return QpData(
             H=b["H"].copy(),
             g=b["g"].copy(),

@@ -38,6 +38,8 @@ TORO_END_EFFECTORS = {
     "l_hand": "l_hand_contact",
 }
 TORO_CONTACT_BODIES = ["r_sole_plate", "l_sole_plate", "r_hand", "l_hand"]
+# The ankle force/torque sensors (weld joints) by end effector, in the sensors' order.
+TORO_ANKLE_FT = {"r_foot": "r_ankle_ft_weld", "l_foot": "l_ankle_ft_weld"}
 
 
 def add_toro(plant: MultibodyPlant, name: str = "toro") -> ModelInstanceIndex:
@@ -235,7 +237,7 @@ def _add_controller_stack(builder, plant, robot, scenario: Scenario, planner, in
     se = scenario.sensors
     ft = builder.AddNamedSystem(
         "ankle_ft",
-        AnkleForceTorque(plant, ["r_ankle_ft_weld", "l_ankle_ft_weld"], se.ft, se.seed, se.period),
+        AnkleForceTorque(plant, list(TORO_ANKLE_FT.values()), se.ft, se.seed, se.period),
     )
     builder.Connect(plant.get_reaction_forces_output_port(), ft.GetInputPort("reaction_forces"))
     sensor_ports = {"ft": ft.GetOutputPort("wrenches")}
@@ -270,8 +272,10 @@ def _add_controller_stack(builder, plant, robot, scenario: Scenario, planner, in
             ports.balancer.GetOutputPort("contact_lost"), estimator.GetInputPort("contact_lost")
         )
         names = [e.name for e in cfg.end_effectors]
-        sensor_of = {names.index(f): j for j, f in enumerate(("r_foot", "l_foot")) if f in names}
-        loads = builder.AddNamedSystem("contact_loads", ContactLoads(len(names), sensor_of, 2))
+        sensor_of = {names.index(f): j for j, f in enumerate(TORO_ANKLE_FT) if f in names}
+        loads = builder.AddNamedSystem(
+            "contact_loads", ContactLoads(len(names), sensor_of, len(TORO_ANKLE_FT))
+        )
         builder.Connect(ft.GetOutputPort("wrenches"), loads.GetInputPort("wrenches"))
         builder.Connect(
             loads.GetOutputPort("contact_loads"), estimator.GetInputPort("contact_loads")

@@ -133,8 +133,8 @@ class WrenchQpSolver:
         """Solve ``qp``; ``x0`` is a warm start (used by OSQP)."""
         t0 = time.perf_counter()
         shift = np.zeros(self.num_vars) if qp.x_shift is None else qp.x_shift
-        g, lb, ub = qp.shifted()
         if self.backend == "daqp":
+            g, lb, ub = qp.shifted()
             lo = np.where(np.isfinite(lb), lb, -1e30)
             hi = np.where(np.isfinite(ub), ub, 1e30)
             return self._solve_daqp(qp.H, g, qp.A, lo, hi, shift, t0)

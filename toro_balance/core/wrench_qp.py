@@ -263,15 +263,15 @@ class WrenchQpBuilder:
 
 def shift_point(G: FloatArray, W_c: FloatArray, pinned: FloatArray | None) -> FloatArray:
     """:attr:`QpData.x_shift`: the min-norm solution of G~ x = W_c, over the unpinned
-    variables with the pinned ones at their values (over all of them if that leaves
-    G~ rank deficient, or without pins)."""
+    variables with the pinned ones at their values (over all of them without pins, or
+    if every end effector is pinned). Any one end effector's 6 columns of G~ (7) are
+    invertible, so the unpinned ones always have full rank 6."""
     if pinned is not None:
         p = np.isfinite(pinned)
-        Gr = G[:, ~p]
-        GGt = Gr @ Gr.T
-        if np.linalg.cond(GGt) < 1e12:
+        if (~p).any():
+            Gr = G[:, ~p]
             x = pinned.copy()
-            x[~p] = Gr.T @ np.linalg.solve(GGt, W_c - G[:, p] @ pinned[p])
+            x[~p] = Gr.T @ np.linalg.solve(Gr @ Gr.T, W_c - G[:, p] @ pinned[p])
             return x
     return G.T @ np.linalg.solve(G @ G.T, W_c)
 
