@@ -76,3 +76,16 @@ def test_sweep_bad_input_exits_2():
     assert p.returncode == 2 and "must be >= 1" in p.stderr
     p = run_cli("sweep", "pushes", "--verify", "-1")
     assert p.returncode == 2 and "--verify must be >= 0" in p.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("angle", [90.0, 135.0])
+def test_a_push_of_0p8_of_the_bound_is_survived(angle):
+    """Issue target: at least 0.8 of the ankle-strategy capture-point bound in every
+    direction. Sideways and the back diagonal were the weakest (0.66-0.70 before the
+    free end effectors and the estimator's lost/load weights); one 50 ms push each at
+    0.8 of the bound, as the sweep runs it, must leave the robot standing."""
+    from toro_balance.sweep import survives
+
+    bound = capture_point_bound("stand", angle)
+    assert survives("stand", angle, 0.8 * bound, 0.05, 2.5, [])
