@@ -203,3 +203,30 @@ def test_contact_loads_pick_each_sensors_normal_force():
     assert loads[:2].sum() == pytest.approx(weight, rel=0.02)
     assert np.all(np.abs(loads[:2] / loads[:2].sum() - 0.5) < 0.05)
     assert np.isnan(loads[2:]).all()
+
+
+def test_imu_reads_the_floating_base_state_like_the_kinematics(rng):
+    """TORO's IMU frame is on the floating pelvis, so Imu reads its orientation and
+    angular velocity off the state; without noise this equals the frame's kinematics
+    (the general path, used for a frame on any other body) to 1e-12, also for an
+    unnormalized quaternion in the state."""
+    from toro_balance.config import ImuConfig
+    from toro_balance.systems.sensors import Imu
+
+    plant = _toro()
+    cfg = ImuConfig(orientation_noise_deg=0.0, gyro_noise=0.0, gyro_bias_walk=0.0)
+    imu = Imu(plant, "imu", cfg, 0, 0.001)
+    assert imu._from_state
+    ctx = imu.CreateDefaultContext()
+    x = np.concatenate((plant.GetDefaultPositions(), rng.normal(size=plant.num_velocities())))
+    quat = rng.normal(size=4)
+    x[0:4] = 1.3 * quat / np.linalg.norm(quat)
+    x[7 : plant.num_positions()] += rng.uniform(-0.3, 0.3, size=plant.num_positions() - 7)
+    imu.GetInputPort("plant_state").FixValue(ctx, x)
+    fast = imu.GetOutputPort("imu").Eval(ctx).copy()
+    imu._from_state = False
+    ctx2 = imu.CreateDefaultContext()
+    imu.GetInputPort("plant_state").FixValue(ctx2, x)
+    slow = imu.GetOutputPort("imu").Eval(ctx2)
+    assert np.abs(fast[4:] - slow[4:]).max() < 1e-12
+    assert min(np.abs(fast[:4] - slow[:4]).max(), np.abs(fast[:4] + slow[:4]).max()) < 1e-12

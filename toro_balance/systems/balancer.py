@@ -10,7 +10,6 @@ import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import (
-    BasicVector,
     Context,
     DiagramBuilder,
     DiscreteValues,
@@ -119,23 +118,20 @@ class MultiContactBalancer(LeafSystem):
         self._diag = self.DeclareDiscreteState(DIAG.size)
         # memory: F_last_valid (6 Psi) | weights (6 Psi) | fail streak | initialized |
         # time the current fault began (-1: none) | last valid actuation (nu) |
-        # contact lost flags (Psi) | CoM hold active | CoM hold point x, y
+        # CoM hold active | CoM hold point x, y
         self._L0 = 12 * n_ee + 3 + nu
-        mem0 = np.zeros(self._L0 + n_ee + 3)
+        mem0 = np.zeros(self._L0 + 3)
         mem0[12 * n_ee + 2] = -1.0
         self._mem = self.DeclareDiscreteState(mem0)
+        # The contact supervision's lost flags (1 per end effector, latched).
+        self._lost = self.DeclareDiscreteState(n_ee)
         self.DeclareStateOutputPort("actuation", self._u)
         self.DeclareStateOutputPort("contact_wrench_command", self._F)
         self.DeclareStateOutputPort("diagnostics", self._diag)
         # The contact supervision's lost flags (1 per end effector), from the state only
         # (no feedthrough): the estimator sets their weights alpha_i to 0 (section 4.2:
         # "if one end effector is not in contact ... alpha_i = 0").
-        self.DeclareVectorOutputPort(
-            "contact_lost",
-            n_ee,
-            self._calc_lost,
-            prerequisites_of_calc={self.discrete_state_ticket(self._mem)},
-        )
+        self.DeclareStateOutputPort("contact_lost", self._lost)
         # Benchmark hook (``toro-balance bench``): when a list, each tick appends
         # (tick time [s], stage timings) to it.
         self.tick_recorder: list | None = None
@@ -145,10 +141,6 @@ class MultiContactBalancer(LeafSystem):
     @property
     def model(self) -> RobotModel:
         return self._model
-
-    def _calc_lost(self, context: Context, output: BasicVector) -> None:
-        mem = context.get_discrete_state(self._mem).get_value()
-        output.SetFromVector(mem[self._L0 : self._L0 + self._n_ee])
 
     @property
     def algorithm(self) -> BalancerAlgorithm:
@@ -212,9 +204,9 @@ class MultiContactBalancer(LeafSystem):
         t_fault = mem[12 * n_ee + 2]
         u_valid = mem[12 * n_ee + 3 : self._L0]
         L0 = self._L0
-        lost = mem[L0 : L0 + n_ee] > 0.5
-        hold = mem[L0 + n_ee] > 0.5
-        hold_xy = mem[L0 + n_ee + 1 : L0 + n_ee + 3].copy()
+        lost = context.get_discrete_state(self._lost).get_value() > 0.5
+        hold = mem[L0] > 0.5
+        hold_xy = mem[L0 + 1 : L0 + 3].copy()
         diag = context.get_discrete_state(self._diag).get_value().copy()
         t = context.get_time()
 
@@ -276,6 +268,7 @@ class MultiContactBalancer(LeafSystem):
             newly = self._detect_lost(out, ref, w_eff, lost)
             if newly is not None and newly.any():
                 lost = lost | newly
+                discrete.get_mutable_vector(self._lost).SetFromVector(lost.astype(float))
                 if not hold:
                     hold_xy = self._hold_point(out, w_eff, lost)
                     hold = True
@@ -313,9 +306,8 @@ class MultiContactBalancer(LeafSystem):
         mem[12 * n_ee + 1] = 1.0
         mem[12 * n_ee + 2] = t_fault
         mem[12 * n_ee + 3 : L0] = u_valid
-        mem[L0 : L0 + n_ee] = lost
-        mem[L0 + n_ee] = 1.0 if hold else 0.0
-        mem[L0 + n_ee + 1 : L0 + n_ee + 3] = hold_xy
+        mem[L0] = 1.0 if hold else 0.0
+        mem[L0 + 1 : L0 + 3] = hold_xy
         # tick_time_s: this update (up to writing its state back) with the estimator it
         # evaluates, without the time the simulated sensors took inside it (their
         # hardware costs the controller nothing).

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
@@ -138,15 +140,24 @@ class BaseStateEstimator(LeafSystem):
         scaled by the measured load (``load_weighting``) where it is measured, unless
         that leaves no weight at all (no load measured yet at the start, or in flight):
         then unscaled."""
-        alpha = np.maximum(self._alpha_in.Eval(context), 0.0)
+        return np.array(self._weights(context))
+
+    def _weights(self, context: Context) -> list[float]:
+        """:meth:`_alpha` as a list."""
+        # Plain floats: a handful of end effectors costs less than numpy's per-call
+        # overhead.
+        alpha = [a if a > 0.0 else 0.0 for a in self._alpha_in.Eval(context).tolist()]
         if self._lost_in.HasValue(context):
-            alpha[self._lost_in.Eval(context) > 0.5] = 0.0
+            for i, flag in enumerate(self._lost_in.Eval(context).tolist()):
+                if flag > 0.5:
+                    alpha[i] = 0.0
         if self._cfg.load_weighting and self._loads_in.HasValue(context):
-            f = self._loads_in.Eval(context)
-            known = np.isfinite(f)
-            scaled = alpha.copy()
-            scaled[known] *= np.clip((f[known] - self._f0) / (self._f1 - self._f0), 0.0, 1.0)
-            if scaled.sum() > 0.0:
+            f0, span = self._f0, self._f1 - self._f0
+            scaled = list(alpha)
+            for i, f in enumerate(self._loads_in.Eval(context).tolist()):
+                if math.isfinite(f):  # NaN: not measured, the weight stays
+                    scaled[i] *= min(max((f - f0) / span, 0.0), 1.0)
+            if sum(scaled) > 0.0:
                 return scaled
         return alpha
 
@@ -212,11 +223,13 @@ class BaseStateEstimator(LeafSystem):
 
     def _recapture(self, context: Context, discrete: DiscreteValues) -> EventStatus:
         current = context.get_discrete_state(self._poses).get_value()
-        alpha = self._alpha(context)
+        weights = self._weights(context)
+        flags = current[7 * self._n_ee :].tolist()
+        if all((a > 0.0) == (c > 0.5) for a, c in zip(weights, flags, strict=True)):
+            return EventStatus.Succeeded()  # nothing to capture or drop: the state holds
+        alpha = np.array(weights)
         captured = current[7 * self._n_ee :] > 0.5
         stale = (alpha > 0.0) & ~captured
-        if not stale.any() and not (captured & (alpha <= 0.0)).any():
-            return EventStatus.Succeeded()  # nothing to capture or drop: the state holds
         poses = current.copy()
         valid = poses[7 * self._n_ee :].copy()
         if np.any(stale):

@@ -15,10 +15,19 @@ from pydrake.common.value import AbstractValue
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
-from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
+from pydrake.systems.framework import (
+    BasicVector,
+    Context,
+    Diagram,
+    DiagramBuilder,
+    DiscreteValues,
+    EventStatus,
+    LeafSystem,
+)
+from pydrake.systems.primitives import MatrixGain
 
 from ..config import EncoderConfig, FtConfig, ImuConfig
-from ..core.rotation import axis_angle_to_matrix, matrix_to_quat
+from ..core.rotation import axis_angle_to_matrix, matrix_to_quat, quat_to_matrix
 from ..signals import SENSOR_CLOCK
 
 _IMU, _ENC, _FT, _BIAS = 1, 2, 3, 4
@@ -79,6 +88,15 @@ class Imu(LeafSystem):
         self._state = self.DeclareVectorInputPort(
             "plant_state", plant.num_positions() + plant.num_velocities()
         )
+        # The frame's body is the floating base (TORO's IMU on the pelvis): its pose and
+        # angular velocity are read off the state (a quaternion joint's q = (quat_WB,
+        # p_WB), v = (w_WB, v_WB), both in world), without a kinematics pass.
+        body = self._frame.body()
+        self._from_state = body.is_floating_base_body() and body.has_quaternion_dofs()
+        if self._from_state:
+            self._q0 = body.floating_positions_start()
+            self._w0 = plant.num_positions() + body.floating_velocities_start_in_v()
+            self._R_BI = self._frame.GetFixedPoseInBodyFrame().rotation().matrix()
         self._bias = self.DeclareDiscreteState(3)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._walk)
         self.DeclareVectorOutputPort("imu", 7, self._calc)
@@ -94,10 +112,14 @@ class Imu(LeafSystem):
     def _calc(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
         k = int(round(t / self._dt))
-        self._plant.SetPositionsAndVelocities(self._ctx, self._state.Eval(context))
-        X = self._frame.CalcPoseInWorld(self._ctx)
-        R = X.rotation().matrix()
-        w_W = self._frame.CalcSpatialVelocityInWorld(self._ctx).rotational()
+        x = self._state.Eval(context)
+        if self._from_state:
+            R = quat_to_matrix(x[self._q0 : self._q0 + 4]) @ self._R_BI
+            w_W = x[self._w0 : self._w0 + 3]
+        else:
+            self._plant.SetPositionsAndVelocities(self._ctx, x)
+            R = self._frame.CalcPoseInWorld(self._ctx).rotation().matrix()
+            w_W = self._frame.CalcSpatialVelocityInWorld(self._ctx).rotational()
         n = _normal(self._seed, _IMU, k, 6)
         noise = axis_angle_to_matrix(math.radians(self._cfg.orientation_noise_deg) * n[0:3])
         drift = axis_angle_to_matrix(np.array([0.0, 0.0, self._cfg.yaw_drift_rate * t]))
@@ -200,13 +222,16 @@ class AnkleForceTorque(LeafSystem):
         output.SetFromVector(out)
 
 
-class ContactLoads(LeafSystem):
+class ContactLoads(Diagram):
     """The measured normal load per end effector, from the force/torque sensors.
 
     Input ``wrenches`` (6 per sensor, as :class:`AnkleForceTorque` outputs them, the
     sensor's z axis along the contact normal); output ``contact_loads`` (one per end
     effector) [N]: the sensor's f_z for an end effector with a sensor (``sensor_of``
     maps end-effector index -> sensor index), NaN for one without (not measured).
+
+    A Diagram around one Drake ``MatrixGain`` (no Python at run time): a selection matrix
+    whose row for an end effector without a sensor is NaN (NaN times a reading is NaN).
 
     .. pydrake_system::
 
@@ -219,13 +244,13 @@ class ContactLoads(LeafSystem):
 
     def __init__(self, num_ee: int, sensor_of: dict[int, int], num_sensors: int) -> None:
         super().__init__()
-        self._ee = np.array(sorted(sensor_of), dtype=int)
-        self._rows = np.array([6 * sensor_of[i] + 2 for i in self._ee], dtype=int)
-        self._n = num_ee
-        self._in = self.DeclareVectorInputPort("wrenches", 6 * num_sensors)
-        self.DeclareVectorOutputPort("contact_loads", num_ee, self._calc)
-
-    def _calc(self, context: Context, output: BasicVector) -> None:
-        out = np.full(self._n, np.nan)
-        out[self._ee] = self._in.Eval(context)[self._rows]
-        output.SetFromVector(out)
+        D = np.full((num_ee, 6 * num_sensors), np.nan)
+        for i, j in sensor_of.items():
+            D[i] = 0.0
+            D[i, 6 * j + 2] = 1.0
+        builder = DiagramBuilder()
+        gain = builder.AddNamedSystem("select_fz", MatrixGain(D))
+        builder.ExportInput(gain.get_input_port(), "wrenches")
+        builder.ExportOutput(gain.get_output_port(), "contact_loads")
+        builder.BuildInto(self)
+        self.set_name("contact_loads")
