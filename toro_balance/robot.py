@@ -258,11 +258,11 @@ class RobotModel:
         b["R_WB"][:] = X_WB[:, 0:3]
         b["p_WC"][:] = plant.CalcCenterOfMassPositionInWorld(ctx)
         b["M_D"][:] = plant.CalcMassMatrix(ctx)
-        p_WE, R_WE, J_D, zero = b["p_WE"], b["R_WE"], b["J_D"], self._zero3
+        J_D, zero = b["J_D"], self._zero3
+        X = np.array([frame.CalcPoseInWorld(ctx).GetAsMatrix34() for frame in self.frames])
+        b["R_WE"][:] = X[:, :, 0:3]
+        b["p_WE"][:] = X[:, :, 3]
         for i, frame in enumerate(self.frames):
-            X = frame.CalcPoseInWorld(ctx).GetAsMatrix34()
-            R_WE[i] = X[:, 0:3]
-            p_WE[i] = X[:, 3]
             J_D[6 * i : 6 * i + 6] = plant.CalcJacobianSpatialVelocity(
                 ctx, JacobianWrtVariable.kV, frame, zero, W, W
             )

@@ -115,13 +115,14 @@ class BaseStateEstimator(LeafSystem):
         self._plant.SetPositionsAndVelocities(ctx, x)
         k = self._n_ee
         R, p, w, v = out if out is not None else (np.empty((k, 3, 3)), *np.empty((3, k, 3)))
-        for i, f in enumerate(self._model.frames):
-            X = f.CalcPoseInWorld(ctx).GetAsMatrix34()
-            R[i] = X[:, 0:3]
-            p[i] = X[:, 3]
-            V = f.CalcSpatialVelocityInWorld(ctx).get_coeffs()
-            w[i] = V[0:3]
-            v[i] = V[3:6]
+        frames = self._model.frames
+        # Stacked, then split in four assignments (not sixteen small ones).
+        X = np.array([f.CalcPoseInWorld(ctx).GetAsMatrix34() for f in frames])
+        R[:] = X[:, :, 0:3]
+        p[:] = X[:, :, 3]
+        V = np.array([f.CalcSpatialVelocityInWorld(ctx).get_coeffs() for f in frames])
+        w[:] = V[:, 0:3]
+        v[:] = V[:, 3:6]
         return x, R, p, w, v
 
     def _captured(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
