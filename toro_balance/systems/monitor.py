@@ -50,9 +50,10 @@ class ContactMonitor(LeafSystem):
         self._plant = plant
         self._ctx = plant.CreateDefaultContext()
         self._frames = [plant.GetFrameByName(f, robot) for f in ee_frames]
-        self._ee_bodies = [f.body().index() for f in self._frames]
-        self._robot_bodies = set(plant.GetBodyIndices(robot))
-        self._allowed = {plant.GetBodyByName(b, robot).index() for b in allowed_bodies}
+        # Body indices as ints (comparing and hashing pydrake's BodyIndex costs more).
+        self._ee_bodies = [int(f.body().index()) for f in self._frames]
+        self._robot_bodies = {int(b) for b in plant.GetBodyIndices(robot)}
+        self._allowed = {int(plant.GetBodyByName(b, robot).index()) for b in allowed_bodies}
         self._state = self.DeclareVectorInputPort(
             "plant_state", plant.num_positions() + plant.num_velocities()
         )
@@ -87,29 +88,46 @@ class ContactMonitor(LeafSystem):
         """Indices of the end effectors measured through their weld's reaction."""
         return [grasp[0] for grasp in self._grasps]
 
-    def _pairs(self, context: Context):
+    def _bodies(self, context: Context):
+        """(info, body A, body B) per point contact, the indices as ints."""
         results: ContactResults = self._contacts.Eval(context)
         for k in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(k)
-            yield info.bodyA_index(), info.bodyB_index(), info.contact_force(), info.contact_point()
+            yield info, int(info.bodyA_index()), int(info.bodyB_index())
 
     def _calc_wrenches(self, context: Context, output: BasicVector) -> None:
         self._plant.SetPositionsAndVelocities(self._ctx, self._state.Eval(context))
         n = len(self._frames)
         F = np.zeros((n, 6))
-        poses = [f.CalcPoseInWorld(self._ctx) for f in self._frames]
-        for a, b, f_B_W, p_W in self._pairs(context):
+        # Per end effector, the environment's forces on its body summed in world (f) and
+        # their moments about the world origin (p x f); taken to the contact frame once.
+        rows, forces, points = [], [], []
+        robot = self._robot_bodies
+        for info, a, b in self._bodies(context):
+            if (a in robot) == (b in robot):
+                continue  # the robot on itself, or the environment on itself
             for i, body in enumerate(self._ee_bodies):
-                if body == b and a not in self._robot_bodies:
-                    f = f_B_W
-                elif body == a and b not in self._robot_bodies:
-                    f = -f_B_W
+                if body == b:
+                    rows.append(i)
+                    forces.append(info.contact_force())
+                elif body == a:
+                    rows.append(i)
+                    forces.append(-info.contact_force())
                 else:
                     continue
+                points.append(info.contact_point())
+        poses = [f.CalcPoseInWorld(self._ctx) for f in self._frames]
+        if rows:
+            f_W = np.zeros((n, 3))
+            m_W = np.zeros((n, 3))
+            fs, ps = np.array(forces), np.array(points)
+            np.add.at(f_W, rows, fs)
+            np.add.at(m_W, rows, np.cross(ps, fs))
+            for i in set(rows):
                 X = poses[i]
                 R_EW = X.rotation().matrix().T
-                F[i, 0:3] += R_EW @ f
-                F[i, 3:6] += R_EW @ cross(p_W - X.translation(), f)
+                F[i, 0:3] = R_EW @ f_W[i]
+                F[i, 3:6] = R_EW @ (m_W[i] - cross(X.translation(), f_W[i]))
         if self._grasps:
             reactions = self._reactions.Eval(context)
             for i, joint, body, f_g, p_BCm in self._grasps:
@@ -135,7 +153,7 @@ class ContactMonitor(LeafSystem):
 
     def _calc_illegal(self, context: Context, output: BasicVector) -> None:
         bad = 0.0
-        for a, b, _, _ in self._pairs(context):
+        for _, a, b in self._bodies(context):
             for mine, other in ((a, b), (b, a)):
                 if mine in self._robot_bodies and other not in self._robot_bodies:
                     if mine not in self._allowed:

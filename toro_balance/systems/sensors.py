@@ -33,6 +33,7 @@ from ..signals import SENSOR_CLOCK
 _IMU, _ENC, _FT, _BIAS = 1, 2, 3, 4
 
 
+_FT_ORDER = np.array([3, 4, 5, 0, 1, 2])  # (tau, f) coefficients -> (f, tau)
 _BLOCK = 512  # samples drawn per generator call
 _CACHE: dict[tuple[int, int, int], tuple[int, np.ndarray]] = {}
 
@@ -121,9 +122,10 @@ class Imu(LeafSystem):
             R = self._frame.CalcPoseInWorld(self._ctx).rotation().matrix()
             w_W = self._frame.CalcSpatialVelocityInWorld(self._ctx).rotational()
         n = _normal(self._seed, _IMU, k, 6)
-        noise = axis_angle_to_matrix(math.radians(self._cfg.orientation_noise_deg) * n[0:3])
-        drift = axis_angle_to_matrix(np.array([0.0, 0.0, self._cfg.yaw_drift_rate * t]))
-        R_meas = drift @ R @ noise
+        R_meas = R @ axis_angle_to_matrix(math.radians(self._cfg.orientation_noise_deg) * n[0:3])
+        if self._cfg.yaw_drift_rate != 0.0:
+            drift = axis_angle_to_matrix(np.array([0.0, 0.0, self._cfg.yaw_drift_rate * t]))
+            R_meas = drift @ R_meas
         bias = context.get_discrete_state(self._bias).get_value()
         w_I = R.T @ w_W + self._cfg.gyro_noise * n[3:6] + bias
         output.SetFromVector(np.concatenate((matrix_to_quat(R_meas), w_I)))
@@ -161,6 +163,8 @@ class JointEncoders(LeafSystem):
         self._seed = seed
         self._dt = period
         self._n = len(joints)
+        self._rows = np.concatenate((self._qi, self._vi))  # (q, qdot) in x
+        self._scale = np.repeat([config.position_noise, config.velocity_noise], self._n)
         self._state = self.DeclareVectorInputPort(
             "plant_state", plant.num_positions() + plant.num_velocities()
         )
@@ -171,9 +175,7 @@ class JointEncoders(LeafSystem):
         x = self._state.Eval(context)
         k = int(round(context.get_time() / self._dt))
         n = _normal(self._seed, _ENC, k, 2 * self._n)
-        q = x[self._qi] + self._cfg.position_noise * n[: self._n]
-        v = x[self._vi] + self._cfg.velocity_noise * n[self._n :]
-        output.SetFromVector(np.concatenate((q, v)))
+        output.SetFromVector(x[self._rows] + self._scale * n)
 
 
 class AnkleForceTorque(LeafSystem):
@@ -198,6 +200,7 @@ class AnkleForceTorque(LeafSystem):
         super().__init__()
         self._idx = [int(plant.GetJointByName(w).index()) for w in welds]
         self._cfg = config
+        self._scale = np.tile([config.force_noise] * 3 + [config.torque_noise] * 3, len(welds))
         self._seed = seed
         self._dt = period
         self._in = self.DeclareAbstractInputPort(
@@ -210,16 +213,10 @@ class AnkleForceTorque(LeafSystem):
         reactions = self._in.Eval(context)
         k = int(round(context.get_time() / self._dt))
         n = _normal(self._seed, _FT, k, 6 * len(self._idx))
-        out = np.empty(6 * len(self._idx))
-        for j, idx in enumerate(self._idx):
-            F = reactions[idx]  # on the plate (child) by the foot, at and in the joint frame
-            out[6 * j : 6 * j + 3] = (
-                -F.translational() + self._cfg.force_noise * n[6 * j : 6 * j + 3]
-            )
-            out[6 * j + 3 : 6 * j + 6] = (
-                -F.rotational() + self._cfg.torque_noise * n[6 * j + 3 : 6 * j + 6]
-            )
-        output.SetFromVector(out)
+        # Each reaction is on the plate (child) by the foot, at and in the joint frame,
+        # coefficients (tau, f); the sensor reads (f, tau) on the foot: negated, swapped.
+        C = np.array([reactions[i].get_coeffs() for i in self._idx])
+        output.SetFromVector(self._scale * n - C[:, _FT_ORDER].reshape(-1))
 
 
 class ContactLoads(Diagram):
