@@ -9,6 +9,7 @@ solve, they report it (``success`` False) and the caller decides the fallback.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -125,7 +126,7 @@ class WrenchQpSolver:
         """DAQP on the shifted QP (bounds finite, +-1e30 for none); x = y + x_shift."""
         y, _, exitflag, info = self._daqp.solve(H, g_s, A, hi, lo, self._sense.copy())
         x = np.asarray(y, dtype=float) + x_shift
-        ok = exitflag >= 1 and bool(np.isfinite(x).all())
+        ok = exitflag >= 1 and math.isfinite(x.sum())  # (a sum beyond 1e308 fails too)
         iters = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         return QpSolution(x, ok, iters, time.perf_counter() - t0, f"daqp exitflag {exitflag}")
 

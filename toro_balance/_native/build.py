@@ -19,7 +19,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "tick.c"
 LIBRARY = "libtorotick.so"
-FLAGS = ["-O2", "-std=c11", "-shared", "-fPIC"]
+FLAGS = ["-O3", "-std=c11", "-shared", "-fPIC"]
 
 
 def source_hash(source: Path = SOURCE) -> str:

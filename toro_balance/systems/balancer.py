@@ -107,6 +107,8 @@ class MultiContactBalancer(LeafSystem):
         n_ee = self._model.num_ee
         self._n_ee = n_ee
         self._layout = ReferenceLayout(n_ee)
+        # Where the desired end-effector positions sit in the reference (x, y, z each).
+        self._ee_p_rows = self._layout.ee_positions(np.arange(self._layout.size)).ravel()
         nx = plant.num_positions() + plant.num_velocities()
         self._nx = nx
         self._state_in = self.DeclareVectorInputPort("estimated_state", nx)
@@ -161,11 +163,12 @@ class MultiContactBalancer(LeafSystem):
         """Balancing contacts (normal DoF assigned > 0.5) whose frame left its reference
         position by more than ``contact_loss_distance``; never the last support
         (:func:`core.contact.newly_lost`). None when no frame is that far."""
-        d = out.p_WE - self._layout.ee_positions(ref)
-        drift2 = np.einsum("ij,ij->i", d, d)
+        d = out.p_WE.ravel() - ref[self._ee_p_rows]
         limit = self._cfg.contact_loss_distance
-        if drift2.max() <= limit * limit:  # the common case: every contact in place
-            return None
+        if d @ d <= limit * limit:  # the common case: every contact in place (the sum
+            return None  # of the squared drifts bounds each one)
+        d = d.reshape(-1, 3)
+        drift2 = np.einsum("ij,ij->i", d, d)
         drift = np.sqrt(drift2)
         candidates = (w_eff[:, 2] > 0.5) & ~lost & (drift > limit)
         if not candidates.any():
@@ -204,7 +207,8 @@ class MultiContactBalancer(LeafSystem):
         t_fault = mem[12 * n_ee + 2]
         u_valid = mem[12 * n_ee + 3 : self._L0]
         L0 = self._L0
-        lost = context.get_discrete_state(self._lost).get_value() > 0.5
+        lost_flags = context.get_discrete_state(self._lost).get_value()
+        lost = lost_flags > 0.5
         hold = mem[L0] > 0.5
         hold_xy = mem[L0 + 1 : L0 + 3].copy()
         diag = context.get_discrete_state(self._diag).get_value().copy()
@@ -234,10 +238,10 @@ class MultiContactBalancer(LeafSystem):
             return EventStatus.Succeeded()
 
         # Blend assignment changes continuously: at most dt / blend_time per tick.
-        any_lost = bool(lost.any())
+        any_lost = lost_flags.sum() > 0.0
         if not initialized:
             w_eff = w_in.copy()
-        elif any_lost or not np.array_equal(w_in, w_eff):
+        elif any_lost or not (w_in == w_eff).all():
             T = self._cfg.assignment_blend_time
             step = np.full((n_ee, 1), self._cfg.control_period / T if T > 0 else 1.0)
             # Contact supervision: lost contacts blend to interaction within
