@@ -18,9 +18,17 @@ def test_bench_quick_writes_complete_json(tmp_path):
     parts = {"estimator", "plant_queries", "qp_assembly", "qp_solve", "torque_mapping", "other"}
     for key in ("controller_tick_us", "controller_tick_numpy_us"):
         tick = b[key]
-        assert {"p50", "p99", "max", "breakdown", "sensors_excluded_p50"} <= tick.keys()
+        assert {
+            "p50",
+            "p99",
+            "max",
+            "breakdown",
+            "sensors_excluded_p50",
+            "estimator_update_p50",
+        } <= (tick.keys())
         assert set(tick["breakdown"]) == parts
         assert all(v > 0 for v in tick["breakdown"].values())
+        assert tick["estimator_update_p50"] > 0  # the recapture event is in the tick
         iso = b[key.replace("_us", "_isolated_us")]
         assert iso["total"] == pytest.approx(iso["estimator"] + iso["balancer"])
     assert b["controller_tick_us"]["kernel"] == (

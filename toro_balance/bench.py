@@ -42,14 +42,24 @@ def _instrumented_run(
     if record:
         alg.qp_recorder = []
     st.balancer.tick_recorder = []
+    if st.estimator is not None:
+        st.estimator.update_recorder = []
     sim = Simulator(st.diagram)
     sim.Initialize()
     t0 = time.perf_counter()
     sim.AdvanceTo(duration)
     wall = time.perf_counter() - t0
     rec = st.balancer.tick_recorder[1:]  # skip the initialization tick
-    ticks = [r[0] for r in rec]
+    # The estimator's recapture event runs once per tick beside the balancer's update:
+    # its time is added to the tick (both at 1 kHz; aligned from the last tick).
+    events = st.estimator.update_recorder if st.estimator is not None else []
+    n = min(len(rec), len(events)) if events else len(rec)
+    rec = rec[len(rec) - n :]
+    extra = events[len(events) - n :] if events else [0.0] * n
+    ticks = [r[0] + e for r, e in zip(rec, extra, strict=True)]
     stages = {k: [r[1][k] for r in rec] for k in rec[0][1]}
+    stages["estimator_update"] = list(extra)
+    stages["estimator"] = [s + e for s, e in zip(stages["estimator"], extra, strict=True)]
     return st, ticks, stages, wall, alg.qp_recorder
 
 
@@ -66,6 +76,7 @@ def _tick_summary(ticks: list[float], stages: dict[str, list[float]]) -> dict[st
         "ticks": len(ticks),
         "breakdown": breakdown,
         "sensors_excluded_p50": _pct(stages["sensors_excluded"])["p50"],
+        "estimator_update_p50": _pct(stages["estimator_update"])["p50"],
     }
 
 
@@ -82,11 +93,12 @@ def _isolated_tick_p50(st: Any, n: int) -> dict[str, float]:
     bctx = bal.GetMyContextFromRoot(root)
     disc = bal.AllocateDiscreteVariables()
     ectx = est.GetMyContextFromRoot(root)
+    edisc = est.AllocateDiscreteVariables()
     out = BasicVector(est.GetOutputPort("estimated_state").size())
     calc = est._calc if est.kernel == "numpy" else est._calc_native
     res = {}
     for name, fn in (
-        ("estimator", lambda: calc(ectx, out)),
+        ("estimator", lambda: (est._recapture(ectx, edisc), calc(ectx, out))),
         ("balancer", lambda: bal._update(bctx, disc)),
     ):
         times = []
@@ -193,6 +205,7 @@ def main(json_path: str | None, quick: bool = False) -> int:
             f"controller tick ({label}): p50 {tick['p50']:.0f} us, p99 {tick['p99']:.0f} us, "
             f"max {tick['max']:.0f} us ({tick['ticks']} ticks); breakdown p50 "
             + ", ".join(f"{k} {v:.0f} us" for k, v in tick["breakdown"].items())
+            + f" (estimator's recapture event {tick['estimator_update_p50']:.0f} us of it)"
             + f"; sensors (excluded) {tick['sensors_excluded_p50']:.0f} us; "
             f"isolated (no simulator between ticks) {iso['total']:.0f} us"
         )

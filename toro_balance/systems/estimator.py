@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -14,6 +15,7 @@ from ..config import ConfigError, EstimatorConfig, validate_estimator
 from ..core.estimation import estimate_base
 from ..core.rotation import matrix_to_quat, quat_to_matrix
 from ..robot import RobotModel
+from ..signals import SENSOR_CLOCK
 
 
 class BaseStateEstimator(LeafSystem):
@@ -77,6 +79,10 @@ class BaseStateEstimator(LeafSystem):
         init[7 * n_ee :] = 1.0
         self._poses = self.DeclareDiscreteState(init)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._recapture)
+        # Benchmark hook (``toro-balance bench``): when a list, each recapture event
+        # appends its duration [s] (part of the estimator's cost per tick), without the
+        # time of the simulated sensors it evaluates.
+        self.update_recorder: list | None = None
         nq, nv = plant.num_positions(), plant.num_velocities()
         self._x0 = np.zeros(nq + nv)
         self._poses_key: bytes | None = None
@@ -223,6 +229,15 @@ class BaseStateEstimator(LeafSystem):
         output.SetFromVector(x)
 
     def _recapture(self, context: Context, discrete: DiscreteValues) -> EventStatus:
+        if self.update_recorder is None:
+            return self._recapture_poses(context, discrete)
+        t0, s0 = time.perf_counter(), SENSOR_CLOCK.total
+        try:
+            return self._recapture_poses(context, discrete)
+        finally:  # without the simulated sensors it evaluates (as the balancer's tick)
+            self.update_recorder.append(time.perf_counter() - t0 - (SENSOR_CLOCK.total - s0))
+
+    def _recapture_poses(self, context: Context, discrete: DiscreteValues) -> EventStatus:
         current = context.get_discrete_state(self._poses).get_value()
         weights = self._weights(context)
         flags = current[7 * self._n_ee :].tolist()
