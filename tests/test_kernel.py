@@ -283,3 +283,48 @@ def test_damped_pinv_forms_agree_with_core(rng):
         P.factor(0.0)
         y = rng.normal(size=4)
         np.testing.assert_allclose(P.apply(y), np.linalg.pinv(J) @ y, atol=1e-9)
+
+
+@needs_kernel
+def test_tree_kinematics_equals_drake(rng):
+    """The compiled joint-tree kinematics (the estimator's relative poses and velocities)
+    against Drake's with the base at the identity and at rest: TORO's four end-effector
+    frames at 20 random joint states, to 1e-12. A prismatic joint on a path is refused
+    (the estimator then asks Drake)."""
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.tree import PrismaticJoint, SpatialInertia
+
+    from toro_balance.diagram import TORO_END_EFFECTORS, add_toro
+    from toro_balance.robot import RobotModel
+
+    plant = MultibodyPlant(0.0)
+    add_toro(plant)
+    plant.Finalize()
+    m = RobotModel(plant, list(TORO_END_EFFECTORS.values()), "pelvis")
+    q_index = {int(i): k for k, i in enumerate(m.joint_q)}
+    v_index = {int(i): k for k, i in enumerate(m.joint_v)}
+    tree = kernel.TreeKinematics(plant, m.base, m.frames, q_index, v_index)
+    ctx = plant.CreateDefaultContext()
+    for _ in range(20):
+        x = np.zeros(plant.num_positions() + plant.num_velocities())
+        x[0] = 1.0
+        tree.q[:] = rng.uniform(-1.5, 1.5, m.n)
+        tree.qd[:] = rng.normal(0.0, 2.0, m.n)
+        x[m.joint_q], x[m.nq + m.joint_v] = tree.q, tree.qd
+        plant.SetPositionsAndVelocities(ctx, x)
+        tree.compute()
+        for i, f in enumerate(m.frames):
+            X, V = f.CalcPoseInWorld(ctx), f.CalcSpatialVelocityInWorld(ctx)
+            np.testing.assert_allclose(tree.R_BE[i], X.rotation().matrix(), atol=1e-12)
+            np.testing.assert_allclose(tree.p_BE[i], X.translation(), atol=1e-12)
+            np.testing.assert_allclose(tree.w_BE[i], V.rotational(), atol=1e-12)
+            np.testing.assert_allclose(tree.v_BE[i], V.translational(), atol=1e-12)
+
+    slider = MultibodyPlant(0.0)
+    inertia = SpatialInertia.SolidBoxWithMass(1.0, 0.1, 0.1, 0.1)
+    base = slider.AddRigidBody("base", inertia)
+    tip = slider.AddRigidBody("tip", inertia)
+    slider.AddJoint(PrismaticJoint("slide", base.body_frame(), tip.body_frame(), [1.0, 0.0, 0.0]))
+    slider.Finalize()
+    with pytest.raises(ValueError, match="prismatic"):
+        kernel.TreeKinematics(slider, base, [tip.body_frame()], {7: 0}, {6: 0})

@@ -4,7 +4,9 @@ When the library was built at install time, C runs:
 - the balancer's arithmetic after the plant queries (robot quantities in CoM
   coordinates, impedances, null-space torque, QP assembly, torque mapping;
   :class:`TickWorkspace`);
-- the base estimation of section 4.2 (:class:`EstimatorWorkspace`);
+- the base estimation of section 4.2 (:class:`EstimatorWorkspace`) and its leg
+  kinematics, the end effectors relative to the base (:class:`TreeKinematics`, on the
+  joint tree read from Drake's model; tested against Drake's kinematics);
 - the feed-forward's damped pseudo-inverse (36) (:class:`DampedPinv`).
 
 The numpy modules remain the reference, and ``tests/test_kernel.py`` checks that both
@@ -138,6 +140,10 @@ class _Library:
             getattr(lib, name).restype = None
         self.pinv_factor, self.pinv_apply = lib.tb_pinv_factor, lib.tb_pinv_apply
         self.pinv_apply_t = lib.tb_pinv_apply_t
+        lib.tb_tree_kinematics.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 8
+        lib.tb_tree_kinematics.argtypes += [ctypes.c_int] + [ctypes.c_void_p] * 7
+        lib.tb_tree_kinematics.restype = None
+        self.tree_kinematics = lib.tb_tree_kinematics
         self.lib = lib
 
 
@@ -297,6 +303,110 @@ class EstimatorWorkspace:
         """True on success; False when no weight is positive or the orientations cancel
         (the numpy path then decides)."""
         return self._fn(self.k, self.alpha_imu, *self._args) == 0
+
+
+def _pose12(X: Any) -> np.ndarray:
+    """A RigidTransform as 12 numbers: R row-major, then p."""
+    return np.concatenate((X.rotation().matrix().ravel(), X.translation()))
+
+
+class TreeKinematics:
+    """The end-effector frames' poses and velocities relative to the floating base,
+    expressed in the base frame, from the joints' positions and rates alone: what
+    ``BaseStateEstimator`` asks Drake for with the base at the identity and at rest, in
+    one compiled call (``tb_tree_kinematics``) on the joint tree that Drake's model
+    gives (its frames, axes and weld poses, read once).
+
+    ``q_index[j]`` / ``v_index[j]``: where the plant's q / v entry of a 1-DoF joint sits
+    in the q / qd vectors passed to :meth:`compute`. Raises ``ValueError`` when a joint
+    on a path from the base to a frame is neither revolute nor welded, or a frame is not
+    below the base (the caller then asks Drake).
+    """
+
+    def __init__(
+        self,
+        plant: Any,
+        base: Any,
+        frames: list[Any],
+        q_index: dict[int, int],
+        v_index: dict[int, int],
+    ) -> None:
+        lib = _load()
+        if lib is None:
+            raise RuntimeError(status())
+        self._fn = lib.tree_kinematics
+        parent_joint = {}
+        for j in plant.GetJointIndices():
+            joint = plant.get_joint(j)
+            parent_joint[int(joint.child_body().index())] = joint
+        order: list[Any] = []  # joints, parents first
+        slot: dict[int, int] = {}  # joint index -> position in order
+        bodies = []
+        for frame in frames:
+            path, b = [], frame.body()
+            while b.index() != base.index():
+                joint = parent_joint.get(int(b.index()))
+                if joint is None:
+                    raise ValueError(f"frame '{frame.name()}' is not below the base")
+                path.append(joint)
+                b = joint.parent_body()
+            if not path:
+                raise ValueError(f"frame '{frame.name()}' is on the base itself")
+            for joint in reversed(path):
+                if int(joint.index()) not in slot:
+                    slot[int(joint.index())] = len(order)
+                    order.append(joint)
+            bodies.append(slot[int(path[0].index())])
+        nj = len(order)
+        self.parent = np.full(nj, -1, dtype=np.int32)
+        self.qi = np.full(nj, -1, dtype=np.int32)
+        self.vi = np.full(nj, -1, dtype=np.int32)
+        self.X_PF = np.zeros((nj, 12))
+        self.X_MC = np.zeros((nj, 12))
+        self.axis = np.zeros((nj, 3))
+        for j, joint in enumerate(order):
+            up = parent_joint.get(int(joint.parent_body().index()))
+            if joint.parent_body().index() != base.index():
+                self.parent[j] = slot[int(up.index())]
+            X_PF = joint.frame_on_parent().GetFixedPoseInBodyFrame()
+            kind = joint.type_name()
+            if kind == "weld":
+                X_PF = X_PF @ joint.X_FM()
+            elif kind == "revolute":
+                self.qi[j] = q_index[joint.position_start()]
+                self.vi[j] = v_index[joint.velocity_start()]
+                self.axis[j] = joint.revolute_axis()
+            else:
+                raise ValueError(f"joint '{joint.name()}' is {kind} (revolute or weld only)")
+            self.X_PF[j] = _pose12(X_PF)
+            self.X_MC[j] = _pose12(joint.frame_on_child().GetFixedPoseInBodyFrame().inverse())
+        k = len(frames)
+        self.k = k
+        self.body = np.array(bodies, dtype=np.int32)
+        self.X_CE = np.array([_pose12(f.GetFixedPoseInBodyFrame()) for f in frames])
+        self.q = np.zeros(len(q_index))
+        self.qd = np.zeros(len(v_index))
+        self.R_BE = np.zeros((k, 3, 3))
+        self.p_BE = np.zeros((k, 3))
+        self.w_BE = np.zeros((k, 3))
+        self.v_BE = np.zeros((k, 3))
+        self._work = np.zeros(18 * nj)
+        self._nj = nj
+        arrays = (self.parent, self.qi, self.vi, self.X_PF, self.X_MC, self.axis, self.q, self.qd)
+        self._args1 = [a.ctypes.data for a in arrays]
+        outs = (self.body, self.X_CE, self._work, self.R_BE, self.p_BE, self.w_BE, self.v_BE)
+        self._args2 = [a.ctypes.data for a in outs]
+
+    def compute(self) -> None:
+        """From ``q``, ``qd`` into ``R_BE``, ``p_BE``, ``w_BE``, ``v_BE``."""
+        self._fn(self._nj, *self._args1, self.k, *self._args2)
+
+    def use_buffers(
+        self, R_BE: np.ndarray, p_BE: np.ndarray, w_BE: np.ndarray, v_BE: np.ndarray
+    ) -> None:
+        """Write the results into these (C-contiguous float64) arrays instead."""
+        self.R_BE, self.p_BE, self.w_BE, self.v_BE = R_BE, p_BE, w_BE, v_BE
+        self._args2[3:] = [a.ctypes.data for a in (R_BE, p_BE, w_BE, v_BE)]
 
 
 class DampedPinv:

@@ -639,6 +639,80 @@ int tb_estimate(int k, double alpha_imu, const double *alpha, const double *R_WE
     return 0;
 }
 
+/* ------------------------------------------------------ joint-tree kinematics */
+
+static void cross3(const double *a, const double *b, double *c) {
+    c[0] = a[1] * b[2] - a[2] * b[1];
+    c[1] = a[2] * b[0] - a[0] * b[2];
+    c[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* Poses and velocities of k frames relative to a tree's root body B, expressed in B (the
+ * estimator's leg kinematics: what Drake gives with B at the identity and at rest).
+ * Joints in topological order, revolute or (qi < 0) welded; per joint j: parent[j], the
+ * joint whose child body is j's parent body (-1: B); qi[j], vi[j], the entries of q and
+ * qd; X_PF[j] (12: R row-major, then p), the joint's parent frame F in the parent body
+ * (a weld's fixed X_FM folded in); X_MC[j] (12), the child body C in the joint's child
+ * frame M; axis[j] (3), the unit axis in F (= M). Revolute: R_FM = rot(axis, q[qi]),
+ * p_FM = 0. Frame i is fixed in the child body of joint body[i] at X_CE[i] (12).
+ * work: 18 per joint. Out R_BE (k x 9), p_BE, w_BE, v_BE (k x 3). */
+void tb_tree_kinematics(int nj, const int *parent, const int *qi, const int *vi,
+                        const double *X_PF, const double *X_MC, const double *axis,
+                        const double *q, const double *qd, int k, const int *body,
+                        const double *X_CE, double *work, double *R_BE, double *p_BE,
+                        double *w_BE, double *v_BE) {
+    static const double I3[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, Z3[3] = {0, 0, 0};
+    for (int j = 0; j < nj; j++) {
+        const int pj = parent[j];
+        const double *Rp = pj < 0 ? I3 : work + 18 * pj, *pp = pj < 0 ? Z3 : work + 18 * pj + 9;
+        const double *wp = pj < 0 ? Z3 : work + 18 * pj + 12;
+        const double *vp = pj < 0 ? Z3 : work + 18 * pj + 15;
+        double *R = work + 18 * j, *p = R + 9, *w = R + 12, *v = R + 15;
+        const double *XF = X_PF + 12 * j, *XM = X_MC + 12 * j;
+        double R_BF[9], p_BF[3], R_BM[9], t[3], a[3] = {0, 0, 0}, aq = 0.0;
+        mat_mul(Rp, XF, R_BF);
+        r_mul(Rp, XF + 9, t);
+        for (int c = 0; c < 3; c++) p_BF[c] = pp[c] + t[c];
+        if (qi[j] >= 0) {
+            double ax[3], R_FM[9];
+            for (int c = 0; c < 3; c++) ax[c] = axis[3 * j + c] * q[qi[j]];
+            axis_angle(ax, R_FM);
+            mat_mul(R_BF, R_FM, R_BM);
+            r_mul(R_BF, axis + 3 * j, a);
+            aq = qd[vi[j]];
+        } else {
+            memcpy(R_BM, R_BF, sizeof R_BM);
+        }
+        mat_mul(R_BM, XM, R);
+        r_mul(R_BM, XM + 9, t);
+        for (int c = 0; c < 3; c++) p[c] = p_BF[c] + t[c];
+        /* w_C = w_P + a qd; v_C = v_P + w_P x (p_C - p_P) + (a qd) x (p_C - p_F) */
+        double d[3], e[3], u[3], wa[3];
+        for (int c = 0; c < 3; c++) {
+            d[c] = p[c] - pp[c];
+            e[c] = p[c] - p_BF[c];
+            wa[c] = a[c] * aq;
+            w[c] = wp[c] + wa[c];
+        }
+        cross3(wp, d, t);
+        cross3(wa, e, u);
+        for (int c = 0; c < 3; c++) v[c] = vp[c] + t[c] + u[c];
+    }
+    for (int i = 0; i < k; i++) {
+        const double *R = work + 18 * body[i], *p = R + 9, *w = R + 12, *v = R + 15;
+        const double *XE = X_CE + 12 * i;
+        double t[3], u[3];
+        mat_mul(R, XE, R_BE + 9 * i);
+        r_mul(R, XE + 9, t);
+        for (int c = 0; c < 3; c++) p_BE[3 * i + c] = p[c] + t[c];
+        cross3(w, t, u);
+        for (int c = 0; c < 3; c++) {
+            w_BE[3 * i + c] = w[c];
+            v_BE[3 * i + c] = v[c] + u[c];
+        }
+    }
+}
+
 /* ------------------------------------------------- damped pseudo-inverse (36) */
 
 /* Factor the damped Gram matrix of J (m x n): L L^T = J J^T + rho^2 I (m <= n) or

@@ -96,8 +96,23 @@ class BaseStateEstimator(LeafSystem):
         # The compiled estimation (``kernel``) when built and allowed by config.kernel.
         self._ews: native.EstimatorWorkspace | None = None
         self._ews_key: bytes | None = None  # the captured poses in its buffers
+        # ... and its joint-tree kinematics (the relative poses and velocities in one
+        # call; Drake's for a tree it does not cover).
+        self._tree: native.TreeKinematics | None = None
         if config.kernel != "numpy" and native.available():
-            self._ews = native.EstimatorWorkspace(n_ee, config.alpha_imu, self._R_BI)
+            self._ews = ews = native.EstimatorWorkspace(n_ee, config.alpha_imu, self._R_BI)
+            model = self._model
+            try:
+                self._tree = native.TreeKinematics(
+                    plant,
+                    model.base,
+                    model.frames,
+                    {int(i): k for k, i in enumerate(model.joint_q)},
+                    {int(i): k for k, i in enumerate(model.joint_v)},
+                )
+                self._tree.use_buffers(ews.R_BE, ews.p_BE, ews.w_BE, ews.v_BE)
+            except ValueError:
+                self._tree = None
         elif config.kernel == "native":
             raise ConfigError(f"estimator: 'kernel': 'native' was asked for, but {native.status()}")
         self.DeclareVectorOutputPort(
@@ -212,7 +227,16 @@ class BaseStateEstimator(LeafSystem):
         n_ee = self._n_ee
         poses = context.get_discrete_state(self._poses).get_value()
         js = self._joint_in.Eval(context)
-        x = self._relative(js[:n], js[n:], (ews.R_BE, ews.p_BE, ews.w_BE, ews.v_BE))[0]
+        tree = self._tree
+        if tree is None:
+            x = self._relative(js[:n], js[n:], (ews.R_BE, ews.p_BE, ews.w_BE, ews.v_BE))[0]
+        else:
+            tree.q[:] = js[:n]
+            tree.qd[:] = js[n:]
+            tree.compute()  # into ews.R_BE, p_BE, w_BE, v_BE
+            x = self._x0.copy()
+            x[self._xq] = tree.q
+            x[self._xv] = tree.qd
         R_WE, p_WE = self._captured(poses)
         if self._ews_key is not self._poses_key:  # copied into the kernel's buffers once
             ews.R_WE[:] = R_WE
