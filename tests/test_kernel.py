@@ -75,8 +75,9 @@ def _compare_ticks(alg, x, ref, w, F_warm=None, lost=None):
     assert a.saturated == b.saturated
     assert b.delta_c == pytest.approx(a.delta_c, rel=1e-6, abs=1e-6)
     assert b.delta_int == pytest.approx(a.delta_int, rel=1e-6, abs=1e-6)
-    for f in ("p_WC", "p_WE", "R_WE"):
-        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    np.testing.assert_array_equal(a.p_WC, b.p_WC)  # Drake's, on both paths
+    for f in ("p_WE", "R_WE"):  # the kernel's from its joint tree, numpy's from Drake
+        _close(getattr(a, f), getattr(b, f))
     return a, b
 
 
@@ -287,10 +288,11 @@ def test_damped_pinv_forms_agree_with_core(rng):
 
 @needs_kernel
 def test_tree_kinematics_equals_drake(rng):
-    """The compiled joint-tree kinematics (the estimator's relative poses and velocities)
-    against Drake's with the base at the identity and at rest: TORO's four end-effector
-    frames at 20 random joint states, to 1e-12. A prismatic joint on a path is refused
-    (the estimator then asks Drake)."""
+    """The compiled joint-tree kinematics against Drake's, to 1e-12: the estimator's
+    relative poses and velocities (base at the identity and at rest) of TORO's four
+    end-effector frames at 20 random joint states, and the balancer's world poses and
+    Jacobians at 10 random states with a random base pose. A prismatic joint on a path
+    is refused (Drake's queries then stay)."""
     from pydrake.multibody.plant import MultibodyPlant
     from pydrake.multibody.tree import PrismaticJoint, SpatialInertia
 
@@ -319,6 +321,32 @@ def test_tree_kinematics_equals_drake(rng):
             np.testing.assert_allclose(tree.p_BE[i], X.translation(), atol=1e-12)
             np.testing.assert_allclose(tree.w_BE[i], V.rotational(), atol=1e-12)
             np.testing.assert_allclose(tree.v_BE[i], V.translational(), atol=1e-12)
+
+    # In world, for a random base pose: the poses and Drake's spatial-velocity Jacobians.
+    from pydrake.multibody.tree import JacobianWrtVariable
+
+    k, nv = len(m.frames), plant.num_velocities()
+    R_WE, p_WE, J = np.zeros((k, 3, 3)), np.zeros((k, 3)), np.zeros((6 * k, nv))
+    tree.use_world_buffers(R_WE, p_WE, J, m.base.floating_velocities_start_in_v())
+    W = plant.world_frame()
+    for _ in range(10):
+        x = np.zeros(plant.num_positions() + nv)
+        quat = rng.normal(size=4)
+        x[0:4], x[4:7] = quat / np.linalg.norm(quat), rng.normal(size=3)
+        tree.q[:] = x[m.joint_q] = rng.uniform(-1.5, 1.5, m.n)
+        plant.SetPositions(ctx, x[: m.nq])
+        tree.compute()
+        tree.R_WB[:] = quat_to_matrix(x[0:4])
+        tree.p_WB[:] = x[4:7]
+        tree.world()
+        for i, f in enumerate(m.frames):
+            X = f.CalcPoseInWorld(ctx)
+            np.testing.assert_allclose(R_WE[i], X.rotation().matrix(), atol=1e-12)
+            np.testing.assert_allclose(p_WE[i], X.translation(), atol=1e-12)
+            J_drake = plant.CalcJacobianSpatialVelocity(
+                ctx, JacobianWrtVariable.kV, f, np.zeros(3), W, W
+            )
+            np.testing.assert_allclose(J[6 * i : 6 * i + 6], J_drake, atol=1e-12)
 
     slider = MultibodyPlant(0.0)
     inertia = SpatialInertia.SolidBoxWithMass(1.0, 0.1, 0.1, 0.1)

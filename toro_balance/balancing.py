@@ -149,6 +149,7 @@ class BalancerAlgorithm:
         if cfg.kernel != "numpy" and native.available():
             self._ws = self._make_workspace()
             self.kernel = "native"
+            model.attach_tree_kinematics(self._ws.b)
         elif cfg.kernel == "native":
             raise ValueError(f"'kernel': 'native' was asked for, but {native.status()}")
         model.use_kernel = self.kernel == "native"

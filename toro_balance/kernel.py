@@ -144,6 +144,11 @@ class _Library:
         lib.tb_tree_kinematics.argtypes += [ctypes.c_int] + [ctypes.c_void_p] * 7
         lib.tb_tree_kinematics.restype = None
         self.tree_kinematics = lib.tb_tree_kinematics
+        lib.tb_tree_world.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 5 + [ctypes.c_int]
+        lib.tb_tree_world.argtypes += [ctypes.c_void_p] * 5 + [ctypes.c_int] * 2
+        lib.tb_tree_world.argtypes += [ctypes.c_void_p] * 3
+        lib.tb_tree_world.restype = None
+        self.tree_world = lib.tb_tree_world
         self.lib = lib
 
 
@@ -335,6 +340,7 @@ class TreeKinematics:
         if lib is None:
             raise RuntimeError(status())
         self._fn = lib.tree_kinematics
+        self._world_fn = lib.tree_world
         parent_joint = {}
         for j in plant.GetJointIndices():
             joint = plant.get_joint(j)
@@ -361,6 +367,7 @@ class TreeKinematics:
         self.parent = np.full(nj, -1, dtype=np.int32)
         self.qi = np.full(nj, -1, dtype=np.int32)
         self.vi = np.full(nj, -1, dtype=np.int32)
+        self.vcol = np.full(nj, -1, dtype=np.int32)  # the joint's column in the plant's v
         self.X_PF = np.zeros((nj, 12))
         self.X_MC = np.zeros((nj, 12))
         self.axis = np.zeros((nj, 3))
@@ -375,6 +382,7 @@ class TreeKinematics:
             elif kind == "revolute":
                 self.qi[j] = q_index[joint.position_start()]
                 self.vi[j] = v_index[joint.velocity_start()]
+                self.vcol[j] = joint.velocity_start()
                 self.axis[j] = joint.revolute_axis()
             else:
                 raise ValueError(f"joint '{joint.name()}' is {kind} (revolute or weld only)")
@@ -390,7 +398,7 @@ class TreeKinematics:
         self.p_BE = np.zeros((k, 3))
         self.w_BE = np.zeros((k, 3))
         self.v_BE = np.zeros((k, 3))
-        self._work = np.zeros(18 * nj)
+        self._work = np.zeros(30 * nj)
         self._nj = nj
         arrays = (self.parent, self.qi, self.vi, self.X_PF, self.X_MC, self.axis, self.q, self.qd)
         self._args1 = [a.ctypes.data for a in arrays]
@@ -401,12 +409,38 @@ class TreeKinematics:
         """From ``q``, ``qd`` into ``R_BE``, ``p_BE``, ``w_BE``, ``v_BE``."""
         self._fn(self._nj, *self._args1, self.k, *self._args2)
 
+    def world(self) -> None:
+        """After :meth:`compute`: ``R_WE``, ``p_WE`` and the Jacobian ``J`` (Drake's
+        ``CalcJacobianSpatialVelocity`` layout, with respect to v) for the base pose in
+        ``R_WB``, ``p_WB`` (buffers set by :meth:`use_world_buffers`)."""
+        self._world_fn(self._nj, *self._wargs1, self.k, *self._wargs2)
+
+    def use_world_buffers(
+        self, R_WE: np.ndarray, p_WE: np.ndarray, J: np.ndarray, base_velocity_start: int
+    ) -> None:
+        """Where :meth:`world` writes (C-contiguous float64: (k, 3, 3), (k, 3), (6k, nv));
+        ``base_velocity_start``: the base's first entry of v (w_WB, then v_WB)."""
+        self.R_WB = np.eye(3)
+        self.p_WB = np.zeros(3)
+        self.R_WE, self.p_WE, self.J = R_WE, p_WE, J
+        nv = J.shape[1]
+        self._wargs1 = [a.ctypes.data for a in (self.parent, self.qi, self.vcol, self.axis)]
+        self._wargs1.insert(4, self._work.ctypes.data)
+        self._wargs2 = [
+            *(a.ctypes.data for a in (self.body, self.R_BE, self.p_BE, self.R_WB, self.p_WB)),
+            nv,
+            int(base_velocity_start),
+            *(a.ctypes.data for a in (R_WE, p_WE, J)),
+        ]
+
     def use_buffers(
         self, R_BE: np.ndarray, p_BE: np.ndarray, w_BE: np.ndarray, v_BE: np.ndarray
     ) -> None:
         """Write the results into these (C-contiguous float64) arrays instead."""
         self.R_BE, self.p_BE, self.w_BE, self.v_BE = R_BE, p_BE, w_BE, v_BE
         self._args2[3:] = [a.ctypes.data for a in (R_BE, p_BE, w_BE, v_BE)]
+        if hasattr(self, "_wargs2"):  # :meth:`world` reads them too
+            self._wargs2[1:3] = [R_BE.ctypes.data, p_BE.ctypes.data]
 
 
 class DampedPinv:

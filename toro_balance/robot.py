@@ -24,11 +24,14 @@ Quantities (all in world):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, JointIndex, ModelInstanceIndex
 
+from . import kernel
+from .core.rotation import quat_to_matrix
 from .core.spatial import rotated_grasp_matrix, skew
 from .kernel import DampedPinv
 
@@ -152,6 +155,34 @@ class RobotModel:
         # use_kernel (the balancer sets it from BalancerConfig.kernel).
         self.use_kernel = True
         self._pinv: DampedPinv | None = None
+        # The compiled joint-tree kinematics for the end effectors' poses and Jacobians,
+        # writing into one set of buffers (attach_tree_kinematics); Drake's otherwise.
+        self._tree: Any = None
+        self._tree_b: dict[str, np.ndarray] | None = None
+        self._qs = qs
+
+    def attach_tree_kinematics(self, b: dict[str, np.ndarray]) -> bool:
+        """Let :meth:`query_into` compute the end-effector poses and Jacobians with the
+        compiled joint-tree kinematics (``kernel.TreeKinematics``; tested against
+        Drake's) when it fills these buffers (the kernel's workspace). False, and
+        Drake's queries stay, without the kernel or for a tree it does not cover."""
+        if not kernel.available():
+            return False
+        try:
+            tree = kernel.TreeKinematics(
+                self.plant,
+                self.base,
+                self.frames,
+                {int(i): k for k, i in enumerate(self.joint_q)},
+                {int(i): k for k, i in enumerate(self.joint_v)},
+            )
+        except ValueError:
+            return False
+        tree.use_world_buffers(
+            b["R_WE"], b["p_WE"], b["J_D"], self.base.floating_velocities_start_in_v()
+        )
+        self._tree, self._tree_b = tree, b
+        return True
 
     @property
     def num_ee(self) -> int:
@@ -254,6 +285,23 @@ class RobotModel:
         plant.SetPositionsAndVelocities(ctx, x)
         v = x[self.nq :]
         b["v"][:] = v
+        tree = self._tree
+        if tree is not None and b is self._tree_b:
+            # The end effectors from the joint tree; Drake for the CoM and M.
+            qs = self._qs
+            tree.q[:] = x[self.joint_q]
+            tree.qd[:] = v[self.joint_v]
+            tree.compute()
+            tree.R_WB[:] = quat_to_matrix(x[qs : qs + 4])
+            tree.p_WB[:] = x[qs + 4 : qs + 7]
+            tree.world()  # into b["R_WE"], b["p_WE"], b["J_D"]
+            b["R_WB"][:] = tree.R_WB
+            b["p_WC"][:] = plant.CalcCenterOfMassPositionInWorld(ctx)
+            b["M_D"][:] = plant.CalcMassMatrix(ctx)
+            b["w_WB"][:] = v[self.w_idx]
+            b["q_j"][:] = tree.q
+            b["v_j"][:] = tree.qd
+            return tree.p_WB.copy()
         X_WB = self.base.EvalPoseInWorld(ctx).GetAsMatrix34()
         b["R_WB"][:] = X_WB[:, 0:3]
         b["p_WC"][:] = plant.CalcCenterOfMassPositionInWorld(ctx)

@@ -655,7 +655,8 @@ static void cross3(const double *a, const double *b, double *c) {
  * (a weld's fixed X_FM folded in); X_MC[j] (12), the child body C in the joint's child
  * frame M; axis[j] (3), the unit axis in F (= M). Revolute: R_FM = rot(axis, q[qi]),
  * p_FM = 0. Frame i is fixed in the child body of joint body[i] at X_CE[i] (12).
- * work: 18 per joint. Out R_BE (k x 9), p_BE, w_BE, v_BE (k x 3). */
+ * work: 30 per joint (per joint: the child body's R, p, w, v, then R_BF, p_BF, which
+ * tb_tree_world reads). Out R_BE (k x 9), p_BE, w_BE, v_BE (k x 3). */
 void tb_tree_kinematics(int nj, const int *parent, const int *qi, const int *vi,
                         const double *X_PF, const double *X_MC, const double *axis,
                         const double *q, const double *qd, int k, const int *body,
@@ -664,12 +665,13 @@ void tb_tree_kinematics(int nj, const int *parent, const int *qi, const int *vi,
     static const double I3[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, Z3[3] = {0, 0, 0};
     for (int j = 0; j < nj; j++) {
         const int pj = parent[j];
-        const double *Rp = pj < 0 ? I3 : work + 18 * pj, *pp = pj < 0 ? Z3 : work + 18 * pj + 9;
-        const double *wp = pj < 0 ? Z3 : work + 18 * pj + 12;
-        const double *vp = pj < 0 ? Z3 : work + 18 * pj + 15;
-        double *R = work + 18 * j, *p = R + 9, *w = R + 12, *v = R + 15;
+        const double *Rp = pj < 0 ? I3 : work + 30 * pj, *pp = pj < 0 ? Z3 : work + 30 * pj + 9;
+        const double *wp = pj < 0 ? Z3 : work + 30 * pj + 12;
+        const double *vp = pj < 0 ? Z3 : work + 30 * pj + 15;
+        double *R = work + 30 * j, *p = R + 9, *w = R + 12, *v = R + 15;
+        double *R_BF = R + 18, *p_BF = R + 27;
         const double *XF = X_PF + 12 * j, *XM = X_MC + 12 * j;
-        double R_BF[9], p_BF[3], R_BM[9], t[3], a[3] = {0, 0, 0}, aq = 0.0;
+        double R_BM[9], t[3], a[3] = {0, 0, 0}, aq = 0.0;
         mat_mul(Rp, XF, R_BF);
         r_mul(Rp, XF + 9, t);
         for (int c = 0; c < 3; c++) p_BF[c] = pp[c] + t[c];
@@ -699,7 +701,7 @@ void tb_tree_kinematics(int nj, const int *parent, const int *qi, const int *vi,
         for (int c = 0; c < 3; c++) v[c] = vp[c] + t[c] + u[c];
     }
     for (int i = 0; i < k; i++) {
-        const double *R = work + 18 * body[i], *p = R + 9, *w = R + 12, *v = R + 15;
+        const double *R = work + 30 * body[i], *p = R + 9, *w = R + 12, *v = R + 15;
         const double *XE = X_CE + 12 * i;
         double t[3], u[3];
         mat_mul(R, XE, R_BE + 9 * i);
@@ -709,6 +711,49 @@ void tb_tree_kinematics(int nj, const int *parent, const int *qi, const int *vi,
         for (int c = 0; c < 3; c++) {
             w_BE[3 * i + c] = w[c];
             v_BE[3 * i + c] = v[c] + u[c];
+        }
+    }
+}
+
+/* After tb_tree_kinematics (its work, R_BE, p_BE): the frames in world for the base
+ * pose R_WB, p_WB, and their spatial-velocity Jacobians with respect to v in Drake's
+ * layout (rows w, v per frame; the base's w_WB, v_WB at columns vs..vs+5, expressed in
+ * world; joint j's rate at column vcol[j]; nv columns, zero elsewhere).
+ * Out R_WE (k x 9), p_WE (k x 3), J (6k x nv). */
+void tb_tree_world(int nj, const int *parent, const int *qi, const int *vcol,
+                   const double *axis, const double *work, int k, const int *body,
+                   const double *R_BE, const double *p_BE, const double *R_WB,
+                   const double *p_WB, int nv, int vs, double *R_WE, double *p_WE,
+                   double *J) {
+    (void)nj;
+    memset(J, 0, sizeof(double) * 6 * k * nv);
+    for (int i = 0; i < k; i++) {
+        double r[3], *Ji = J + 6 * i * nv;
+        mat_mul(R_WB, R_BE + 9 * i, R_WE + 9 * i);
+        r_mul(R_WB, p_BE + 3 * i, r); /* p_WE - p_WB */
+        for (int c = 0; c < 3; c++) p_WE[3 * i + c] = p_WB[c] + r[c];
+        /* base: w_E = w_WB, v_E = v_WB + w_WB x r, i.e. -[r]x w_WB */
+        for (int c = 0; c < 3; c++) {
+            Ji[c * nv + vs + c] = 1.0;
+            Ji[(3 + c) * nv + vs + 3 + c] = 1.0;
+        }
+        double *L = Ji + 3 * nv + vs;
+        L[1] = r[2]; L[2] = -r[1];
+        L[nv] = -r[2]; L[nv + 2] = r[0];
+        L[2 * nv] = r[1]; L[2 * nv + 1] = -r[0];
+        for (int j = body[i]; j >= 0; j = parent[j]) {
+            if (qi[j] < 0) continue; /* welded */
+            const double *R_BF = work + 30 * j + 18, *p_BF = work + 30 * j + 27;
+            double aB[3], d[3], lB[3], aW[3], lW[3];
+            r_mul(R_BF, axis + 3 * j, aB);
+            for (int c = 0; c < 3; c++) d[c] = p_BE[3 * i + c] - p_BF[c];
+            cross3(aB, d, lB);
+            r_mul(R_WB, aB, aW);
+            r_mul(R_WB, lB, lW);
+            for (int c = 0; c < 3; c++) {
+                Ji[c * nv + vcol[j]] = aW[c];
+                Ji[(3 + c) * nv + vcol[j]] = lW[c];
+            }
         }
     }
 }
