@@ -75,9 +75,8 @@ def _compare_ticks(alg, x, ref, w, F_warm=None, lost=None):
     assert a.saturated == b.saturated
     assert b.delta_c == pytest.approx(a.delta_c, rel=1e-6, abs=1e-6)
     assert b.delta_int == pytest.approx(a.delta_int, rel=1e-6, abs=1e-6)
-    np.testing.assert_array_equal(a.p_WC, b.p_WC)  # Drake's, on both paths
-    for f in ("p_WE", "R_WE"):  # the kernel's from its joint tree, numpy's from Drake
-        _close(getattr(a, f), getattr(b, f))
+    for f in ("p_WC", "p_WE", "R_WE"):  # the kernel's from its joint tree and M, numpy's
+        _close(getattr(a, f), getattr(b, f))  # from Drake's queries
     return a, b
 
 
@@ -291,8 +290,8 @@ def test_tree_kinematics_equals_drake(rng):
     """The compiled joint-tree kinematics against Drake's, to 1e-12: the estimator's
     relative poses and velocities (base at the identity and at rest) of TORO's four
     end-effector frames at 20 random joint states, and the balancer's world poses and
-    Jacobians at 10 random states with a random base pose. A prismatic joint on a path
-    is refused (Drake's queries then stay)."""
+    Jacobians, and the CoM read off the mass matrix, at 10 random states with a random
+    base pose. A prismatic joint on a path is refused (Drake's queries then stay)."""
     from pydrake.multibody.plant import MultibodyPlant
     from pydrake.multibody.tree import PrismaticJoint, SpatialInertia
 
@@ -327,7 +326,10 @@ def test_tree_kinematics_equals_drake(rng):
 
     k, nv = len(m.frames), plant.num_velocities()
     R_WE, p_WE, J = np.zeros((k, 3, 3)), np.zeros((k, 3)), np.zeros((6 * k, nv))
-    tree.use_world_buffers(R_WE, p_WE, J, m.base.floating_velocities_start_in_v())
+    M, p_WC = np.zeros((nv, nv)), np.zeros(3)
+    vs = m.base.floating_velocities_start_in_v()
+    tree.use_world_buffers(R_WE, p_WE, J, vs)
+    tree.use_com_buffers(M, p_WC, vs)
     W = plant.world_frame()
     for _ in range(10):
         x = np.zeros(plant.num_positions() + nv)
@@ -336,9 +338,12 @@ def test_tree_kinematics_equals_drake(rng):
         tree.q[:] = x[m.joint_q] = rng.uniform(-1.5, 1.5, m.n)
         plant.SetPositions(ctx, x[: m.nq])
         tree.compute()
-        tree.R_WB[:] = quat_to_matrix(x[0:4])
-        tree.p_WB[:] = x[4:7]
+        tree.base[:] = np.concatenate((1.3 * x[0:4], x[4:7]))  # (quaternion unnormalized)
         tree.world()
+        np.testing.assert_allclose(tree.R_WB, quat_to_matrix(x[0:4]), atol=1e-15)
+        M[:] = plant.CalcMassMatrix(ctx)
+        tree.com()
+        np.testing.assert_allclose(p_WC, plant.CalcCenterOfMassPositionInWorld(ctx), atol=1e-12)
         for i, f in enumerate(m.frames):
             X = f.CalcPoseInWorld(ctx)
             np.testing.assert_allclose(R_WE[i], X.rotation().matrix(), atol=1e-12)

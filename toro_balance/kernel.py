@@ -145,10 +145,13 @@ class _Library:
         lib.tb_tree_kinematics.restype = None
         self.tree_kinematics = lib.tb_tree_kinematics
         lib.tb_tree_world.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 5 + [ctypes.c_int]
-        lib.tb_tree_world.argtypes += [ctypes.c_void_p] * 5 + [ctypes.c_int] * 2
+        lib.tb_tree_world.argtypes += [ctypes.c_void_p] * 6 + [ctypes.c_int] * 2
         lib.tb_tree_world.argtypes += [ctypes.c_void_p] * 3
         lib.tb_tree_world.restype = None
         self.tree_world = lib.tb_tree_world
+        lib.tb_com_from_mass_matrix.argtypes = [ctypes.c_int] * 2 + [ctypes.c_void_p] * 3
+        lib.tb_com_from_mass_matrix.restype = None
+        self.com_from_mass_matrix = lib.tb_com_from_mass_matrix
         self.lib = lib
 
 
@@ -341,6 +344,7 @@ class TreeKinematics:
             raise RuntimeError(status())
         self._fn = lib.tree_kinematics
         self._world_fn = lib.tree_world
+        self._com_fn = lib.com_from_mass_matrix
         parent_joint = {}
         for j in plant.GetJointIndices():
             joint = plant.get_joint(j)
@@ -410,9 +414,10 @@ class TreeKinematics:
         self._fn(self._nj, *self._args1, self.k, *self._args2)
 
     def world(self) -> None:
-        """After :meth:`compute`: ``R_WE``, ``p_WE`` and the Jacobian ``J`` (Drake's
-        ``CalcJacobianSpatialVelocity`` layout, with respect to v) for the base pose in
-        ``R_WB``, ``p_WB`` (buffers set by :meth:`use_world_buffers`)."""
+        """After :meth:`compute`: for the base pose in ``base`` (quat_WB (w, x, y, z),
+        p_WB), ``R_WB``, ``p_WB``, ``R_WE``, ``p_WE`` and the Jacobian ``J`` (Drake's
+        ``CalcJacobianSpatialVelocity`` layout, with respect to v; buffers set by
+        :meth:`use_world_buffers`)."""
         self._world_fn(self._nj, *self._wargs1, self.k, *self._wargs2)
 
     def use_world_buffers(
@@ -420,6 +425,7 @@ class TreeKinematics:
     ) -> None:
         """Where :meth:`world` writes (C-contiguous float64: (k, 3, 3), (k, 3), (6k, nv));
         ``base_velocity_start``: the base's first entry of v (w_WB, then v_WB)."""
+        self.base = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
         self.R_WB = np.eye(3)
         self.p_WB = np.zeros(3)
         self.R_WE, self.p_WE, self.J = R_WE, p_WE, J
@@ -427,11 +433,24 @@ class TreeKinematics:
         self._wargs1 = [a.ctypes.data for a in (self.parent, self.qi, self.vcol, self.axis)]
         self._wargs1.insert(4, self._work.ctypes.data)
         self._wargs2 = [
-            *(a.ctypes.data for a in (self.body, self.R_BE, self.p_BE, self.R_WB, self.p_WB)),
+            *(a.ctypes.data for a in (self.body, self.R_BE, self.p_BE, self.base)),
+            *(a.ctypes.data for a in (self.R_WB, self.p_WB)),
             nv,
             int(base_velocity_start),
             *(a.ctypes.data for a in (R_WE, p_WE, J)),
         ]
+
+    def com(self) -> None:
+        """After :meth:`world`: the CoM of the bodies moving with the base into the
+        ``p_WC`` buffer, from the mass matrix in the ``M`` buffer (both set by
+        :meth:`use_com_buffers`): with v's base block (w_WB, v_WB) in world, M's
+        (v_WB, w_WB) block is -m [p_WC - p_WB]x and its (v_WB, v_WB) block m I."""
+        self._com_fn(*self._cargs)
+
+    def use_com_buffers(self, M: np.ndarray, p_WC: np.ndarray, base_velocity_start: int) -> None:
+        """Where :meth:`com` reads M (nv, nv) and writes p_WC (3) (C-contiguous)."""
+        self._cargs = [M.shape[0], int(base_velocity_start), M.ctypes.data]
+        self._cargs += [self.p_WB.ctypes.data, p_WC.ctypes.data]
 
     def use_buffers(
         self, R_BE: np.ndarray, p_BE: np.ndarray, w_BE: np.ndarray, v_BE: np.ndarray

@@ -31,7 +31,6 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, JointIndex, ModelInstanceIndex
 
 from . import kernel
-from .core.rotation import quat_to_matrix
 from .core.spatial import rotated_grasp_matrix, skew
 from .kernel import DampedPinv
 
@@ -178,9 +177,9 @@ class RobotModel:
             )
         except ValueError:
             return False
-        tree.use_world_buffers(
-            b["R_WE"], b["p_WE"], b["J_D"], self.base.floating_velocities_start_in_v()
-        )
+        vs = self.base.floating_velocities_start_in_v()
+        tree.use_world_buffers(b["R_WE"], b["p_WE"], b["J_D"], vs)
+        tree.use_com_buffers(b["M_D"], b["p_WC"], vs)
         self._tree, self._tree_b = tree, b
         return True
 
@@ -292,12 +291,11 @@ class RobotModel:
             tree.q[:] = x[self.joint_q]
             tree.qd[:] = v[self.joint_v]
             tree.compute()
-            tree.R_WB[:] = quat_to_matrix(x[qs : qs + 4])
-            tree.p_WB[:] = x[qs + 4 : qs + 7]
+            tree.base[:] = x[qs : qs + 7]
             tree.world()  # into b["R_WE"], b["p_WE"], b["J_D"]
             b["R_WB"][:] = tree.R_WB
-            b["p_WC"][:] = plant.CalcCenterOfMassPositionInWorld(ctx)
             b["M_D"][:] = plant.CalcMassMatrix(ctx)
+            tree.com()  # into b["p_WC"], from M_D (no second Drake query)
             b["w_WB"][:] = v[self.w_idx]
             b["q_j"][:] = tree.q
             b["v_j"][:] = tree.qd

@@ -715,17 +715,20 @@ void tb_tree_kinematics(int nj, const int *parent, const int *qi, const int *vi,
     }
 }
 
-/* After tb_tree_kinematics (its work, R_BE, p_BE): the frames in world for the base
- * pose R_WB, p_WB, and their spatial-velocity Jacobians with respect to v in Drake's
- * layout (rows w, v per frame; the base's w_WB, v_WB at columns vs..vs+5, expressed in
- * world; joint j's rate at column vcol[j]; nv columns, zero elsewhere).
+/* After tb_tree_kinematics (its work, R_BE, p_BE): for the base pose base = (quat_WB
+ * (w, x, y, z, normalized here), p_WB) its R_WB (9) and p_WB (3), the frames in world
+ * and their spatial-velocity Jacobians with respect to v in Drake's layout (rows w, v
+ * per frame; the base's w_WB, v_WB at columns vs..vs+5, expressed in world; joint j's
+ * rate at column vcol[j]; nv columns, zero elsewhere).
  * Out R_WE (k x 9), p_WE (k x 3), J (6k x nv). */
 void tb_tree_world(int nj, const int *parent, const int *qi, const int *vcol,
                    const double *axis, const double *work, int k, const int *body,
-                   const double *R_BE, const double *p_BE, const double *R_WB,
-                   const double *p_WB, int nv, int vs, double *R_WE, double *p_WE,
-                   double *J) {
+                   const double *R_BE, const double *p_BE, const double *base,
+                   double *R_WB, double *p_WB, int nv, int vs, double *R_WE,
+                   double *p_WE, double *J) {
     (void)nj;
+    quat_to_mat(base, R_WB);
+    for (int c = 0; c < 3; c++) p_WB[c] = base[4 + c];
     memset(J, 0, sizeof(double) * 6 * k * nv);
     for (int i = 0; i < k; i++) {
         double r[3], *Ji = J + 6 * i * nv;
@@ -756,6 +759,18 @@ void tb_tree_world(int nj, const int *parent, const int *qi, const int *vcol,
             }
         }
     }
+}
+
+/* The CoM of the bodies moving with the floating base, from the mass matrix: with v's
+ * base block (w_WB, v_WB) in world, M's (v_WB, w_WB) block is -m [p_WC - p_WB]x, m its
+ * (v_WB, v_WB) diagonal. p_WC (3). */
+void tb_com_from_mass_matrix(int nv, int vs, const double *M, const double *p_WB,
+                             double *p_WC) {
+    const double *Mv = M + (vs + 3) * nv + vs; /* row v_x, column w_x */
+    const double m = (Mv[3] + Mv[nv + 4] + Mv[2 * nv + 5]) / 3.0;
+    p_WC[0] = p_WB[0] + 0.5 * (Mv[nv + 2] - Mv[2 * nv + 1]) / m;
+    p_WC[1] = p_WB[1] + 0.5 * (Mv[2 * nv] - Mv[2]) / m;
+    p_WC[2] = p_WB[2] + 0.5 * (Mv[1] - Mv[nv]) / m;
 }
 
 /* ------------------------------------------------- damped pseudo-inverse (36) */
