@@ -18,6 +18,13 @@ from ..robot import RobotModel
 from ..signals import SENSOR_CLOCK
 
 
+def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
+    """``idx`` as a slice when it is a contiguous ascending run, else itself."""
+    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return slice(int(idx[0]), int(idx[0]) + idx.size)
+    return idx
+
+
 class BaseStateEstimator(LeafSystem):
     """Lag-free estimate of the full plant state from joint encoders, the IMU and the
     end effectors' contact weights alpha_i (section 4.2, Fig. 7, Table 2 defaults).
@@ -91,8 +98,9 @@ class BaseStateEstimator(LeafSystem):
         self._qs = self._model.base.floating_positions_start()
         self._vs = nq + self._model.base.floating_velocities_start_in_v()
         self._x0[self._qs] = 1.0
-        self._xq = self._model.joint_q  # where the encoders' q and qdot go in x
-        self._xv = self._model.nq + self._model.joint_v
+        # Where the encoders' q and qdot go in x (slices when contiguous: cheaper).
+        self._xq = _as_slice(self._model.joint_q)
+        self._xv = _as_slice(self._model.nq + self._model.joint_v)
         # The compiled estimation (``kernel``) when built and allowed by config.kernel.
         self._ews: native.EstimatorWorkspace | None = None
         self._ews_key: bytes | None = None  # the captured poses in its buffers
@@ -242,7 +250,8 @@ class BaseStateEstimator(LeafSystem):
             ews.R_WE[:] = R_WE
             ews.p_WE[:] = p_WE
             self._ews_key = self._poses_key
-        ews.alpha[:] = self._alpha(context) * poses[7 * n_ee :]
+        ews.alpha[:] = self._weights(context)
+        ews.alpha *= poses[7 * n_ee :]
         ews.imu[:] = self._imu_in.Eval(context)
         if not ews.estimate():  # no contact to lean on (or a degenerate average): numpy
             self._calc(context, output)
