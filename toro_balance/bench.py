@@ -175,9 +175,14 @@ def bench(quick: bool = False) -> dict[str, Any]:
         out["real_time_factor"][name] = dur / (time.perf_counter() - t0)
 
     # 4. Tick against the number of balancing end effectors (synthetic robot).
+    # Three interleaved rounds, the median of each count (single runs scattered by up to
+    # 1.6x here), after a warm-up (the first synthetic diagram pays one-time costs).
     out["scaling"] = {"contacts": {}}
-    for legs in (2, 4, 6, 8):
-        out["scaling"]["contacts"][str(legs)] = _legged_tick_p50(legs, 200 if quick else 1000)
+    _legged_tick_p50(2, 100)
+    counts, n = (2, 4, 6, 8), 200 if quick else 1000
+    rounds = [[_legged_tick_p50(legs, n) for legs in counts] for _ in range(3)]
+    for i, legs in enumerate(counts):
+        out["scaling"]["contacts"][str(legs)] = float(np.median([r[i] for r in rounds]))
     return out
 
 

@@ -313,22 +313,34 @@ class EstimatorWorkspace:
         return self._fn(self.k, self.alpha_imu, *self._args) == 0
 
 
+def _check(a: np.ndarray, shape: tuple[int, ...]) -> None:
+    """A buffer the C code writes through a raw pointer: the shape and layout it
+    expects, or a ValueError (never memory written out of bounds)."""
+    if a.shape != shape or a.dtype != np.float64 or not a.flags.c_contiguous:
+        raise ValueError(f"kernel buffer: need C-contiguous float64 {shape}, got {a.shape}")
+
+
 def _pose12(X: Any) -> np.ndarray:
     """A RigidTransform as 12 numbers: R row-major, then p."""
     return np.concatenate((X.rotation().matrix().ravel(), X.translation()))
 
 
 class TreeKinematics:
-    """The end-effector frames' poses and velocities relative to the floating base,
-    expressed in the base frame, from the joints' positions and rates alone: what
-    ``BaseStateEstimator`` asks Drake for with the base at the identity and at rest, in
-    one compiled call (``tb_tree_kinematics``) on the joint tree that Drake's model
-    gives (its frames, axes and weld poses, read once).
+    """Kinematics of end-effector frames on the joint tree below a floating base, read
+    once from Drake's model (joint frames, axes, weld poses), in compiled calls:
+
+    - :meth:`compute`: the frames' poses and velocities relative to the base, expressed
+      in the base frame, from the joints' ``q`` and ``qd`` alone (what
+      ``BaseStateEstimator`` asks Drake for with the base at the identity and at rest);
+    - :meth:`world`: for the base pose in ``base``, the frames in world and their
+      spatial-velocity Jacobians in Drake's layout (the balancer's queries);
+    - :meth:`com`: the CoM of the bodies moving with the base, from the mass matrix.
 
     ``q_index[j]`` / ``v_index[j]``: where the plant's q / v entry of a 1-DoF joint sits
-    in the q / qd vectors passed to :meth:`compute`. Raises ``ValueError`` when a joint
-    on a path from the base to a frame is neither revolute nor welded, or a frame is not
-    below the base (the caller then asks Drake).
+    in the ``q`` / ``qd`` vectors. Raises ``ValueError`` when a joint on a path from the
+    base to a frame is neither revolute nor welded, or a frame is not below the base
+    (the caller then asks Drake). ``tests/test_kernel.py`` compares all three with
+    Drake's queries.
     """
 
     def __init__(
@@ -384,6 +396,8 @@ class TreeKinematics:
             if kind == "weld":
                 X_PF = X_PF @ joint.X_FM()
             elif kind == "revolute":
+                if joint.position_start() not in q_index or joint.velocity_start() not in v_index:
+                    raise ValueError(f"joint '{joint.name()}' has no entry in q / qd")
                 self.qi[j] = q_index[joint.position_start()]
                 self.vi[j] = v_index[joint.velocity_start()]
                 self.vcol[j] = joint.velocity_start()
@@ -404,6 +418,9 @@ class TreeKinematics:
         self.v_BE = np.zeros((k, 3))
         self._work = np.zeros(30 * nj)
         self._nj = nj
+        self.base = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # (quat_WB, p_WB)
+        self.R_WB = np.eye(3)
+        self.p_WB = np.zeros(3)
         arrays = (self.parent, self.qi, self.vi, self.X_PF, self.X_MC, self.axis, self.q, self.qd)
         self._args1 = [a.ctypes.data for a in arrays]
         outs = (self.body, self.X_CE, self._work, self.R_BE, self.p_BE, self.w_BE, self.v_BE)
@@ -425,13 +442,14 @@ class TreeKinematics:
     ) -> None:
         """Where :meth:`world` writes (C-contiguous float64: (k, 3, 3), (k, 3), (6k, nv));
         ``base_velocity_start``: the base's first entry of v (w_WB, then v_WB)."""
-        self.base = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-        self.R_WB = np.eye(3)
-        self.p_WB = np.zeros(3)
+        k = self.k
+        _check(R_WE, (k, 3, 3))
+        _check(p_WE, (k, 3))
+        _check(J, (6 * k, J.shape[1]))
         self.R_WE, self.p_WE, self.J = R_WE, p_WE, J
         nv = J.shape[1]
-        self._wargs1 = [a.ctypes.data for a in (self.parent, self.qi, self.vcol, self.axis)]
-        self._wargs1.insert(4, self._work.ctypes.data)
+        wargs = (self.parent, self.qi, self.vcol, self.axis, self._work)
+        self._wargs1 = [a.ctypes.data for a in wargs]
         self._wargs2 = [
             *(a.ctypes.data for a in (self.body, self.R_BE, self.p_BE, self.base)),
             *(a.ctypes.data for a in (self.R_WB, self.p_WB)),
@@ -449,6 +467,8 @@ class TreeKinematics:
 
     def use_com_buffers(self, M: np.ndarray, p_WC: np.ndarray, base_velocity_start: int) -> None:
         """Where :meth:`com` reads M (nv, nv) and writes p_WC (3) (C-contiguous)."""
+        _check(M, (M.shape[0], M.shape[0]))
+        _check(p_WC, (3,))
         self._cargs = [M.shape[0], int(base_velocity_start), M.ctypes.data]
         self._cargs += [self.p_WB.ctypes.data, p_WC.ctypes.data]
 
@@ -456,6 +476,9 @@ class TreeKinematics:
         self, R_BE: np.ndarray, p_BE: np.ndarray, w_BE: np.ndarray, v_BE: np.ndarray
     ) -> None:
         """Write the results into these (C-contiguous float64) arrays instead."""
+        k = self.k
+        for a, shape in ((R_BE, (k, 3, 3)), (p_BE, (k, 3)), (w_BE, (k, 3)), (v_BE, (k, 3))):
+            _check(a, shape)
         self.R_BE, self.p_BE, self.w_BE, self.v_BE = R_BE, p_BE, w_BE, v_BE
         self._args2[3:] = [a.ctypes.data for a in (R_BE, p_BE, w_BE, v_BE)]
         if hasattr(self, "_wargs2"):  # :meth:`world` reads them too
