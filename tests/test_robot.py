@@ -182,3 +182,36 @@ def test_feedforward_applies_the_damped_pseudo_inverse_of_36(toro, rng):
     plant.SetVelocities(ctx, vD)
     h = Tp.T @ (M @ vdD + plant.CalcBiasTerm(ctx))
     np.testing.assert_allclose(np.concatenate((ff1, ff2)), h, rtol=1e-8, atol=1e-8)
+
+
+def test_a_table_welded_to_the_world_is_not_part_of_the_robot():
+    """A user's plant may hold bodies welded to the world (AddBalancingController accepts
+    it without a controller plant: no extra DoFs). Their mass is not the robot's: the
+    model's mass and CoM (read off the mass matrix, on the numpy and the kernel paths)
+    are TORO's alone, not the plant's total (126.4 kg with a 50 kg table)."""
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.tree import SpatialInertia
+
+    from toro_balance import kernel
+
+    plant = MultibodyPlant(0.001)
+    robot = add_toro(plant)
+    furniture = plant.AddModelInstance("furniture")
+    table = plant.AddRigidBody(
+        "table", furniture, SpatialInertia.SolidBoxWithMass(50.0, 1.0, 1.0, 0.1)
+    )
+    plant.WeldFrames(plant.world_frame(), table.body_frame(), RigidTransform([2.0, 0.0, 0.5]))
+    plant.Finalize()
+    m = RobotModel(plant, ["r_sole", "l_sole"], "pelvis")
+    ctx = plant.CreateDefaultContext()
+    assert plant.CalcTotalMass(ctx) == pytest.approx(126.4)
+    assert m.mass == pytest.approx(plant.CalcTotalMass(ctx, [robot]), rel=1e-12)
+    x = plant.GetPositionsAndVelocities(ctx)
+    expected = plant.CalcCenterOfMassPositionInWorld(ctx, [robot])
+    b = m.query_buffers()
+    m.query_into(x, b)
+    np.testing.assert_allclose(b["p_WC"], expected, atol=1e-12)
+    if kernel.available():
+        assert m.attach_tree_kinematics(b)
+        m.query_into(x, b)
+        np.testing.assert_allclose(b["p_WC"], expected, atol=1e-12)

@@ -149,7 +149,7 @@ class RobotModel:
         jv = self.joint_v
         contiguous = bool(np.all(np.diff(jv) == 1))
         self._jv = slice(int(jv[0]), int(jv[-1]) + 1) if contiguous else jv
-        self.mass = plant.CalcTotalMass(self.ctx)
+        self.mass = self.moving_mass()
         # The feed-forward's damped pseudo-inverse (36); in the compiled kernel when
         # use_kernel (the balancer sets it from BalancerConfig.kernel).
         self.use_kernel = True
@@ -182,6 +182,23 @@ class RobotModel:
         tree.use_com_buffers(b["M_D"], b["p_WC"], vs)
         self._tree, self._tree_b = tree, b
         return True
+
+    def moving_mass(self) -> float:
+        """The mass of the bodies moving with the floating base (the robot), from the mass
+        matrix at the model's context: its (v_WB, v_WB) block is m I. Unlike the plant's
+        total mass it leaves out bodies welded to the world (a user's table)."""
+        i = self.base.floating_velocities_start_in_v() + 3
+        return float(self.plant.CalcMassMatrix(self.ctx)[i, i])
+
+    def com_from_mass_matrix(self, M: np.ndarray, p_WB: np.ndarray) -> np.ndarray:
+        """The CoM of the bodies moving with the base, from the mass matrix ``M`` and the
+        base position: with v's base block (w_WB, v_WB) in world, M's (v_WB, w_WB) block
+        is -m [p_WC - p_WB]x (the kernel's ``tb_com_from_mass_matrix``, in numpy)."""
+        vs = self.base.floating_velocities_start_in_v()
+        S = M[vs + 3 : vs + 6, vs : vs + 3]
+        m = np.trace(M[vs + 3 : vs + 6, vs + 3 : vs + 6]) / 3.0
+        r = 0.5 * np.array([S[1, 2] - S[2, 1], S[2, 0] - S[0, 2], S[0, 1] - S[1, 0]]) / m
+        return p_WB + r
 
     @property
     def num_ee(self) -> int:
@@ -302,8 +319,9 @@ class RobotModel:
             return tree.p_WB.copy()
         X_WB = self.base.EvalPoseInWorld(ctx).GetAsMatrix34()
         b["R_WB"][:] = X_WB[:, 0:3]
-        b["p_WC"][:] = plant.CalcCenterOfMassPositionInWorld(ctx)
-        b["M_D"][:] = plant.CalcMassMatrix(ctx)
+        M = b["M_D"]
+        M[:] = plant.CalcMassMatrix(ctx)
+        b["p_WC"][:] = self.com_from_mass_matrix(M, X_WB[:, 3])
         J_D, zero = b["J_D"], self._zero3
         X = np.array([frame.CalcPoseInWorld(ctx).GetAsMatrix34() for frame in self.frames])
         b["R_WE"][:] = X[:, :, 0:3]
