@@ -303,7 +303,7 @@ class RobotModel:
         b["v"][:] = v
         tree = self._tree
         if tree is not None and b is self._tree_b:
-            # The end effectors from the joint tree; Drake for the CoM and M.
+            # The end effectors from the joint tree, M from Drake, the CoM from M.
             qs = self._qs
             tree.q[:] = x[self.joint_q]
             tree.qd[:] = v[self.joint_v]
