@@ -291,7 +291,9 @@ def test_tree_kinematics_equals_drake(rng):
     relative poses and velocities (base at the identity and at rest) of TORO's four
     end-effector frames at 20 random joint states, and the balancer's world poses and
     Jacobians, and the CoM read off the mass matrix, at 10 random states with a random
-    base pose. A prismatic joint on a path is refused (Drake's queries then stay)."""
+    base pose; the mass matrix itself (composite-rigid-body algorithm), also with the
+    model error applied. A prismatic joint on a path is refused (Drake's queries then
+    stay)."""
     from pydrake.multibody.plant import MultibodyPlant
     from pydrake.multibody.tree import PrismaticJoint, SpatialInertia
 
@@ -352,6 +354,28 @@ def test_tree_kinematics_equals_drake(rng):
                 ctx, JacobianWrtVariable.kV, f, np.zeros(3), W, W
             )
             np.testing.assert_allclose(J[6 * i : 6 * i + 6], J_drake, atol=1e-12)
+
+    # The mass matrix by the composite-rigid-body algorithm, also after the model error
+    # (scaled inertias, a shifted base COM) is applied in the model's context.
+    from toro_balance.balancing import apply_model_error
+
+    b = m.query_buffers()
+    assert m.attach_tree_kinematics(b) and m._tree.has_mass_matrix
+    for scale, offset in ((1.0, np.zeros(3)), (1.2, np.array([0.02, -0.01, 0.03]))):
+        if scale != 1.0:
+            apply_model_error(m, scale, offset)
+        for _ in range(5):
+            x = np.zeros(plant.num_positions() + nv)
+            quat = rng.normal(size=4)
+            x[0:4], x[4:7] = quat / np.linalg.norm(quat), rng.normal(size=3)
+            x[m.joint_q] = rng.uniform(-1.5, 1.5, m.n)
+            m.query_into(x, b)
+            m.set_state(x)
+            M_drake = plant.CalcMassMatrix(m.ctx)
+            np.testing.assert_allclose(b["M_D"], M_drake, atol=1e-12 * np.abs(M_drake).max())
+            np.testing.assert_allclose(
+                b["p_WC"], plant.CalcCenterOfMassPositionInWorld(m.ctx), atol=1e-12
+            )
 
     slider = MultibodyPlant(0.0)
     inertia = SpatialInertia.SolidBoxWithMass(1.0, 0.1, 0.1, 0.1)

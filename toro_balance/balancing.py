@@ -76,7 +76,7 @@ def apply_model_error(model: RobotModel, mass_scale: float, com_offset: np.ndarr
             G_c = G.ShiftToCenterOfMass(M.get_com())
             Mnew = SpatialInertia(M.get_mass() * mass_scale, com, G_c.ShiftFromCenterOfMass(-com))
         body.SetSpatialInertiaInBodyFrame(ctx, Mnew)
-    model.mass = model.moving_mass()
+    model.refresh_inertias()
 
 
 class BalancerAlgorithm:

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydrake.multibody.tree import BodyIndex
 
 from ._native.build import LIBRARY, SOURCE, source_hash
 from .core.contact import ROWS_PER_CONTACT
@@ -152,6 +153,10 @@ class _Library:
         lib.tb_com_from_mass_matrix.argtypes = [ctypes.c_int] * 2 + [ctypes.c_void_p] * 3
         lib.tb_com_from_mass_matrix.restype = None
         self.com_from_mass_matrix = lib.tb_com_from_mass_matrix
+        lib.tb_mass_matrix.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 8
+        lib.tb_mass_matrix.argtypes += [ctypes.c_int] * 2 + [ctypes.c_void_p] * 2
+        lib.tb_mass_matrix.restype = None
+        self.mass_matrix = lib.tb_mass_matrix
         self.lib = lib
 
 
@@ -350,6 +355,7 @@ class TreeKinematics:
         frames: list[Any],
         q_index: dict[int, int],
         v_index: dict[int, int],
+        mass_matrix: bool = False,
     ) -> None:
         lib = _load()
         if lib is None:
@@ -357,6 +363,7 @@ class TreeKinematics:
         self._fn = lib.tree_kinematics
         self._world_fn = lib.tree_world
         self._com_fn = lib.com_from_mass_matrix
+        self._mass_fn = lib.mass_matrix
         parent_joint = {}
         for j in plant.GetJointIndices():
             joint = plant.get_joint(j)
@@ -379,6 +386,18 @@ class TreeKinematics:
                     slot[int(joint.index())] = len(order)
                     order.append(joint)
             bodies.append(slot[int(path[0].index())])
+        if mass_matrix:  # every body moving with the base, not only the frames' paths
+            for i in range(plant.num_bodies()):
+                path, b = [], plant.get_body(BodyIndex(i))
+                while b.index() != base.index() and int(b.index()) in parent_joint:
+                    path.append(parent_joint[int(b.index())])
+                    b = parent_joint[int(b.index())].parent_body()
+                if b.index() != base.index():
+                    continue  # the world, or welded to it
+                for joint in reversed(path):
+                    if int(joint.index()) not in slot:
+                        slot[int(joint.index())] = len(order)
+                        order.append(joint)
         nj = len(order)
         self.parent = np.full(nj, -1, dtype=np.int32)
         self.qi = np.full(nj, -1, dtype=np.int32)
@@ -406,6 +425,23 @@ class TreeKinematics:
                 raise ValueError(f"joint '{joint.name()}' is {kind} (revolute or weld only)")
             self.X_PF[j] = _pose12(X_PF)
             self.X_MC[j] = _pose12(joint.frame_on_child().GetFixedPoseInBodyFrame().inverse())
+        self._mass = None
+        if mass_matrix:
+            covered = sorted(int(c) for c in self.vcol if c >= 0)
+            vs = base.floating_velocities_start_in_v()
+            others = [i for i in range(plant.num_velocities()) if not vs <= i < vs + 6]
+            if covered != others:
+                raise ValueError("the joint tree does not carry every velocity of the plant")
+            self._mass = {"order": order, "base": base}
+            self.inertia = np.zeros((nj + 1, 10))
+            self.reflected = np.zeros(nj)
+            for idx in plant.GetJointActuatorIndices():
+                act = plant.get_joint_actuator(idx)
+                j = slot.get(int(act.joint().index()))
+                if j is not None:
+                    self.reflected[j] += act.default_reflected_inertia()
+            self._cwork = np.zeros(13 * (nj + 1))
+            self._zero_qd = np.zeros(len(v_index))
         k = len(frames)
         self.k = k
         self.body = np.array(bodies, dtype=np.int32)
@@ -471,6 +507,46 @@ class TreeKinematics:
         _check(p_WC, (3,))
         self._cargs = [M.shape[0], int(base_velocity_start), M.ctypes.data]
         self._cargs += [self.p_WB.ctypes.data, p_WC.ctypes.data]
+
+    @property
+    def has_mass_matrix(self) -> bool:
+        """Whether it was built with ``mass_matrix=True``."""
+        return self._mass is not None
+
+    def read_inertias(self, context: Any) -> None:
+        """The bodies' spatial inertias from ``context`` (once, and again whenever they
+        change there: ``balancing.apply_model_error``); needs ``mass_matrix=True``."""
+        assert self._mass is not None
+        bodies = [self._mass["base"]] + [j.child_body() for j in self._mass["order"]]
+        for row, body in zip(self.inertia, bodies, strict=True):
+            Mi = body.CalcSpatialInertiaInBodyFrame(context)
+            I = Mi.CalcRotationalInertia()
+            m = Mi.get_mass()
+            row[0] = m
+            row[1:4] = Mi.get_com()
+            row[4:7] = I.get_moments()
+            row[7:10] = I.get_products()
+
+    def use_mass_buffers(self, M: np.ndarray, base_velocity_start: int) -> None:
+        """Where :meth:`mass_matrix` writes M (nv, nv, C-contiguous float64)."""
+        assert self._mass is not None
+        _check(M, (M.shape[0], M.shape[0]))
+        self._margs = [
+            self._nj,
+            *(a.ctypes.data for a in (self.parent, self.qi, self.vcol, self.axis)),
+            *(a.ctypes.data for a in (self._work, self.inertia, self.reflected, self.base)),
+            M.shape[0],
+            int(base_velocity_start),
+            self._cwork.ctypes.data,
+            M.ctypes.data,
+        ]
+
+    def mass_matrix(self) -> None:
+        """After :meth:`compute` (the poses at ``q``) and with ``base`` set: Drake's mass
+        matrix (``CalcMassMatrix``, v = (w_WB, v_WB, joint rates)) of the bodies moving
+        with the base, by the composite-rigid-body algorithm about the base origin, into
+        the buffer of :meth:`use_mass_buffers`."""
+        self._mass_fn(*self._margs)
 
     def use_buffers(
         self, R_BE: np.ndarray, p_BE: np.ndarray, w_BE: np.ndarray, v_BE: np.ndarray

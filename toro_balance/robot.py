@@ -158,6 +158,8 @@ class RobotModel:
         # writing into one set of buffers (attach_tree_kinematics); Drake's otherwise.
         self._tree: Any = None
         self._tree_b: dict[str, np.ndarray] | None = None
+        self._tree_mass = False  # whether it computes the mass matrix too
+        self._ctx_at_x = False  # whether ctx holds the last query_into's state
         self._qs = qs
 
     def attach_tree_kinematics(self, b: dict[str, np.ndarray]) -> bool:
@@ -167,21 +169,36 @@ class RobotModel:
         Drake's queries stay, without the kernel or for a tree it does not cover."""
         if not kernel.available():
             return False
+        args = (
+            self.plant,
+            self.base,
+            self.frames,
+            {int(i): k for k, i in enumerate(self.joint_q)},
+            {int(i): k for k, i in enumerate(self.joint_v)},
+        )
         try:
-            tree = kernel.TreeKinematics(
-                self.plant,
-                self.base,
-                self.frames,
-                {int(i): k for k, i in enumerate(self.joint_q)},
-                {int(i): k for k, i in enumerate(self.joint_v)},
-            )
-        except ValueError:
-            return False
+            tree = kernel.TreeKinematics(*args, mass_matrix=True)
+        except ValueError:  # e.g. a joint the tree cannot carry off the frames' paths
+            try:
+                tree = kernel.TreeKinematics(*args)
+            except ValueError:
+                return False
         vs = self.base.floating_velocities_start_in_v()
         tree.use_world_buffers(b["R_WE"], b["p_WE"], b["J_D"], vs)
         tree.use_com_buffers(b["M_D"], b["p_WC"], vs)
+        self._tree_mass = tree.has_mass_matrix
+        if self._tree_mass:
+            tree.read_inertias(self.ctx)
+            tree.use_mass_buffers(b["M_D"], vs)
         self._tree, self._tree_b = tree, b
         return True
+
+    def refresh_inertias(self) -> None:
+        """After the bodies' inertias changed in the model's context: the compiled mass
+        matrix reads them again, and the robot's mass is recomputed."""
+        if self._tree is not None and self._tree_mass:
+            self._tree.read_inertias(self.ctx)
+        self.mass = self.moving_mass()
 
     def moving_mass(self) -> float:
         """The mass of the bodies moving with the floating base (the robot), from the mass
@@ -225,6 +242,7 @@ class RobotModel:
 
     def set_state(self, x: np.ndarray) -> None:
         self.plant.SetPositionsAndVelocities(self.ctx, x)
+        self._ctx_at_x = False  # (not necessarily the last query_into's state)
 
     def update(self, x: np.ndarray) -> Kinematics:
         """Compute all paper quantities at the plant state ``x`` (a copy of q, v).
@@ -298,12 +316,13 @@ class RobotModel:
         R_WE, R_WB, w_WB, q_j, v_j. Returns p_WB. :meth:`update` does the arithmetic on
         them in numpy, the kernel's stage 1 in C."""
         plant, ctx, W = self.plant, self.ctx, self.W
-        plant.SetPositionsAndVelocities(ctx, x)
         v = x[self.nq :]
         b["v"][:] = v
         tree = self._tree
         if tree is not None and b is self._tree_b:
-            # The end effectors from the joint tree, M from Drake, the CoM from M.
+            # The end effectors and M from the joint tree (M from Drake when the tree
+            # does not carry it), the CoM from M: no Drake query. The context is set only
+            # when Drake is asked (feedforward, or M).
             qs = self._qs
             tree.q[:] = x[self.joint_q]
             tree.qd[:] = v[self.joint_v]
@@ -311,12 +330,20 @@ class RobotModel:
             tree.base[:] = x[qs : qs + 7]
             tree.world()  # into b["R_WE"], b["p_WE"], b["J_D"]
             b["R_WB"][:] = tree.R_WB
-            b["M_D"][:] = plant.CalcMassMatrix(ctx)
-            tree.com()  # into b["p_WC"], from M_D (no second Drake query)
+            if self._tree_mass:
+                tree.mass_matrix()  # into b["M_D"]
+                self._ctx_at_x = False
+            else:
+                plant.SetPositionsAndVelocities(ctx, x)
+                b["M_D"][:] = plant.CalcMassMatrix(ctx)
+                self._ctx_at_x = True
+            tree.com()  # into b["p_WC"], from M_D
             b["w_WB"][:] = v[self.w_idx]
             b["q_j"][:] = tree.q
             b["v_j"][:] = tree.qd
             return tree.p_WB.copy()
+        plant.SetPositionsAndVelocities(ctx, x)
+        self._ctx_at_x = True
         X_WB = self.base.EvalPoseInWorld(ctx).GetAsMatrix34()
         b["R_WB"][:] = X_WB[:, 0:3]
         M = b["M_D"]
@@ -432,8 +459,9 @@ class RobotModel:
                 (xdot_c, w_c, v_1, ..., v_Psi) (6 + 6 Psi,), twists (linear, angular).
             rho: damping of the pseudo-inverse (36).
             coriolis: "polarization" or "bias_at_desired" (module docstring).
-            kin: the result of ``update(x)`` (or of ``query_into`` + ``kinematics_from``) with
-                the model's context still at ``x``, to reuse its queries.
+            kin: the result of ``update(x)`` (or of ``query_into`` + ``kinematics_from``) at
+                this ``x``, to reuse its queries (the model's context is set to ``x`` here
+                when the compiled path did not set it).
         """
         plant, ctx = self.plant, self.ctx
         if self._pinv is None or self._pinv.native != self.use_kernel:
@@ -444,7 +472,10 @@ class RobotModel:
             plant.SetPositionsAndVelocities(ctx, x)
             P.J[:] = self.task_jacobian()
             M_D = None
-        else:  # the same rows from update()'s queries at this x (the context holds x)
+        else:  # the same rows from update()'s queries at this x
+            if not self._ctx_at_x:  # (the compiled path did not set the context)
+                plant.SetPositionsAndVelocities(ctx, x)
+                self._ctx_at_x = True
             P.J[0:3] = kin.J_com
             P.J[3:6] = 0.0
             P.J[3:6, self.w_idx] = np.eye(3)

@@ -773,6 +773,103 @@ void tb_com_from_mass_matrix(int nv, int vs, const double *M, const double *p_WB
     p_WC[2] = p_WB[2] + 0.5 * (Mv[1] - Mv[nv]) / m;
 }
 
+/* The mass matrix of a floating-base tree by the composite-rigid-body algorithm, every
+ * spatial quantity about the base origin Bo in the base frame B, then the base's rows
+ * and columns rotated to world (Drake's v: w_WB, v_WB in world at vs..vs+5, joint j's
+ * rate at column vcol[j]). work: tb_tree_kinematics' work for these joints (the child
+ * bodies' poses in B and the joint frames R_BF, p_BF) at the current q; cwork: 13 per
+ * joint + 13. inertia (nj + 1) x 10: the base body's, then each joint's child body's
+ * (mass, its COM in the body frame (3), its rotational inertia about the body origin
+ * in the body frame: xx, yy, zz, xy, xz, yz). reflected (nj): added on the diagonal
+ * (actuators' reflected inertia). base = (quat_WB (w, x, y, z), p_WB). M: nv x nv. */
+void tb_mass_matrix(int nj, const int *parent, const int *qi, const int *vcol,
+                    const double *axis, const double *work, const double *inertia,
+                    const double *reflected, const double *base, int nv, int vs,
+                    double *cwork, double *M) {
+    /* Composite inertias (mass m, first moment h = m p_BoCm, rotational inertia about Bo
+     * I (9)), own body first: I_Bo = R I_cm R^T + m (|r|^2 1 - r r^T), r = p + R c. */
+    for (int j = -1; j < nj; j++) {
+        const double *in = inertia + 10 * (j + 1);
+        static const double I3[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, Z3[3] = {0, 0, 0};
+        const double *R = j < 0 ? I3 : work + 30 * j, *p = j < 0 ? Z3 : work + 30 * j + 9;
+        double *C = cwork + 13 * (j + 1);
+        const double m = in[0], *c = in + 1;
+        const double cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
+        double Ib[9] = {in[4], in[7], in[8], in[7], in[5], in[9], in[8], in[9], in[6]};
+        for (int a = 0; a < 3; a++)
+            for (int b = 0; b < 3; b++) Ib[3 * a + b] -= m * ((a == b ? cc : 0.0) - c[a] * c[b]);
+        double RI[9], Icm[9], cB[3], r[3];
+        mat_mul(R, Ib, RI);
+        mat_mul_t(RI, R, Icm);
+        r_mul(R, c, cB);
+        for (int a = 0; a < 3; a++) r[a] = p[a] + cB[a];
+        const double rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+        C[0] = m;
+        for (int a = 0; a < 3; a++) C[1 + a] = m * r[a];
+        for (int a = 0; a < 3; a++)
+            for (int b = 0; b < 3; b++)
+                C[4 + 3 * a + b] = Icm[3 * a + b] + m * ((a == b ? rr : 0.0) - r[a] * r[b]);
+    }
+    for (int j = nj - 1; j >= 0; j--) { /* children into parents */
+        double *to = cwork + 13 * (parent[j] + 1);
+        const double *from = cwork + 13 * (j + 1);
+        for (int e = 0; e < 13; e++) to[e] += from[e];
+    }
+    memset(M, 0, sizeof(double) * nv * nv);
+    double Rw[9];
+    quat_to_mat(base, Rw);
+    /* the base block: [[I, [h]x], [-[h]x, m 1]], rotated to world */
+    const double *Cb = cwork;
+    double hW[3], IW[9], RI[9];
+    r_mul(Rw, Cb + 1, hW);
+    mat_mul(Rw, Cb + 4, RI);
+    mat_mul_t(RI, Rw, IW);
+    for (int a = 0; a < 3; a++) {
+        for (int b = 0; b < 3; b++) M[(vs + a) * nv + vs + b] = IW[3 * a + b];
+        M[(vs + 3 + a) * nv + vs + 3 + a] = Cb[0];
+    }
+    const double hx[9] = {0, -hW[2], hW[1], hW[2], 0, -hW[0], -hW[1], hW[0], 0};
+    for (int a = 0; a < 3; a++)
+        for (int b = 0; b < 3; b++) {
+            M[(vs + a) * nv + vs + 3 + b] = hx[3 * a + b];  /* [h]x */
+            M[(vs + 3 + a) * nv + vs + b] = -hx[3 * a + b]; /* -[h]x */
+        }
+    for (int i = 0; i < nj; i++) {
+        if (qi[i] < 0) continue;
+        const double *C = cwork + 13 * (i + 1), *R_BF = work + 30 * i + 18;
+        const double *p_BF = work + 30 * i + 27;
+        double a[3], bv[3], F[6], t[3];
+        r_mul(R_BF, axis + 3 * i, a);
+        cross3(p_BF, a, bv); /* S_i = (a, p_BF x a) about Bo */
+        r_mul(C + 4, a, F);
+        cross3(C + 1, bv, t);
+        for (int e = 0; e < 3; e++) F[e] += t[e];
+        cross3(C + 1, a, t);
+        for (int e = 0; e < 3; e++) F[3 + e] = C[0] * bv[e] - t[e];
+        const int ci = vcol[i];
+        double Fw[6];
+        r_mul(Rw, F, Fw);
+        r_mul(Rw, F + 3, Fw + 3);
+        for (int e = 0; e < 6; e++) {
+            M[(vs + e) * nv + ci] = Fw[e];
+            M[ci * nv + vs + e] = Fw[e];
+        }
+        M[ci * nv + ci] = F[0] * a[0] + F[1] * a[1] + F[2] * a[2] +
+                          F[3] * bv[0] + F[4] * bv[1] + F[5] * bv[2] + reflected[i];
+        for (int k = parent[i]; k >= 0; k = parent[k]) {
+            if (qi[k] < 0) continue;
+            const double *Rk = work + 30 * k + 18, *pk = work + 30 * k + 27;
+            double ak[3], bk[3];
+            r_mul(Rk, axis + 3 * k, ak);
+            cross3(pk, ak, bk);
+            const double mik = F[0] * ak[0] + F[1] * ak[1] + F[2] * ak[2] +
+                               F[3] * bk[0] + F[4] * bk[1] + F[5] * bk[2];
+            M[ci * nv + vcol[k]] = mik;
+            M[vcol[k] * nv + ci] = mik;
+        }
+    }
+}
+
 /* ------------------------------------------------- damped pseudo-inverse (36) */
 
 /* Factor the damped Gram matrix of J (m x n): L L^T = J J^T + rho^2 I (m <= n) or
