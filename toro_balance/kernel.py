@@ -4,9 +4,11 @@ When the library was built at install time, C runs:
 - the balancer's arithmetic after the plant queries (robot quantities in CoM
   coordinates, impedances, null-space torque, QP assembly, torque mapping;
   :class:`TickWorkspace`);
-- the base estimation of section 4.2 (:class:`EstimatorWorkspace`) and its leg
-  kinematics, the end effectors relative to the base (:class:`TreeKinematics`, on the
-  joint tree read from Drake's model; tested against Drake's kinematics);
+- the base estimation of section 4.2 (:class:`EstimatorWorkspace`);
+- the robot's kinematics and mass matrix on the joint tree read from Drake's model
+  (:class:`TreeKinematics`: the end effectors relative to the base for the estimator,
+  their world poses and Jacobians, the mass matrix and the CoM for the balancer;
+  tested against Drake's queries);
 - the feed-forward's damped pseudo-inverse (36) (:class:`DampedPinv`).
 
 The numpy modules remain the reference, and ``tests/test_kernel.py`` checks that both
