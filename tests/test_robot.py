@@ -215,3 +215,42 @@ def test_a_table_welded_to_the_world_is_not_part_of_the_robot():
         assert m.attach_tree_kinematics(b)
         m.query_into(x, b)
         np.testing.assert_allclose(b["p_WC"], expected, atol=1e-12)
+
+
+def test_a_joint_the_kernel_cannot_carry_keeps_drakes_mass_matrix(rng):
+    """A prismatic joint off the end effectors' paths (a sliding sensor mast on the
+    torso): the compiled tree still gives the end effectors' kinematics, and the mass
+    matrix comes from Drake; the quantities equal Drake's (1e-12 of their scale)."""
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.tree import FixedOffsetFrame, PrismaticJoint, SpatialInertia
+
+    from toro_balance import kernel
+
+    if not kernel.available():
+        pytest.skip(kernel.status())
+    plant = MultibodyPlant(0.0)
+    robot = add_toro(plant)
+    mast = plant.AddRigidBody("mast", robot, SpatialInertia.SolidBoxWithMass(2.0, 0.1, 0.1, 0.3))
+    torso = plant.GetBodyByName("torso", robot)
+    plant.AddJoint(
+        PrismaticJoint(
+            "mast_slide",
+            plant.AddFrame(
+                FixedOffsetFrame("mast_mount", torso.body_frame(), RigidTransform([0, 0, 0.3]))
+            ),
+            mast.body_frame(),
+            [0.0, 0.0, 1.0],
+        )
+    )
+    plant.Finalize()
+    m = RobotModel(plant, list(TORO_END_EFFECTORS.values()), "pelvis")
+    b = m.query_buffers()
+    assert m.attach_tree_kinematics(b)
+    assert not m._tree.has_mass_matrix
+    x = _random_state(plant, rng)
+    m.query_into(x, b)
+    ref = m.query_buffers()
+    RobotModel(plant, list(TORO_END_EFFECTORS.values()), "pelvis").query_into(x, ref)
+    for name in ("M_D", "J_D", "p_WE", "R_WE", "p_WC"):
+        scale = max(1.0, float(np.abs(ref[name]).max()))
+        np.testing.assert_allclose(b[name], ref[name], atol=1e-12 * scale, err_msg=name)
