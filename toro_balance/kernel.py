@@ -443,7 +443,6 @@ class TreeKinematics:
                 if j is not None:
                     self.reflected[j] += act.default_reflected_inertia()
             self._cwork = np.zeros(13 * (nj + 1))
-            self._zero_qd = np.zeros(len(v_index))
         k = len(frames)
         self.k = k
         self.body = np.array(bodies, dtype=np.int32)
