@@ -314,7 +314,9 @@ class RobotModel:
         """The plant queries at state ``x``, written into ``b`` (:meth:`query_buffers`, or
         the compiled kernel's ``kernel.TickWorkspace`` buffers): M_D, J_D, v, p_WC, p_WE,
         R_WE, R_WB, w_WB, q_j, v_j. Returns p_WB. :meth:`update` does the arithmetic on
-        them in numpy, the kernel's stage 1 in C."""
+        them in numpy, the kernel's stage 1 in C. Into the buffers attached with
+        :meth:`attach_tree_kinematics` they come from the compiled joint tree, and the
+        model's context is then not set (``feedforward`` sets it when it needs Drake)."""
         plant, ctx, W = self.plant, self.ctx, self.W
         v = x[self.nq :]
         b["v"][:] = v
