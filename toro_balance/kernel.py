@@ -427,14 +427,15 @@ class TreeKinematics:
                 raise ValueError(f"joint '{joint.name()}' is {kind} (revolute or weld only)")
             self.X_PF[j] = _pose12(X_PF)
             self.X_MC[j] = _pose12(joint.frame_on_child().GetFixedPoseInBodyFrame().inverse())
-        self._mass = None
+        # The bodies whose inertias the mass matrix reads (base first); None without it.
+        self._inertia_bodies: list[Any] | None = None
         if mass_matrix:
             covered = sorted(int(c) for c in self.vcol if c >= 0)
             vs = base.floating_velocities_start_in_v()
             others = [i for i in range(plant.num_velocities()) if not vs <= i < vs + 6]
             if covered != others:
                 raise ValueError("the joint tree does not carry every velocity of the plant")
-            self._mass = {"order": order, "base": base}
+            self._inertia_bodies = [base] + [joint.child_body() for joint in order]
             self.inertia = np.zeros((nj + 1, 10))
             self.reflected = np.zeros(nj)
             for idx in plant.GetJointActuatorIndices():
@@ -512,14 +513,13 @@ class TreeKinematics:
     @property
     def has_mass_matrix(self) -> bool:
         """Whether it was built with ``mass_matrix=True``."""
-        return self._mass is not None
+        return self._inertia_bodies is not None
 
     def read_inertias(self, context: Any) -> None:
         """The bodies' spatial inertias from ``context`` (once, and again whenever they
         change there: ``balancing.apply_model_error``); needs ``mass_matrix=True``."""
-        assert self._mass is not None
-        bodies = [self._mass["base"]] + [j.child_body() for j in self._mass["order"]]
-        for row, body in zip(self.inertia, bodies, strict=True):
+        assert self._inertia_bodies is not None
+        for row, body in zip(self.inertia, self._inertia_bodies, strict=True):
             Mi = body.CalcSpatialInertiaInBodyFrame(context)
             I = Mi.CalcRotationalInertia()
             m = Mi.get_mass()
@@ -530,7 +530,7 @@ class TreeKinematics:
 
     def use_mass_buffers(self, M: np.ndarray, base_velocity_start: int) -> None:
         """Where :meth:`mass_matrix` writes M (nv, nv, C-contiguous float64)."""
-        assert self._mass is not None
+        assert self._inertia_bodies is not None
         _check(M, (M.shape[0], M.shape[0]))
         self._margs = [
             self._nj,

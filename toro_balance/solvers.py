@@ -142,11 +142,10 @@ class WrenchQpSolver:
         # The iterative back ends take the pinned wrenches as exact (QpData.decoupled):
         # their tolerances scale with the largest terms, and the free end effectors'
         # weight would leave tens of newtons in them. (The shift holds the pins.)
-        H, g0, A, lb0, ub0 = qp.decoupled()
-        Ax = A @ shift
-        g, lb, ub = g0 + H @ shift, lb0 - Ax, ub0 - Ax
-        self._cost.evaluator().UpdateCoefficients(H, g, 0.0, is_convex=True)
-        self._con.evaluator().UpdateCoefficients(A, lb, ub)
+        d = qp.decoupled()
+        g, lb, ub = d.shifted()
+        self._cost.evaluator().UpdateCoefficients(d.H, g, 0.0, is_convex=True)
+        self._con.evaluator().UpdateCoefficients(d.A, lb, ub)
         guess = np.zeros(self.num_vars) if x0 is None else x0 - shift
         result = self._solver.Solve(self._prog, guess, self._options)
         x = np.asarray(result.get_x_val(), dtype=float) + shift

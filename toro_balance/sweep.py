@@ -180,24 +180,17 @@ def sweep_pushes(
                 else:
                     hi[a] = mids[a]
         checks = {
-            (a, k): client.submit(
-                survives,
-                scenario_name,
-                a,
-                lo[a] * k / (verify + 1),
-                push_duration,
-                settle,
-                overrides,
-                pure=False,
+            (a, impulse): client.submit(
+                survives, scenario_name, a, impulse, push_duration, settle, overrides, pure=False
             )
             for a in angles
             if lo[a] > 0
-            for k in range(1, verify + 1)
+            for impulse in (lo[a] * k / (verify + 1) for k in range(1, verify + 1))
         }
         falls: dict[float, list[float]] = {a: [] for a in angles}
-        for (a, k), fut in checks.items():
+        for (a, impulse), fut in checks.items():
             if not fut.result():
-                falls[a].append(lo[a] * k / (verify + 1))
+                falls[a].append(impulse)
     finally:
         client.close()
         if cluster is not None:

@@ -21,7 +21,7 @@ joint torque limits (33) on tau = J^T (ff - F) + tau_offset.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -71,13 +71,13 @@ class QpData:
     # (:meth:`decoupled`), since that weight would otherwise set their tolerances.
     pinned: FloatArray | None = None
 
-    def decoupled(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-        """(H, g, A, lb, ub) of the same QP with every pinned variable fixed at its value
-        and decoupled from the others: its coupling moved into g and the bounds, its own
-        block a unit-scale quadratic with the minimum at the value, its columns of A
-        zero (rows left without coefficients dropped). Without pins: the QP itself."""
+    def decoupled(self) -> QpData:
+        """The same QP with every pinned variable fixed at its value and decoupled from
+        the others: its coupling moved into g and the bounds, its own block a unit-scale
+        quadratic with the minimum at the value, its columns of A zero (rows left without
+        coefficients dropped); ``x_shift`` kept. Without pins: the QP itself."""
         if self.pinned is None or not np.isfinite(self.pinned).any():
-            return self.H, self.g, self.A, self.lb, self.ub
+            return self
         p = np.isfinite(self.pinned)
         r = ~p
         t = self.pinned[p]
@@ -93,7 +93,7 @@ class QpData:
         A[:, p] = 0.0
         empty = ~A.any(axis=1)
         lb[empty], ub[empty] = -np.inf, np.inf
-        return H, g, A, lb, ub
+        return replace(self, H=H, g=g, A=A, lb=lb, ub=ub, pinned=None)
 
     def shifted(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(g', lb', ub') of the QP in y = x - x_shift (H and A are unchanged)."""

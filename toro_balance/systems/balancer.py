@@ -207,8 +207,7 @@ class MultiContactBalancer(LeafSystem):
         t_fault = mem[12 * n_ee + 2]
         u_valid = mem[12 * n_ee + 3 : self._L0]
         L0 = self._L0
-        lost_flags = context.get_discrete_state(self._lost).get_value()
-        lost = lost_flags > 0.5
+        lost = context.get_discrete_state(self._lost).get_value() > 0.5
         hold = mem[L0] > 0.5
         hold_xy = mem[L0 + 1 : L0 + 3].copy()
         diag = context.get_discrete_state(self._diag).get_value().copy()
@@ -238,7 +237,7 @@ class MultiContactBalancer(LeafSystem):
             return EventStatus.Succeeded()
 
         # Blend assignment changes continuously: at most dt / blend_time per tick.
-        any_lost = lost_flags.sum() > 0.0
+        any_lost = bool(lost.any())
         if not initialized:
             w_eff = w_in.copy()
         elif any_lost or not (w_in == w_eff).all():
