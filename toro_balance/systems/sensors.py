@@ -2,8 +2,8 @@
 
 Noise is white (Gaussian) per 1 kHz sample, drawn from a generator seeded by
 (seed, sensor, sample index), so a run is reproducible and the outputs are pure
-functions of time and state (no lag). The IMU's gyro bias is a random walk kept in the
-Context's discrete state.
+functions of time and state (no lag, no state). The IMU's gyro bias is a random walk
+from t = 0, summed from the same kind of draws.
 """
 
 from __future__ import annotations
@@ -20,14 +20,11 @@ from pydrake.systems.framework import (
     Context,
     Diagram,
     DiagramBuilder,
-    DiscreteValues,
-    EventStatus,
     LeafSystem,
 )
 from pydrake.systems.primitives import MatrixGain
 
 from ..config import EncoderConfig, FtConfig, ImuConfig
-from ..core.rotation import axis_angle_to_matrix, matrix_to_quat, quat_to_matrix
 from ..signals import SENSOR_CLOCK
 
 _IMU, _ENC, _FT, _BIAS = 1, 2, 3, 4
@@ -35,13 +32,23 @@ _IMU, _ENC, _FT, _BIAS = 1, 2, 3, 4
 
 _FT_ORDER = np.array([3, 4, 5, 0, 1, 2])  # (tau, f) coefficients -> (f, tau)
 _BLOCK = 512  # samples drawn per generator call
-_CACHE: dict[tuple[int, int, int], tuple[int, np.ndarray]] = {}
+_CACHE: dict[tuple[int, int, int], tuple] = {}
+
+
+def _normal_block(seed: int, stream: int, size: int, blk: int) -> np.ndarray:
+    """Block ``blk`` (``_BLOCK`` x ``size``) of the standard normal samples of (seed,
+    stream): a counter-based generator (Philox) keyed by (seed, stream), its counter
+    the block index."""
+    bitgen = np.random.Philox(
+        key=np.array([seed & 0xFFFFFFFFFFFFFFFF, stream], dtype=np.uint64),
+        counter=np.array([blk, 0, 0, 0], dtype=np.uint64),
+    )
+    return np.random.Generator(bitgen).standard_normal((_BLOCK, size))
 
 
 def _normal(seed: int, stream: int, k: int, size: int) -> np.ndarray:
-    """Standard normal samples for sample index ``k`` of (seed, stream): a counter-based
-    generator (Philox) keyed by (seed, stream), whose counter selects a block of
-    ``_BLOCK`` samples, so the draw is a pure function of (seed, stream, size, k) and
+    """Standard normal samples for sample index ``k`` of (seed, stream), from
+    :func:`_normal_block`, so the draw is a pure function of (seed, stream, size, k) and
     does not depend on how often or in which order outputs are evaluated. The current
     block of each stream is cached (a few kB), so a draw is one row lookup."""
     blk, row = divmod(max(k, 0), _BLOCK)
@@ -50,22 +57,69 @@ def _normal(seed: int, stream: int, k: int, size: int) -> np.ndarray:
     if hit is None or hit[0] != blk:
         if len(_CACHE) > 64:  # many seeds in one process (sweeps): keep it bounded
             _CACHE.clear()
-        bitgen = np.random.Philox(
-            key=np.array([seed & 0xFFFFFFFFFFFFFFFF, stream], dtype=np.uint64),
-            counter=np.array([blk, 0, 0, 0], dtype=np.uint64),
-        )
-        hit = (blk, np.random.Generator(bitgen).standard_normal((_BLOCK, size)))
+        hit = (blk, _normal_block(seed, stream, size, blk))
         _CACHE[key] = hit
     return hit[1][row]
+
+
+def _bias_walk(seed: int, scale: float, k: int) -> list[float]:
+    """The gyro bias at sample ``k``: the random walk ``scale * sum_{j < k} n_j`` of the
+    standard normal 3-vectors n_j of stream ``_BIAS``, summed in order. A pure function
+    of (seed, scale, k) like :func:`_normal`; the sums of the current block are cached
+    with the sum carried into it, so going forward costs one row lookup (going back in
+    time sums again from sample 0)."""
+    if k <= 0 or scale == 0.0:
+        return [0.0, 0.0, 0.0]
+    j = k - 1  # the last sample in the sum
+    blk, row = divmod(j, _BLOCK)
+    key = (seed, _BIAS, -1)
+    hit = _CACHE.get(key)
+    if hit is None or hit[0] > blk or hit[2] != scale:
+        hit = (-1, np.zeros((1, 3)), scale)
+    while hit[0] < blk:
+        b = hit[0] + 1
+        steps = scale * _normal_block(seed, _BIAS, 3, b)
+        sums = np.cumsum(np.vstack((hit[1][-1:], steps)), axis=0)[1:]
+        hit = (b, sums, scale)
+    _CACHE[key] = hit
+    return hit[1][row].tolist()
+
+
+def _qmul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
+    """Hamilton product of quaternions (w, x, y, z), in floats."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def _qexp(ax: float, ay: float, az: float) -> tuple[float, float, float, float]:
+    """The unit quaternion of the rotation by |a| about a / |a| (axis-angle a)."""
+    a = math.sqrt(ax * ax + ay * ay + az * az)
+    if a < 1e-14:
+        return (1.0, 0.5 * ax, 0.5 * ay, 0.5 * az)
+    s = math.sin(0.5 * a) / a
+    return (math.cos(0.5 * a), s * ax, s * ay, s * az)
 
 
 class Imu(LeafSystem):
     """IMU on a frame of the robot: orientation and angular velocity.
 
-    Output ``imu``: (quat_WI (w, x, y, z), w_I) - the frame's orientation in world,
-    disturbed by white orientation noise and a yaw drift about the world's vertical
-    (``yaw_drift_rate``, the paper's magnetometer trouble), and its angular velocity in
-    the IMU frame with white noise plus a random-walk bias.
+    Output ``imu``: (quat_WI (w, x, y, z), w >= 0, w_I) - the frame's orientation in
+    world, disturbed by white orientation noise and a yaw drift about the world's
+    vertical (``yaw_drift_rate``, the paper's magnetometer trouble), and its angular
+    velocity in the IMU frame with white noise plus a random-walk bias.
+
+    The bias walk is a pure function of time, like the white noise: at sample k it is
+    ``gyro_bias_walk sqrt(period)`` times the sum of k standard normal draws (a random
+    walk started at t = 0, each step taken at a sample and held until the next), so the
+    output has no state and needs no per-sample event.
+    The arithmetic is in floats (quaternion products), which for one frame costs a
+    fraction of numpy's per-call overhead.
 
     .. pydrake_system::
 
@@ -86,6 +140,8 @@ class Imu(LeafSystem):
         self._cfg = config
         self._seed = seed
         self._dt = period
+        self._noise = math.radians(config.orientation_noise_deg)
+        self._walk = config.gyro_bias_walk * math.sqrt(period)
         self._state = self.DeclareVectorInputPort(
             "plant_state", plant.num_positions() + plant.num_velocities()
         )
@@ -97,17 +153,9 @@ class Imu(LeafSystem):
         if self._from_state:
             self._q0 = body.floating_positions_start()
             self._w0 = plant.num_positions() + body.floating_velocities_start_in_v()
-            self._R_BI = self._frame.GetFixedPoseInBodyFrame().rotation().matrix()
-        self._bias = self.DeclareDiscreteState(3)
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._walk)
+            q_BI = self._frame.GetFixedPoseInBodyFrame().rotation().ToQuaternion()
+            self._q_BI = (q_BI.w(), q_BI.x(), q_BI.y(), q_BI.z())
         self.DeclareVectorOutputPort("imu", 7, self._calc)
-
-    def _walk(self, context: Context, discrete: DiscreteValues) -> EventStatus:
-        k = int(round(context.get_time() / self._dt))
-        b = context.get_discrete_state(self._bias).get_value()
-        step = self._cfg.gyro_bias_walk * math.sqrt(self._dt) * _normal(self._seed, _BIAS, k, 3)
-        discrete.get_mutable_vector(self._bias).SetFromVector(b + step)
-        return EventStatus.Succeeded()
 
     @SENSOR_CLOCK.timed
     def _calc(self, context: Context, output: BasicVector) -> None:
@@ -115,20 +163,48 @@ class Imu(LeafSystem):
         k = int(round(t / self._dt))
         x = self._state.Eval(context)
         if self._from_state:
-            R = quat_to_matrix(x[self._q0 : self._q0 + 4]) @ self._R_BI
-            w_W = x[self._w0 : self._w0 + 3]
+            qw, qx, qy, qz = x[self._q0 : self._q0 + 4].tolist()
+            s = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+            q = _qmul((qw * s, qx * s, qy * s, qz * s), self._q_BI)
+            wx, wy, wz = x[self._w0 : self._w0 + 3].tolist()
         else:
             self._plant.SetPositionsAndVelocities(self._ctx, x)
-            R = self._frame.CalcPoseInWorld(self._ctx).rotation().matrix()
-            w_W = self._frame.CalcSpatialVelocityInWorld(self._ctx).rotational()
-        n = _normal(self._seed, _IMU, k, 6)
-        R_meas = R @ axis_angle_to_matrix(math.radians(self._cfg.orientation_noise_deg) * n[0:3])
+            R_WI = self._frame.CalcPoseInWorld(self._ctx).rotation().ToQuaternion()
+            q = (R_WI.w(), R_WI.x(), R_WI.y(), R_WI.z())
+            wx, wy, wz = self._frame.CalcSpatialVelocityInWorld(self._ctx).rotational().tolist()
+        n = _normal(self._seed, _IMU, k, 6).tolist()
+        c = self._noise
+        q_meas = _qmul(q, _qexp(c * n[0], c * n[1], c * n[2]))
         if self._cfg.yaw_drift_rate != 0.0:
-            drift = axis_angle_to_matrix(np.array([0.0, 0.0, self._cfg.yaw_drift_rate * t]))
-            R_meas = drift @ R_meas
-        bias = context.get_discrete_state(self._bias).get_value()
-        w_I = R.T @ w_W + self._cfg.gyro_noise * n[3:6] + bias
-        output.SetFromVector(np.concatenate((matrix_to_quat(R_meas), w_I)))
+            half = 0.5 * self._cfg.yaw_drift_rate * t
+            q_meas = _qmul((math.cos(half), 0.0, 0.0, math.sin(half)), q_meas)
+        mw, mx, my, mz = q_meas
+        s = 1.0 / math.sqrt(mw * mw + mx * mx + my * my + mz * mz)
+        if mw < 0.0:
+            s = -s
+        # w_I = R_WI^T w_W, with R_WI from the true (noise-free) orientation q.
+        w, a, b, d = q
+        r = (
+            1 - 2 * (b * b + d * d), 2 * (a * b - w * d), 2 * (a * d + w * b),
+            2 * (a * b + w * d), 1 - 2 * (a * a + d * d), 2 * (b * d - w * a),
+            2 * (a * d - w * b), 2 * (b * d + w * a), 1 - 2 * (a * a + b * b),
+        )  # fmt: skip
+        # The walk holds between samples: at t_k it has k steps, just after t_k k + 1.
+        bias = _bias_walk(self._seed, self._walk, math.ceil(t / self._dt - 1e-6))
+        g = self._cfg.gyro_noise
+        output.SetFromVector(
+            np.array(
+                [
+                    mw * s,
+                    mx * s,
+                    my * s,
+                    mz * s,
+                    r[0] * wx + r[3] * wy + r[6] * wz + g * n[3] + bias[0],
+                    r[1] * wx + r[4] * wy + r[7] * wz + g * n[4] + bias[1],
+                    r[2] * wx + r[5] * wy + r[8] * wz + g * n[5] + bias[2],
+                ]
+            )
+        )
 
 
 class JointEncoders(LeafSystem):
