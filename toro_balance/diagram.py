@@ -26,6 +26,7 @@ from .scenes import add_scene_objects, finalize_scene
 from .systems.disturbances import PushSchedule
 from .systems.monitor import ContactMonitor
 from .systems.planner import BalancePlanner, InitialPose
+from .systems.sampling import TickSampler
 
 # Friction coefficient of the robot's own collision geometry (model file). Drake
 # combines two coefficients as 2 m1 m2 / (m1 + m2); the ground gets what makes the
@@ -462,12 +463,24 @@ def build_diagram(
         "contact_wrenches": LogVectorOutput(monitor.GetOutputPort("contact_wrenches"), builder, dt),
         "illegal_contact": LogVectorOutput(monitor.GetOutputPort("illegal_contact"), builder, dt),
     }
+    # The estimate and the F/T readings are what the controller's tick evaluates; where
+    # the plant steps with the tick and the log period is a whole number of ticks they
+    # are logged as the tick computed them (TickSampler), not evaluated again.
+    tick = ctrl.balancer.control_period
+    steps = dt / tick
+    sampled = abs(scenario.plant.time_step - tick) < 1e-12 and abs(steps - round(steps)) < 1e-9
+
+    def log_tick_signal(port):
+        if not sampled:
+            return LogVectorOutput(port, builder, dt)
+        hold = builder.AddSystem(TickSampler(port.size(), dt, tick))
+        builder.Connect(port, hold.get_input_port())
+        return LogVectorOutput(hold.get_output_port(), builder, dt)
+
     if ctrl.type == "balancer" and estimator is not None:
-        loggers["estimated_state"] = LogVectorOutput(
-            estimator.GetOutputPort("estimated_state"), builder, dt
-        )
+        loggers["estimated_state"] = log_tick_signal(estimator.GetOutputPort("estimated_state"))
     if ctrl.type == "balancer":
-        loggers["ankle_ft"] = LogVectorOutput(sensor_ports["ft"], builder, dt)
+        loggers["ankle_ft"] = log_tick_signal(sensor_ports["ft"])
     if balancer is not None:
         loggers["wrench_command"] = LogVectorOutput(
             balancer.GetOutputPort("contact_wrench_command"), builder, dt

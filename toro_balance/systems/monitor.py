@@ -11,6 +11,8 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from ..core.spatial import cross
 
+_YZX, _ZXY = [1, 2, 0], [2, 0, 1]  # (a x b) = a_yzx b_zxy - a_zxy b_yzx
+
 
 class ContactMonitor(LeafSystem):
     """Measures what the environment applies to the robot.
@@ -118,11 +120,13 @@ class ContactMonitor(LeafSystem):
                 points.append(info.contact_point())
         poses = [f.CalcPoseInWorld(self._ctx) for f in self._frames]
         if rows:
-            f_W = np.zeros((n, 3))
-            m_W = np.zeros((n, 3))
             fs, ps = np.array(forces), np.array(points)
-            np.add.at(f_W, rows, fs)
-            np.add.at(m_W, rows, np.cross(ps, fs))
+            # Sums per end effector through a selection matrix, the moments p x f by
+            # columns (np.add.at and np.cross cost more for a handful of rows).
+            S = np.zeros((n, len(rows)))
+            S[rows, np.arange(len(rows))] = 1.0
+            f_W = S @ fs
+            m_W = S @ (ps[:, _YZX] * fs[:, _ZXY] - ps[:, _ZXY] * fs[:, _YZX])
             for i in set(rows):
                 X = poses[i]
                 R_EW = X.rotation().matrix().T

@@ -277,6 +277,7 @@ class AnkleForceTorque(LeafSystem):
         self._idx = [int(plant.GetJointByName(w).index()) for w in welds]
         self._cfg = config
         self._scale = np.tile([config.force_noise] * 3 + [config.torque_noise] * 3, len(welds))
+        self._order = np.concatenate([6 * j + _FT_ORDER for j in range(len(welds))])
         self._seed = seed
         self._dt = period
         self._in = self.DeclareAbstractInputPort(
@@ -291,8 +292,8 @@ class AnkleForceTorque(LeafSystem):
         n = _normal(self._seed, _FT, k, 6 * len(self._idx))
         # Each reaction is on the plate (child) by the foot, at and in the joint frame,
         # coefficients (tau, f); the sensor reads (f, tau) on the foot: negated, swapped.
-        C = np.array([reactions[i].get_coeffs() for i in self._idx])
-        output.SetFromVector(self._scale * n - C[:, _FT_ORDER].reshape(-1))
+        C = np.concatenate([reactions[i].get_coeffs() for i in self._idx])
+        output.SetFromVector(self._scale * n - C[self._order])
 
 
 class ContactLoads(Diagram):
