@@ -431,7 +431,7 @@ def build_diagram(
         builder.Connect(commands.GetOutputPort("applied_spatial_force"), mux.get_input_port(1))
         builder.Connect(mux.get_output_port(), plant.get_applied_spatial_force_input_port())
         builder.Connect(commands.GetOutputPort("com_offset"), planner.GetInputPort("com_offset"))
-    else:
+    elif scenario.disturbances.pushes:  # (unconnected, the plant applies no force)
         builder.Connect(pushes.get_output_port(), plant.get_applied_spatial_force_input_port())
 
     # The box is held by weld constraints: the hands' wrenches come from their welds.

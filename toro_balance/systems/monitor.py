@@ -11,8 +11,6 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from ..core.spatial import cross
 
-_YZX, _ZXY = [1, 2, 0], [2, 0, 1]  # (a x b) = a_yzx b_zxy - a_zxy b_yzx
-
 
 class ContactMonitor(LeafSystem):
     """Measures what the environment applies to the robot.
@@ -102,36 +100,36 @@ class ContactMonitor(LeafSystem):
         n = len(self._frames)
         F = np.zeros((n, 6))
         # Per end effector, the environment's forces on its body summed in world (f) and
-        # their moments about the world origin (p x f); taken to the contact frame once.
-        rows, forces, points = [], [], []
+        # their moments about the world origin (p x f), in floats (a handful of contact
+        # points costs less than numpy's per-call overhead); taken to the contact frame
+        # once per end effector.
+        sums: dict[int, list[float]] = {}
         robot = self._robot_bodies
         for info, a, b in self._bodies(context):
             if (a in robot) == (b in robot):
                 continue  # the robot on itself, or the environment on itself
             for i, body in enumerate(self._ee_bodies):
                 if body == b:
-                    rows.append(i)
-                    forces.append(info.contact_force())
+                    fx, fy, fz = info.contact_force().tolist()
                 elif body == a:
-                    rows.append(i)
-                    forces.append(-info.contact_force())
+                    fx, fy, fz = (-info.contact_force()).tolist()
                 else:
                     continue
-                points.append(info.contact_point())
-        poses = [f.CalcPoseInWorld(self._ctx) for f in self._frames]
-        if rows:
-            fs, ps = np.array(forces), np.array(points)
-            # Sums per end effector through a selection matrix, the moments p x f by
-            # columns (np.add.at and np.cross cost more for a handful of rows).
-            S = np.zeros((n, len(rows)))
-            S[rows, np.arange(len(rows))] = 1.0
-            f_W = S @ fs
-            m_W = S @ (ps[:, _YZX] * fs[:, _ZXY] - ps[:, _ZXY] * fs[:, _YZX])
-            for i in set(rows):
-                X = poses[i]
-                R_EW = X.rotation().matrix().T
-                F[i, 0:3] = R_EW @ f_W[i]
-                F[i, 3:6] = R_EW @ (m_W[i] - cross(X.translation(), f_W[i]))
+                px, py, pz = info.contact_point().tolist()
+                acc = sums.setdefault(i, [0.0] * 6)
+                acc[0] += fx
+                acc[1] += fy
+                acc[2] += fz
+                acc[3] += py * fz - pz * fy
+                acc[4] += pz * fx - px * fz
+                acc[5] += px * fy - py * fx
+        poses = {i: self._frames[i].CalcPoseInWorld(self._ctx) for i in sums}
+        for i, acc in sums.items():
+            X = poses[i]
+            R_EW = X.rotation().matrix().T
+            f_W = np.array(acc[0:3])
+            F[i, 0:3] = R_EW @ f_W
+            F[i, 3:6] = R_EW @ (np.array(acc[3:6]) - cross(X.translation(), f_W))
         if self._grasps:
             reactions = self._reactions.Eval(context)
             for i, joint, body, f_g, p_BCm in self._grasps:
@@ -142,7 +140,7 @@ class ContactMonitor(LeafSystem):
                 Fj = reactions[int(joint.index())]
                 f_arm = R_WJ @ Fj.translational()
                 p_cm = body.EvalPoseInWorld(self._ctx) @ p_BCm
-                X = poses[i]
+                X = poses[i] if i in poses else self._frames[i].CalcPoseInWorld(self._ctx)
                 p_E = X.translation()
                 f = -(f_arm + f_g)
                 tau = -(
