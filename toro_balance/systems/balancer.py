@@ -127,6 +127,8 @@ class MultiContactBalancer(LeafSystem):
         self._mem = self.DeclareDiscreteState(mem0)
         # The contact supervision's lost flags (1 per end effector, latched).
         self._lost = self.DeclareDiscreteState(n_ee)
+        self._none_lost = np.zeros(n_ee, dtype=bool)  # (read only: no contact lost)
+        self._none_lost.flags.writeable = False
         self.DeclareStateOutputPort("actuation", self._u)
         self.DeclareStateOutputPort("contact_wrench_command", self._F)
         self.DeclareStateOutputPort("diagnostics", self._diag)
@@ -207,7 +209,9 @@ class MultiContactBalancer(LeafSystem):
         t_fault = mem[12 * n_ee + 2]
         u_valid = mem[12 * n_ee + 3 : self._L0]
         L0 = self._L0
-        lost = context.get_discrete_state(self._lost).get_value() > 0.5
+        lost_flags = context.get_discrete_state(self._lost).get_value()
+        any_lost = bool(lost_flags.any())  # (flags are 0 or 1)
+        lost = lost_flags > 0.5 if any_lost else self._none_lost
         hold = mem[L0] > 0.5
         hold_xy = mem[L0 + 1 : L0 + 3].copy()
         diag = context.get_discrete_state(self._diag).get_value().copy()
@@ -219,7 +223,6 @@ class MultiContactBalancer(LeafSystem):
         ref = self._ref_in.Eval(context)
         w_raw = self._task_in.Eval(context)
         finite = _all_finite(x, ref, w_raw)
-        w_in = np.minimum(np.maximum(w_raw.reshape(n_ee, 6), 0.0), 1.0)
         diag[_NAN] = 0.0 if finite else 1.0
         if not finite:
             # Safe output: the last valid torques, decaying, plus joint damping where the
@@ -236,11 +239,12 @@ class MultiContactBalancer(LeafSystem):
             discrete.get_mutable_vector(self._mem).SetFromVector(mem)
             return EventStatus.Succeeded()
 
-        # Blend assignment changes continuously: at most dt / blend_time per tick.
-        any_lost = bool(lost.any())
+        # Blend assignment changes continuously: at most dt / blend_time per tick. (The
+        # common case, the assignment held and no contact lost, compares once.)
         if not initialized:
-            w_eff = w_in.copy()
-        elif any_lost or not (w_in == w_eff).all():
+            w_eff = np.minimum(np.maximum(w_raw.reshape(n_ee, 6), 0.0), 1.0)
+        elif any_lost or not (w_raw == mem[6 * n_ee : 12 * n_ee]).all():
+            w_in = np.minimum(np.maximum(w_raw.reshape(n_ee, 6), 0.0), 1.0)
             T = self._cfg.assignment_blend_time
             step = np.full((n_ee, 1), self._cfg.control_period / T if T > 0 else 1.0)
             # Contact supervision: lost contacts blend to interaction within
@@ -302,7 +306,7 @@ class MultiContactBalancer(LeafSystem):
         diag[_SAT] = out.saturated
         diag[_CLAMPED] += out.saturated
         diag[DIAG.WC : DIAG.WC + 6] = out.W_c
-        diag[_LOST] = float(lost.sum())
+        diag[_LOST] = float(np.count_nonzero(lost)) if lost is not self._none_lost else 0.0
         mem[0 : 6 * n_ee] = F_last
         mem[6 * n_ee : 12 * n_ee] = w_eff.ravel()
         mem[12 * n_ee] = streak
