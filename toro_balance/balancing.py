@@ -408,7 +408,7 @@ class BalancerAlgorithm:
             F = F_fallback if F_fallback is not None else np.zeros(6 * n_ee)
         b["F"][:] = F
         ws.post()
-        dc, di, saturated = b["res"]
+        dc, di, saturated = b["res"].tolist()
         t4 = time.perf_counter()
         self.timing.update(
             plant_queries=t1 - t0, qp_assembly=t2 - t1, qp_solve=t3 - t2, torque_mapping=t4 - t3
@@ -421,8 +421,8 @@ class BalancerAlgorithm:
             qp_ok=sol.success,
             qp_iterations=sol.iterations,
             qp_time_s=sol.solve_time_s,
-            delta_c=float(dc),
-            delta_int=float(di),
+            delta_c=dc,
+            delta_int=di,
             saturated=int(saturated),
             p_WC=b["p_WC"].copy(),
             p_WE=b["p_WE"].copy(),

@@ -123,7 +123,11 @@ class RobotModel:
         if np.linalg.matrix_rank(self.B_joint) != B.shape[1]:
             raise ValueError("actuators must act on distinct 1-DoF joints")
         self.nu = B.shape[1]
-        # u = B_joint^T tau for actuated joints (B_joint is a selection matrix).
+        # u = B_joint^T tau for actuated joints (B_joint is a selection matrix: then the
+        # product is an index, u = tau[u_rows]).
+        sel = (self.B_joint == 0.0) | (self.B_joint == 1.0)
+        ones = (self.B_joint == 1.0).sum(axis=0)
+        self._u_rows = np.argmax(self.B_joint, axis=0) if sel.all() and (ones == 1).all() else None
         limits = np.full(self.nu, np.inf)
         for k, idx in enumerate(plant.GetJointActuatorIndices()):
             e = plant.get_joint_actuator(idx).effort_limit()
@@ -503,4 +507,6 @@ class RobotModel:
 
     def actuation_from_joint_torques(self, tau: np.ndarray) -> np.ndarray:
         """Actuator inputs u (plant actuation order) from joint torques (paper order)."""
+        if self._u_rows is not None:
+            return tau[self._u_rows]
         return self.B_joint.T @ tau

@@ -6,9 +6,17 @@ import math
 import time
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
+from pydrake.systems.framework import (
+    BasicVector,
+    Context,
+    DiscreteValues,
+    EventStatus,
+    LeafSystem,
+    ValueProducer,
+)
 
 from .. import kernel as native
 from ..config import ConfigError, EstimatorConfig, validate_estimator
@@ -78,6 +86,16 @@ class BaseStateEstimator(LeafSystem):
         # Optional: measured normal loads [N] (NaN: not measured), for load_weighting.
         self._loads_in = self.DeclareVectorInputPort("contact_loads", n_ee)
         self._f0, self._f1 = (float(v) for v in config.load_range)
+        # The weights alpha_i, cached on these three inputs: the recapture event and the
+        # output both read them each tick.
+        self._weights_entry = self.DeclareCacheEntry(
+            "contact weights alpha_i",
+            ValueProducer(allocate=AbstractValue.Make([0.0] * n_ee).Clone, calc=self._calc_weights),
+            {
+                self.input_port_ticket(port.get_index())
+                for port in (self._alpha_in, self._lost_in, self._loads_in)
+            },
+        )
         # captured poses (quat 4 + p 3 per end effector) | valid flags
         init = np.zeros(8 * n_ee)
         for i, X in enumerate(initial_ee_poses):
@@ -173,7 +191,13 @@ class BaseStateEstimator(LeafSystem):
         return np.array(self._weights(context))
 
     def _weights(self, context: Context) -> list[float]:
-        """:meth:`_alpha` as a list."""
+        """:meth:`_alpha` as a list (cached; do not modify it)."""
+        return self._weights_entry.Eval(context)
+
+    def _calc_weights(self, context: Context, value: AbstractValue) -> None:
+        value.set_value(self._compute_weights(context))
+
+    def _compute_weights(self, context: Context) -> list[float]:
         # Plain floats: a handful of end effectors costs less than numpy's per-call
         # overhead.
         alpha = [a if a > 0.0 else 0.0 for a in self._alpha_in.Eval(context).tolist()]
