@@ -416,7 +416,10 @@ def build_diagram(
         release = builder.AddNamedSystem("bar_release", TrajectorySource(traj))
         builder.Connect(release.get_output_port(), plant.get_desired_state_input_port(scene.bar))
 
-    pushes = builder.AddNamedSystem("pushes", PushSchedule(plant, scenario.disturbances.pushes))
+    # Without pushes (and not interactive) there is no push system: the plant's
+    # applied-force input stays unconnected (no force), and no output is evaluated per step.
+    if interactive or scenario.disturbances.pushes:
+        pushes = builder.AddNamedSystem("pushes", PushSchedule(plant, scenario.disturbances.pushes))
     if interactive:
         from pydrake.multibody.plant import ExternallyAppliedSpatialForceMultiplexer
 
@@ -431,7 +434,7 @@ def build_diagram(
         builder.Connect(commands.GetOutputPort("applied_spatial_force"), mux.get_input_port(1))
         builder.Connect(mux.get_output_port(), plant.get_applied_spatial_force_input_port())
         builder.Connect(commands.GetOutputPort("com_offset"), planner.GetInputPort("com_offset"))
-    elif scenario.disturbances.pushes:  # (unconnected, the plant applies no force)
+    elif scenario.disturbances.pushes:
         builder.Connect(pushes.get_output_port(), plant.get_applied_spatial_force_input_port())
 
     # The box is held by weld constraints: the hands' wrenches come from their welds.
