@@ -230,3 +230,49 @@ def test_imu_reads_the_floating_base_state_like_the_kinematics(rng):
     slow = imu.GetOutputPort("imu").Eval(ctx2)
     assert np.abs(fast[4:] - slow[4:]).max() < 1e-12
     assert min(np.abs(fast[:4] - slow[:4]).max(), np.abs(fast[:4] + slow[:4]).max()) < 1e-12
+
+
+def test_imu_noise_and_bias_walk_equal_the_reference_formulas(rng):
+    """The IMU's float quaternion arithmetic equals the rotation-matrix formulas of its
+    model (R_meas = R_yaw(rate t) R_WI Rot(noise), w_I = R_WI^T w_W + noise + bias) to
+    1e-12, and its bias walk, a pure function of time, equals the sum a stateful walk
+    accumulates one sample at a time (one step per sample at t_0 .. t_{k-1}), whatever
+    the order in which times are evaluated."""
+    from toro_balance.config import ImuConfig
+    from toro_balance.core.rotation import matrix_to_quat, quat_to_matrix
+    from toro_balance.systems.sensors import _BIAS, _IMU, Imu, _normal
+
+    plant = _toro()
+    cfg = ImuConfig(orientation_noise_deg=2.0, gyro_noise=0.01, gyro_bias_walk=0.05)
+    cfg.yaw_drift_rate = 0.03
+    dt, seed = 0.001, 11
+    imu = Imu(plant, "imu", cfg, seed, dt)
+    ctx = imu.CreateDefaultContext()
+    x = np.concatenate((plant.GetDefaultPositions(), rng.normal(size=plant.num_velocities())))
+    quat = rng.normal(size=4)
+    x[0:4] = quat / np.linalg.norm(quat)
+    imu.GetInputPort("plant_state").FixValue(ctx, x)
+    R_WI = quat_to_matrix(x[0:4])  # TORO's IMU frame is aligned with the pelvis
+    w_W = x[plant.num_positions() : plant.num_positions() + 3]
+    walk = cfg.gyro_bias_walk * math.sqrt(dt)
+    bias, sums = np.zeros(3), {}
+    for k in range(1300):  # across two of the generator's blocks (512 samples each)
+        sums[k] = bias.copy()
+        bias = bias + walk * _normal(seed, _BIAS, k, 3)
+    for k in (1200, 3, 0, 511, 512, 1299, 700):  # out of order, and back in time
+        t = k * dt
+        ctx.SetTime(t)
+        y = imu.GetOutputPort("imu").Eval(ctx)
+        n = _normal(seed, _IMU, k, 6)
+        R_yaw = axis_angle_to_matrix(np.array([0.0, 0.0, cfg.yaw_drift_rate * t]))
+        noise = axis_angle_to_matrix(math.radians(cfg.orientation_noise_deg) * n[0:3])
+        q_ref = matrix_to_quat(R_yaw @ R_WI @ noise)
+        w_ref = R_WI.T @ w_W + cfg.gyro_noise * n[3:6] + sums[k]
+        assert y[0] >= 0.0
+        assert np.abs(y[0:4] - q_ref).max() < 1e-12, k
+        assert np.abs(y[4:7] - w_ref).max() < 1e-12, k
+    # Between samples the walk holds the step taken at the last sample.
+    ctx.SetTime(700.4 * dt)
+    n = _normal(seed, _IMU, 700, 6)
+    w_ref = R_WI.T @ w_W + cfg.gyro_noise * n[3:6] + sums[701]
+    assert np.abs(imu.GetOutputPort("imu").Eval(ctx)[4:7] - w_ref).max() < 1e-12
