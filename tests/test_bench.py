@@ -34,7 +34,7 @@ def test_bench_quick_writes_complete_json(tmp_path):
     assert b["controller_tick_us"]["kernel"] == (
         "native" if b["kernel"].startswith("native") else "numpy"
     )
-    for backend in ("daqp", "osqp", "clarabel"):
+    for backend in ("native", "daqp", "osqp", "clarabel"):
         q = b["qp"][backend]
         assert {"p50_us", "p99_us", "max_error_N", "max_violation_N"} <= q.keys()
         # Accuracy is a property, not a time: every back end within 1 N of the

@@ -385,3 +385,64 @@ def test_tree_kinematics_equals_drake(rng):
     slider.Finalize()
     with pytest.raises(ValueError, match="prismatic"):
         kernel.TreeKinematics(slider, base, [tip.body_frame()], {7: 0}, {6: 0})
+
+
+def _random_qp(rng, n, m, cond):
+    """SPD H with eigenvalues spread over ``cond``, rows with two, one or no finite
+    sides, around a point x_f that satisfies them all (so the QP is feasible)."""
+    Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    H = Q @ np.diag(np.logspace(0, np.log10(cond), n)) @ Q.T
+    H = 0.5 * (H + H.T)
+    g = rng.normal(size=n) * 10.0 * np.sqrt(cond)
+    A = rng.normal(size=(m, n))
+    x_f = rng.normal(size=n)
+    ax = A @ x_f
+    lo, hi = ax - rng.uniform(0.0, 1.0, m), ax + rng.uniform(0.0, 1.0, m)
+    lo[rng.random(m) < 0.3] = -1e30
+    hi[rng.random(m) < 0.3] = 1e30
+    lo[0], hi[0] = ax[0], ax[0]  # an equality row
+    A[1], lo[1], hi[1] = 2.0 * A[2], 2.0 * lo[2], 2.0 * hi[2]  # a dependent row
+    return H, g, A, lo, hi
+
+
+@needs_kernel
+def test_dense_qp_solves_random_qps_like_daqp(rng):
+    """The compiled dual active-set solver (Goldfarb-Idnani) on random feasible QPs with
+    Hessians conditioned up to 1e9 (the wrench QP spans 1e-3 to 1e6), an equality row
+    and a linearly dependent row: optimal, feasible to 1e-9 (relative), and the same
+    minimizer as DAQP to 1e-6 relative."""
+    import daqp
+
+    worst = 0.0
+    for trial in range(60):
+        n, m = int(rng.integers(3, 25)), int(rng.integers(3, 60))
+        H, g, A, lo, hi = _random_qp(rng, n, m, 10.0 ** rng.uniform(0, 9))
+        x, status, _ = kernel.DenseQp(n, m).solve(H, g, A, lo, hi)
+        assert status == 0, trial
+        ax = A @ x
+        assert np.all(ax >= lo - 1e-9 * (1 + np.abs(lo))), trial
+        assert np.all(ax <= hi + 1e-9 * (1 + np.abs(hi))), trial
+        y, _, exitflag, _ = daqp.solve(H, g, A, hi, lo, np.zeros(m, dtype=np.int32))
+        assert exitflag >= 1, trial
+        worst = max(worst, np.abs(x - np.asarray(y)).max() / (1.0 + np.abs(y).max()))
+    assert worst < 1e-6
+
+
+@needs_kernel
+def test_dense_qp_reports_infeasible_and_indefinite_problems(rng):
+    """Contradicting rows give status 1 (infeasible), an indefinite H status 3; the
+    'native' back end then hands the QP to DAQP, which reports the failure too."""
+    from toro_balance.solvers import WrenchQpSolver
+
+    n = 4
+    H, g = np.eye(n), np.zeros(n)
+    A = np.vstack((np.eye(n)[0], -np.eye(n)[0]))
+    lo, hi = np.array([1.0, 1.0]), np.array([1e30, 1e30])  # x0 >= 1 and -x0 >= 1
+    _, status, _ = kernel.DenseQp(n, 2).solve(H, g, A, lo, hi)
+    assert status == 1
+    _, status, _ = kernel.DenseQp(n, 2).solve(-H, g, A, -lo, hi)
+    assert status == 3
+    sol = WrenchQpSolver("native", n, 2).solve_arrays(
+        H, g, A, lo, hi, np.zeros(n), None, lambda: None
+    )
+    assert not sol.success and sol.status.startswith("native: infeasible")

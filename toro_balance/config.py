@@ -103,7 +103,7 @@ class BalancerConfig:
     # How C(q, v) v_d is evaluated for mu v_d: "polarization" (exact bilinear form from
     # two bias evaluations) or "bias_at_desired" (C(q, v_d) v_d, one evaluation).
     coriolis_feedforward: str = "polarization"
-    qp_solver: str = "daqp"  # "daqp" | "osqp" | "clarabel"
+    qp_solver: str = "native"  # "native" | "daqp" | "osqp" | "clarabel"
     # The tick's arithmetic: "auto" runs the compiled kernel when it was built at
     # install time (toro_balance.kernel.status() says), else numpy; "numpy" always the
     # numpy reference; "native" requires the compiled kernel.
@@ -668,7 +668,11 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
             name,
             "must be " + ("> 0" if strict else ">= 0"),
         )
-    need(b.qp_solver in ("daqp", "osqp", "clarabel"), "qp_solver", "must be daqp, osqp or clarabel")
+    need(
+        b.qp_solver in ("native", "daqp", "osqp", "clarabel"),
+        "qp_solver",
+        "must be native, daqp, osqp or clarabel",
+    )
     need(b.kernel in ("auto", "native", "numpy"), "kernel", "must be auto, native or numpy")
     need(
         b.coriolis_feedforward in ("polarization", "bias_at_desired"),

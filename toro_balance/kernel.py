@@ -159,6 +159,13 @@ class _Library:
         lib.tb_mass_matrix.argtypes += [ctypes.c_int] * 2 + [ctypes.c_void_p] * 2
         lib.tb_mass_matrix.restype = None
         self.mass_matrix = lib.tb_mass_matrix
+        lib.tb_qp_work_size.argtypes = [ctypes.c_int]
+        lib.tb_qp_work_size.restype = ctypes.c_int
+        self.qp_work_size = lib.tb_qp_work_size
+        lib.tb_qp_solve.argtypes = [ctypes.c_int] * 2 + [ctypes.c_void_p] * 5
+        lib.tb_qp_solve.argtypes += [ctypes.c_double, ctypes.c_int] + [ctypes.c_void_p] * 4
+        lib.tb_qp_solve.restype = ctypes.c_int
+        self.qp_solve = lib.tb_qp_solve
         self.lib = lib
 
 
@@ -637,3 +644,69 @@ class DampedPinv:
         if self._mode == "svd":
             return np.asarray(M.T @ g)
         return np.asarray(M @ (J @ g) if self.m <= self.n else J @ (M @ g))
+
+
+class DenseQp:
+    """The compiled dual active-set QP solver (Goldfarb and Idnani 1983; ``tick.c``,
+    ``tb_qp_solve``) for ``min 1/2 x^T H x + g^T x  s.t.  lo <= A x <= hi``, bounds
+    beyond +-1e29 meaning none.
+
+    Either :meth:`solve` on arrays, or :meth:`use_buffers` once and then
+    :meth:`solve_bound` on those buffers (no argument conversion per call).
+    ``tol``: largest relative violation s / (1 + |bound|) accepted.
+    """
+
+    STATUS = {0: "optimal", 1: "infeasible", 2: "iteration limit", 3: "H not positive definite"}
+
+    def __init__(self, n: int, m: int, tol: float = 1e-9) -> None:
+        lib = _load()
+        if lib is None:
+            raise RuntimeError(f"DenseQp needs the compiled kernel ({status()})")
+        self._lib, self.n, self.m, self.tol = lib, n, m, tol
+        self.max_iter = 10 * (n + 2 * m)
+        self.x = np.zeros(n)
+        self._work = np.zeros(lib.qp_work_size(n))
+        self._active = np.zeros(n + 1, dtype=np.int32)
+        self._iters = ctypes.c_int(0)
+        self._bound: list[int] | None = None
+        self._keep: tuple[np.ndarray, ...] = ()
+
+    def use_buffers(
+        self, H: np.ndarray, g: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> None:
+        """Solve on these arrays from now on (C-contiguous float64, kept alive here)."""
+        n, m = self.n, self.m
+        for a, shape in ((H, (n, n)), (g, (n,)), (A, (m, n)), (lo, (m,)), (hi, (m,))):
+            _check(a, shape)
+        self._keep = (H, g, A, lo, hi)
+        self._bound = [a.ctypes.data for a in self._keep]
+
+    @property
+    def bound_to(self) -> np.ndarray | None:
+        """The H that :meth:`use_buffers` bound (None before)."""
+        return self._keep[0] if self._keep else None
+
+    def solve_bound(self) -> tuple[int, int]:
+        """Solve on the bound buffers into ``x``: (status, iterations)."""
+        assert self._bound is not None
+        H, g, A, lo, hi = self._bound
+        st = self._lib.qp_solve(
+            self.n, self.m, H, g, A, lo, hi, self.tol, self.max_iter,
+            self.x.ctypes.data, self._work.ctypes.data, self._active.ctypes.data,
+            ctypes.byref(self._iters),
+        )  # fmt: skip
+        return int(st), self._iters.value
+
+    def solve(
+        self, H: np.ndarray, g: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> tuple[np.ndarray, int, int]:
+        """(x, status, iterations) of one QP (infinite bounds allowed)."""
+        arrays = [np.ascontiguousarray(a, dtype=float) for a in (H, g, A)]
+        arrays += [np.clip(np.ascontiguousarray(b, dtype=float), -1e30, 1e30) for b in (lo, hi)]
+        bound, keep = self._bound, self._keep
+        self.use_buffers(*arrays)
+        try:
+            st, it = self.solve_bound()
+        finally:
+            self._bound, self._keep = bound, keep
+        return self.x.copy(), st, it

@@ -1,9 +1,11 @@
 """QP back ends for the wrench distribution problem, behind one interface.
 
 ``osqp`` and ``clarabel`` use one persistent Drake MathematicalProgram per problem
-size (built once; each tick updates the cost and constraint coefficients); ``daqp`` is
-a dense dual active-set solver (the DAQP package), which solves these small dense QPs
-exactly and fastest. All return the same :class:`QpSolution`; none raises on a failed
+size (built once; each tick updates the cost and constraint coefficients); ``native``
+(the compiled kernel's dual active-set solver, :class:`kernel.DenseQp`) and ``daqp``
+(the DAQP package) are dense dual active-set solvers, which solve these small dense
+QPs exactly and fastest. ``native`` falls back to DAQP for a QP it reports as failed,
+and entirely when the kernel is not built. All return the same :class:`QpSolution`; none raises on a failed
 solve, they report it (``success`` False) and the caller decides the fallback.
 """
 
@@ -22,9 +24,10 @@ from pydrake.solvers import (
     SolverOptions,
 )
 
+from . import kernel
 from .core.wrench_qp import QpData
 
-BACKENDS = ("daqp", "osqp", "clarabel")
+BACKENDS = ("native", "daqp", "osqp", "clarabel")
 
 
 @dataclass
@@ -40,7 +43,7 @@ class WrenchQpSolver:
     """Solve ``min 1/2 x^T H x + g^T x  s.t.  lb <= A x <= ub`` repeatedly.
 
     Args:
-        backend: "daqp", "osqp" or "clarabel".
+        backend: "native", "daqp", "osqp" or "clarabel".
         num_vars, num_rows: problem size (fixed per contact layout).
         osqp_eps: absolute and relative tolerance of OSQP. With warm starts, the
             pinned wrenches decoupled and the shifted variables of ``QpData``, 1e-5
@@ -52,10 +55,17 @@ class WrenchQpSolver:
     def __init__(self, backend: str, num_vars: int, num_rows: int, osqp_eps: float = 1e-5) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"unknown QP backend '{backend}' (choose from {', '.join(BACKENDS)})")
-        self.backend = backend
         self.num_vars = num_vars
         self.num_rows = num_rows
-        if backend == "daqp":
+        self._dense: kernel.DenseQp | None = None
+        if backend == "native":
+            if kernel.available():
+                self._dense = kernel.DenseQp(num_vars, num_rows)
+            else:  # the documented fallback: the same method, from the DAQP package
+                backend = "daqp"
+        self.backend = backend
+        if backend in ("native", "daqp"):
+            # DAQP also takes over a QP the compiled solver reports as failed.
             import daqp
 
             self._daqp = daqp
@@ -109,9 +119,35 @@ class WrenchQpSolver:
         """Solve a QP given already in shifted form (the compiled kernel's output: g_s,
         lo, hi of ``QpData.shifted``, infinite bounds as +-1e30). DAQP takes the arrays
         as they are; the other back ends get ``make_qp()``."""
+        if self.backend == "native":
+            t0 = time.perf_counter()
+            dense = self._dense
+            assert dense is not None
+            if dense.bound_to is not H:  # the kernel's buffers: bound once
+                dense.use_buffers(H, g_s, A, lo, hi)
+            status, iters = dense.solve_bound()
+            return self._native_result(status, iters, x_shift, t0, (H, g_s, A, lo, hi))
         if self.backend != "daqp":
             return self.solve(make_qp(), x0)
         return self._solve_daqp(H, g_s, A, lo, hi, x_shift, time.perf_counter())
+
+    def _native_result(
+        self,
+        status: int,
+        iters: int,
+        x_shift: np.ndarray,
+        t0: float,
+        arrays: tuple[np.ndarray, ...],
+    ) -> QpSolution:
+        """The compiled solver's answer, or DAQP's on the same QP when it failed."""
+        assert self._dense is not None
+        x = self._dense.x + x_shift
+        if status == 0 and math.isfinite(x.sum()):
+            return QpSolution(x, True, iters, time.perf_counter() - t0, "optimal")
+        H, g_s, A, lo, hi = arrays
+        sol = self._solve_daqp(H, g_s, A, lo, hi, x_shift, t0)
+        sol.status = f"native: {kernel.DenseQp.STATUS.get(status, status)}; {sol.status}"
+        return sol
 
     def _solve_daqp(
         self,
@@ -134,10 +170,14 @@ class WrenchQpSolver:
         """Solve ``qp``; ``x0`` is a warm start (used by OSQP)."""
         t0 = time.perf_counter()
         shift = np.zeros(self.num_vars) if qp.x_shift is None else qp.x_shift
-        if self.backend == "daqp":
+        if self.backend in ("native", "daqp"):
             g, lb, ub = qp.shifted()
             lo = np.where(np.isfinite(lb), lb, -1e30)
             hi = np.where(np.isfinite(ub), ub, 1e30)
+            if self.backend == "native":
+                assert self._dense is not None
+                _, status, iters = self._dense.solve(qp.H, g, qp.A, lo, hi)
+                return self._native_result(status, iters, shift, t0, (qp.H, g, qp.A, lo, hi))
             return self._solve_daqp(qp.H, g, qp.A, lo, hi, shift, t0)
         # The iterative back ends take the pinned wrenches as exact (QpData.decoupled):
         # their tolerances scale with the largest terms, and the free end effectors'

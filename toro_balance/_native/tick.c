@@ -929,3 +929,185 @@ void tb_pinv_apply_t(int m, int n, const double *J, const double *L, const doubl
         }
     }
 }
+
+/* ------------------------------------------------ dense QP: dual active set (G-I) */
+
+/* min 1/2 x^T H x + g^T x  s.t.  lo_i <= a_i^T x <= hi_i (i < m; |bound| >= 1e29: none),
+ * by the dual active-set method of Goldfarb and Idnani (Math. Programming 27, 1983):
+ * from the unconstrained minimum, add the most violated constraint; step in the primal
+ * and dual spaces, dropping active constraints whose multiplier reaches zero, until it
+ * is satisfied; stop when none is violated (by more than tol (1 + |bound|)). Kept in
+ * the factors J = L^-T Q and R (J^T N_active = [R; 0], H = L L^T), updated by Givens
+ * rotations. H n x n row-major SPD, A m x n row-major. Work: 3 n^2 + 5 n + 1
+ * doubles, n + 1 ints (the active set; with the violated constraint's multiplier, n + 1
+ * multipliers). Returns 0 optimal, 1 infeasible, 2 iteration limit, 3 H not positive
+ * definite; *iters = constraints added or dropped. */
+int tb_qp_work_size(int n) { return 3 * n * n + 5 * n + 1; }
+
+static int qp_violation(int m, int n, const double *A, const double *lo, const double *hi,
+                        const double *x, const int *active, int q, double tol, double *s_p) {
+    int p = -1;
+    double worst = 0.0;
+    for (int i = 0; i < m; i++) {
+        const double *a = A + i * n;
+        double ax = 0.0;
+        for (int k = 0; k < n; k++) ax += a[k] * x[k];
+        for (int side = 0; side < 2; side++) {
+            const double b = side ? hi[i] : lo[i];
+            if (fabs(b) >= 1e29) continue;
+            const int c = 2 * i + side;
+            int on = 0;
+            for (int j = 0; j < q; j++)
+                if (active[j] == c) { on = 1; break; }
+            if (on) continue;
+            const double s = side ? b - ax : ax - b; /* >= 0 when satisfied */
+            const double v = s / (1.0 + fabs(b));
+            if (v < -tol && v < worst) { worst = v; p = c; *s_p = s; }
+        }
+    }
+    return p;
+}
+
+static void givens_cols(int n, double *J, int j0, int j1, double c, double s) {
+    for (int r = 0; r < n; r++) {
+        const double t0 = J[r * n + j0], t1 = J[r * n + j1];
+        J[r * n + j0] = c * t0 + s * t1;
+        J[r * n + j1] = -s * t0 + c * t1;
+    }
+}
+
+int tb_qp_solve(int n, int m, const double *H, const double *g, const double *A,
+                const double *lo, const double *hi, double tol, int max_iter, double *x,
+                double *work, int *active, int *iters) {
+    double *L = work, *J = L + n * n, *R = J + n * n;
+    double *d = R + n * n, *z = d + n, *r = z + n, *np_ = r + n, *u = np_ + n; /* u: n + 1 */
+    *iters = 0;
+    memcpy(L, H, sizeof(double) * n * n);
+    if (chol(n, L) != 0) return 3;
+    /* x = -H^-1 g, the unconstrained minimum */
+    for (int i = 0; i < n; i++) x[i] = -g[i];
+    chol_solve(n, L, 1, x);
+    int q = 0, polished = 0;
+    double s_p = 0.0;
+    for (int it = 0; it < max_iter; it++) {
+        const int p = qp_violation(m, n, A, lo, hi, x, active, q, tol, &s_p);
+        if (p < 0 && (q == 0 || polished)) return 0;
+        if (p < 0) {
+            /* x was reached by steps x += t z: recompute it (and the multipliers) from
+             * the final active set, x = J1 R^-T b - J2 J2^T g (the equality-constrained
+             * minimum, J^T N = [R; 0]), against the drift of an ill-conditioned H;
+             * then check the constraints again. */
+            polished = 1;
+            for (int j = 0; j < n; j++) {
+                double t = 0.0;
+                for (int k = 0; k < n; k++) t += J[k * n + j] * g[k];
+                d[j] = t; /* J^T g */
+            }
+            for (int j = 0; j < q; j++) { /* r = R^-T b (forward substitution) */
+                const int c = active[j], row = c >> 1;
+                double t = (c & 1) ? -hi[row] : lo[row];
+                for (int k = 0; k < j; k++) t -= R[k * n + j] * r[k];
+                r[j] = t / R[j * n + j];
+            }
+            for (int k = 0; k < n; k++) {
+                double t = 0.0;
+                for (int j = 0; j < q; j++) t += J[k * n + j] * r[j];
+                for (int j = q; j < n; j++) t -= J[k * n + j] * d[j];
+                x[k] = t;
+            }
+            for (int j = q - 1; j >= 0; j--) { /* u = R^-1 (r + (J^T g)[0:q]) */
+                double t = r[j] + d[j];
+                for (int k = j + 1; k < q; k++) t -= R[j * n + k] * u[k];
+                u[j] = t / R[j * n + j];
+            }
+            continue;
+        }
+        if (it == 0) {
+            /* J = L^-T (upper triangular): J[j][i] = (L^-1)[i][j], column j of L^-1 by
+             * forward substitution on e_j. Only needed once a constraint is violated. */
+            memset(J, 0, sizeof(double) * n * n);
+            for (int j = 0; j < n; j++) {
+                for (int i = j; i < n; i++) {
+                    double t = (i == j) ? 1.0 : 0.0;
+                    for (int k = j; k < i; k++) t -= L[i * n + k] * J[j * n + k];
+                    J[j * n + i] = t / L[i * n + i];
+                }
+            }
+        }
+        const int row = p >> 1;
+        const double sgn = (p & 1) ? -1.0 : 1.0;
+        for (int k = 0; k < n; k++) np_[k] = sgn * A[row * n + k];
+        u[q] = 0.0;
+        for (;;) {
+            if (++*iters > max_iter) return 2;
+            double dd = 0.0;
+            for (int j = 0; j < n; j++) {
+                double t = 0.0;
+                for (int k = 0; k < n; k++) t += J[k * n + j] * np_[k];
+                d[j] = t;
+                dd += t * t;
+            }
+            double zz = 0.0;
+            for (int k = 0; k < n; k++) {
+                double t = 0.0;
+                for (int j = q; j < n; j++) t += J[k * n + j] * d[j];
+                z[k] = t;
+                zz += t * np_[k];
+            }
+            for (int j = q - 1; j >= 0; j--) { /* R r = d[0:q] */
+                double t = d[j];
+                for (int k = j + 1; k < q; k++) t -= R[j * n + k] * r[k];
+                r[j] = t / R[j * n + j];
+            }
+            double t1 = INFINITY;
+            int l = -1;
+            for (int j = 0; j < q; j++)
+                if (r[j] > 0.0 && u[j] / r[j] < t1) { t1 = u[j] / r[j]; l = j; }
+            const int dependent = !(zz > 1e-12 * dd);
+            const double t2 = dependent ? INFINITY : -s_p / zz;
+            const double t = t1 < t2 ? t1 : t2;
+            if (!isfinite(t)) return 1; /* no step in either space: infeasible */
+            if (!dependent) {
+                for (int k = 0; k < n; k++) x[k] += t * z[k];
+                s_p += t * zz;
+            }
+            for (int j = 0; j < q; j++) u[j] -= t * r[j];
+            u[q] += t;
+            if (!dependent && t2 <= t1) { /* full step: p joins the active set */
+                for (int j = n - 1; j > q; j--) {
+                    const double h = hypot(d[j - 1], d[j]);
+                    if (h == 0.0) continue;
+                    const double c = d[j - 1] / h, s = d[j] / h;
+                    givens_cols(n, J, j - 1, j, c, s);
+                    d[j - 1] = h;
+                    d[j] = 0.0;
+                }
+                for (int j = 0; j <= q; j++) R[j * n + q] = d[j];
+                active[q] = p;
+                q++;
+                break;
+            }
+            /* partial (or dual) step: constraint l leaves; u_p moves down with it */
+            for (int j = l; j < q - 1; j++) {
+                active[j] = active[j + 1];
+                for (int k = 0; k <= j + 1; k++) R[k * n + j] = R[k * n + j + 1];
+            }
+            for (int j = l; j < q; j++) u[j] = u[j + 1];
+            q--;
+            for (int j = l; j < q; j++) { /* R upper Hessenberg in columns l..q-1 */
+                const double a = R[j * n + j], b = R[(j + 1) * n + j];
+                const double h = hypot(a, b);
+                if (h == 0.0) continue;
+                const double c = a / h, s = b / h;
+                for (int k = j; k < q; k++) {
+                    const double t0 = R[j * n + k], tt = R[(j + 1) * n + k];
+                    R[j * n + k] = c * t0 + s * tt;
+                    R[(j + 1) * n + k] = -s * t0 + c * tt;
+                }
+                R[(j + 1) * n + j] = 0.0;
+                givens_cols(n, J, j, j + 1, c, s);
+            }
+        }
+    }
+    return 2;
+}
