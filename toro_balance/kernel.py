@@ -103,6 +103,21 @@ def _buffer_sizes(nv: int, n: int, k: int, nkeep: int) -> dict[str, tuple[int, .
     }
 
 
+class _QpArgs(ctypes.Structure):
+    """``tb_qp_args`` of ``tick.c``."""
+
+    _fields_ = [
+        ("n", ctypes.c_int),
+        ("m", ctypes.c_int),
+        ("max_iter", ctypes.c_int),
+        ("status", ctypes.c_int),
+        ("iters", ctypes.c_int),
+        ("tol", ctypes.c_double),
+        *((name, ctypes.c_void_p) for name in ("H", "g", "A", "lo", "hi", "x", "work")),
+        ("active", ctypes.c_void_p),
+    ]
+
+
 class _Library:
     """The loaded library and its buffer layout."""
 
@@ -166,6 +181,12 @@ class _Library:
         lib.tb_qp_solve.argtypes += [ctypes.c_double, ctypes.c_int] + [ctypes.c_void_p] * 4
         lib.tb_qp_solve.restype = ctypes.c_int
         self.qp_solve = lib.tb_qp_solve
+        lib.tb_qp_args_size.restype = ctypes.c_int
+        if ctypes.sizeof(_QpArgs) != lib.tb_qp_args_size():
+            raise OSError("the library's QP argument layout differs from kernel.py's")
+        lib.tb_qp_solve_args.argtypes = [ctypes.c_void_p]
+        lib.tb_qp_solve_args.restype = ctypes.c_int
+        self.qp_solve_args = lib.tb_qp_solve_args
         self.lib = lib
 
 
@@ -651,9 +672,10 @@ class DenseQp:
     ``tb_qp_solve``) for ``min 1/2 x^T H x + g^T x  s.t.  lo <= A x <= hi``, bounds
     beyond +-1e29 meaning none.
 
-    Either :meth:`solve` on arrays, or :meth:`use_buffers` once and then
-    :meth:`solve_bound` on those buffers (no argument conversion per call).
-    ``tol``: largest relative violation s / (1 + |bound|) accepted.
+    Either :meth:`solve` on arrays (copied into buffers of its own), or
+    :meth:`use_buffers` once and then :meth:`solve_bound` on those buffers (the kernel's
+    workspace: nothing is converted or copied per call). ``tol``: largest relative
+    violation s / (1 + |bound|) accepted.
     """
 
     STATUS = {0: "optimal", 1: "infeasible", 2: "iteration limit", 3: "H not positive definite"}
@@ -663,13 +685,24 @@ class DenseQp:
         if lib is None:
             raise RuntimeError(f"DenseQp needs the compiled kernel ({status()})")
         self._lib, self.n, self.m, self.tol = lib, n, m, tol
-        self.max_iter = 10 * (n + 2 * m)
         self.x = np.zeros(n)
         self._work = np.zeros(lib.qp_work_size(n))
         self._active = np.zeros(n + 1, dtype=np.int32)
-        self._iters = ctypes.c_int(0)
-        self._bound: list[int] | None = None
-        self._keep: tuple[np.ndarray, ...] = ()
+        self._own = (np.zeros((n, n)), np.zeros(n), np.zeros((m, n)), np.zeros(m), np.zeros(m))
+        self._args = _QpArgs(n=n, m=m, max_iter=10 * (n + 2 * m), tol=tol)
+        self._args.x, self._args.work = self.x.ctypes.data, self._work.ctypes.data
+        self._args.active = self._active.ctypes.data
+        self._ref = ctypes.addressof(self._args)
+        self._bound: tuple[np.ndarray, ...] | None = None
+
+    @property
+    def max_iter(self) -> int:
+        """Largest number of active-set changes (10 (n + 2 m) by default)."""
+        return int(self._args.max_iter)
+
+    @max_iter.setter
+    def max_iter(self, value: int) -> None:
+        self._args.max_iter = int(value)
 
     def use_buffers(
         self, H: np.ndarray, g: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray
@@ -678,35 +711,35 @@ class DenseQp:
         n, m = self.n, self.m
         for a, shape in ((H, (n, n)), (g, (n,)), (A, (m, n)), (lo, (m,)), (hi, (m,))):
             _check(a, shape)
-        self._keep = (H, g, A, lo, hi)
-        self._bound = [a.ctypes.data for a in self._keep]
+        self._bound = (H, g, A, lo, hi)
+        self._point(self._bound)
+
+    def _point(self, arrays: tuple[np.ndarray, ...]) -> None:
+        a = self._args
+        a.H, a.g, a.A, a.lo, a.hi = (b.ctypes.data for b in arrays)
 
     @property
     def bound_to(self) -> np.ndarray | None:
         """The H that :meth:`use_buffers` bound (None before)."""
-        return self._keep[0] if self._keep else None
+        return self._bound[0] if self._bound is not None else None
 
     def solve_bound(self) -> tuple[int, int]:
         """Solve on the bound buffers into ``x``: (status, iterations)."""
-        assert self._bound is not None
-        H, g, A, lo, hi = self._bound
-        st = self._lib.qp_solve(
-            self.n, self.m, H, g, A, lo, hi, self.tol, self.max_iter,
-            self.x.ctypes.data, self._work.ctypes.data, self._active.ctypes.data,
-            ctypes.byref(self._iters),
-        )  # fmt: skip
-        return int(st), self._iters.value
+        self._lib.qp_solve_args(self._ref)
+        return self._args.status, self._args.iters
 
     def solve(
         self, H: np.ndarray, g: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray
     ) -> tuple[np.ndarray, int, int]:
         """(x, status, iterations) of one QP (infinite bounds allowed)."""
-        arrays = [np.ascontiguousarray(a, dtype=float) for a in (H, g, A)]
-        arrays += [np.clip(np.ascontiguousarray(b, dtype=float), -1e30, 1e30) for b in (lo, hi)]
-        bound, keep = self._bound, self._keep
-        self.use_buffers(*arrays)
+        H_, g_, A_, lo_, hi_ = self._own
+        H_[:], g_[:], A_[:] = H, g, A
+        np.clip(lo, -1e30, 1e30, out=lo_)
+        np.clip(hi, -1e30, 1e30, out=hi_)
+        self._point(self._own)
         try:
             st, it = self.solve_bound()
         finally:
-            self._bound, self._keep = bound, keep
+            if self._bound is not None:
+                self._point(self._bound)
         return self.x.copy(), st, it

@@ -1111,3 +1111,20 @@ int tb_qp_solve(int n, int m, const double *H, const double *g, const double *A,
     }
     return 2;
 }
+
+/* tb_qp_solve with its arguments in one struct (one pointer to pass per call). */
+typedef struct {
+    int n, m, max_iter, status, iters;
+    double tol;
+    const double *H, *g, *A, *lo, *hi;
+    double *x, *work;
+    int *active;
+} tb_qp_args;
+
+int tb_qp_args_size(void) { return (int)sizeof(tb_qp_args); }
+
+int tb_qp_solve_args(tb_qp_args *a) {
+    a->status = tb_qp_solve(a->n, a->m, a->H, a->g, a->A, a->lo, a->hi, a->tol, a->max_iter,
+                            a->x, a->work, a->active, &a->iters);
+    return a->status;
+}
