@@ -145,6 +145,7 @@ class WrenchQpSolver:
         if status == 0 and math.isfinite(x.sum()):
             return QpSolution(x, True, iters, time.perf_counter() - t0, "optimal")
         H, g_s, A, lo, hi = arrays
+        lo, hi = np.clip(lo, -1e30, 1e30), np.clip(hi, -1e30, 1e30)  # (DAQP: finite bounds)
         sol = self._solve_daqp(H, g_s, A, lo, hi, x_shift, t0)
         sol.status = f"native: {kernel.DenseQp.STATUS.get(status, status)}; {sol.status}"
         return sol
@@ -172,12 +173,12 @@ class WrenchQpSolver:
         shift = np.zeros(self.num_vars) if qp.x_shift is None else qp.x_shift
         if self.backend in ("native", "daqp"):
             g, lb, ub = qp.shifted()
+            if self.backend == "native":  # (it clips infinite bounds to +-1e30 itself)
+                assert self._dense is not None
+                _, status, iters = self._dense.solve(qp.H, g, qp.A, lb, ub)
+                return self._native_result(status, iters, shift, t0, (qp.H, g, qp.A, lb, ub))
             lo = np.where(np.isfinite(lb), lb, -1e30)
             hi = np.where(np.isfinite(ub), ub, 1e30)
-            if self.backend == "native":
-                assert self._dense is not None
-                _, status, iters = self._dense.solve(qp.H, g, qp.A, lo, hi)
-                return self._native_result(status, iters, shift, t0, (qp.H, g, qp.A, lo, hi))
             return self._solve_daqp(qp.H, g, qp.A, lo, hi, shift, t0)
         # The iterative back ends take the pinned wrenches as exact (QpData.decoupled):
         # their tolerances scale with the largest terms, and the free end effectors'
