@@ -9,7 +9,9 @@ When the library was built at install time, C runs:
   (:class:`TreeKinematics`: the end effectors relative to the base for the estimator,
   their world poses and Jacobians, the mass matrix and the CoM for the balancer;
   tested against Drake's queries);
-- the feed-forward's damped pseudo-inverse (36) (:class:`DampedPinv`).
+- the feed-forward's damped pseudo-inverse (36) (:class:`DampedPinv`);
+- the wrench QP (26)-(33), by a dual active-set solver (:class:`DenseQp`, the QP back
+  end ``native``; tested against DAQP on random QPs).
 
 The numpy modules remain the reference, and ``tests/test_kernel.py`` checks that both
 give the same QPs, torques and estimates. Without a C compiler at install time, or

@@ -5,8 +5,9 @@ size (built once; each tick updates the cost and constraint coefficients); ``nat
 (the compiled kernel's dual active-set solver, :class:`kernel.DenseQp`) and ``daqp``
 (the DAQP package) are dense dual active-set solvers, which solve these small dense
 QPs exactly and fastest. ``native`` falls back to DAQP for a QP it reports as failed,
-and entirely when the kernel is not built. All return the same :class:`QpSolution`; none raises on a failed
-solve, they report it (``success`` False) and the caller decides the fallback.
+and entirely when the kernel is not built. All return the same :class:`QpSolution`;
+none raises on a failed solve, they report it (``success`` False) and the caller
+decides the fallback.
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ class WrenchQpSolver:
         if backend == "native":
             if kernel.available():
                 self._dense = kernel.DenseQp(num_vars, num_rows)
-            else:  # the documented fallback: the same method, from the DAQP package
+            else:  # the documented fallback: DAQP's dual active-set solver
                 backend = "daqp"
         self.backend = backend
         if backend in ("native", "daqp"):
