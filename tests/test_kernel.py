@@ -304,9 +304,7 @@ def test_tree_kinematics_equals_drake(rng):
     add_toro(plant)
     plant.Finalize()
     m = RobotModel(plant, list(TORO_END_EFFECTORS.values()), "pelvis")
-    q_index = {int(i): k for k, i in enumerate(m.joint_q)}
-    v_index = {int(i): k for k, i in enumerate(m.joint_v)}
-    tree = kernel.TreeKinematics(plant, m.base, m.frames, q_index, v_index)
+    tree = m.tree_kinematics()
     ctx = plant.CreateDefaultContext()
     for _ in range(20):
         x = np.zeros(plant.num_positions() + plant.num_velocities())

@@ -179,10 +179,6 @@ class _Library:
         lib.tb_qp_work_size.argtypes = [ctypes.c_int]
         lib.tb_qp_work_size.restype = ctypes.c_int
         self.qp_work_size = lib.tb_qp_work_size
-        lib.tb_qp_solve.argtypes = [ctypes.c_int] * 2 + [ctypes.c_void_p] * 5
-        lib.tb_qp_solve.argtypes += [ctypes.c_double, ctypes.c_int] + [ctypes.c_void_p] * 4
-        lib.tb_qp_solve.restype = ctypes.c_int
-        self.qp_solve = lib.tb_qp_solve
         lib.tb_qp_args_size.restype = ctypes.c_int
         if ctypes.sizeof(_QpArgs) != lib.tb_qp_args_size():
             raise OSError("the library's QP argument layout differs from kernel.py's")
@@ -402,34 +398,32 @@ class TreeKinematics:
             parent_joint[int(joint.child_body().index())] = joint
         order: list[Any] = []  # joints, parents first
         slot: dict[int, int] = {}  # joint index -> position in order
-        bodies = []
-        for frame in frames:
-            path, b = [], frame.body()
-            while b.index() != base.index():
-                joint = parent_joint.get(int(b.index()))
-                if joint is None:
-                    raise ValueError(f"frame '{frame.name()}' is not below the base")
-                path.append(joint)
-                b = joint.parent_body()
-            if not path:
-                raise ValueError(f"frame '{frame.name()}' is on the base itself")
-            for joint in reversed(path):
+
+        def path_up(body: Any) -> tuple[list[Any], bool]:
+            """The joints from ``body`` up towards the base, and whether they reach it;
+            joints not yet in ``order`` are added to it, parents first."""
+            path = []
+            while body.index() != base.index() and int(body.index()) in parent_joint:
+                path.append(parent_joint[int(body.index())])
+                body = path[-1].parent_body()
+            below = body.index() == base.index()
+            for joint in reversed(path if below else []):
                 if int(joint.index()) not in slot:
                     slot[int(joint.index())] = len(order)
                     order.append(joint)
+            return path, below
+
+        bodies = []
+        for frame in frames:
+            path, below = path_up(frame.body())
+            if not below:
+                raise ValueError(f"frame '{frame.name()}' is not below the base")
+            if not path:
+                raise ValueError(f"frame '{frame.name()}' is on the base itself")
             bodies.append(slot[int(path[0].index())])
         if mass_matrix:  # every body moving with the base, not only the frames' paths
             for i in range(plant.num_bodies()):
-                path, b = [], plant.get_body(BodyIndex(i))
-                while b.index() != base.index() and int(b.index()) in parent_joint:
-                    path.append(parent_joint[int(b.index())])
-                    b = parent_joint[int(b.index())].parent_body()
-                if b.index() != base.index():
-                    continue  # the world, or welded to it
-                for joint in reversed(path):
-                    if int(joint.index()) not in slot:
-                        slot[int(joint.index())] = len(order)
-                        order.append(joint)
+                path_up(plant.get_body(BodyIndex(i)))  # (the world, or welded to it: none)
         nj = len(order)
         self.parent = np.full(nj, -1, dtype=np.int32)
         self.qi = np.full(nj, -1, dtype=np.int32)
@@ -676,7 +670,8 @@ class DenseQp:
 
     Either :meth:`solve` on arrays (copied into buffers of its own), or
     :meth:`use_buffers` once and then :meth:`solve_bound` on those buffers (the kernel's
-    workspace: nothing is converted or copied per call). ``tol``: largest relative
+    workspace: nothing is converted or copied per call); the C function ``tb_qp_solve``
+    takes its arguments in one struct (``tb_qp_args``). ``tol``: largest relative
     violation s / (1 + |bound|) accepted.
     """
 
@@ -686,7 +681,7 @@ class DenseQp:
         lib = _load()
         if lib is None:
             raise RuntimeError(f"DenseQp needs the compiled kernel ({status()})")
-        self._lib, self.n, self.m, self.tol = lib, n, m, tol
+        self._lib, self.n, self.m = lib, n, m
         self.x = np.zeros(n)
         self._work = np.zeros(lib.qp_work_size(n))
         self._active = np.zeros(n + 1, dtype=np.int32)
@@ -696,6 +691,11 @@ class DenseQp:
         self._args.active = self._active.ctypes.data
         self._ref = ctypes.addressof(self._args)
         self._bound: tuple[np.ndarray, ...] | None = None
+
+    @property
+    def tol(self) -> float:
+        """The largest relative violation accepted."""
+        return float(self._args.tol)
 
     @property
     def max_iter(self) -> int:

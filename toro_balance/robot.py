@@ -173,18 +173,11 @@ class RobotModel:
         Drake's queries stay, without the kernel or for a tree it does not cover."""
         if not kernel.available():
             return False
-        args = (
-            self.plant,
-            self.base,
-            self.frames,
-            {int(i): k for k, i in enumerate(self.joint_q)},
-            {int(i): k for k, i in enumerate(self.joint_v)},
-        )
         try:
-            tree = kernel.TreeKinematics(*args, mass_matrix=True)
+            tree = self.tree_kinematics(mass_matrix=True)
         except ValueError:  # e.g. a joint the tree cannot carry off the frames' paths
             try:
-                tree = kernel.TreeKinematics(*args)
+                tree = self.tree_kinematics()
             except ValueError:
                 return False
         vs = self.base.floating_velocities_start_in_v()
@@ -196,6 +189,19 @@ class RobotModel:
             tree.use_mass_buffers(b["M_D"], vs)
         self._tree, self._tree_b = tree, b
         return True
+
+    def tree_kinematics(self, mass_matrix: bool = False) -> kernel.TreeKinematics:
+        """The compiled joint-tree kinematics (``kernel.TreeKinematics``) of this model's
+        end-effector frames below its base, its ``q`` and ``qd`` in the paper's joint
+        order (``joint_q``, ``joint_v``). ValueError for a tree it does not cover."""
+        return kernel.TreeKinematics(
+            self.plant,
+            self.base,
+            self.frames,
+            {int(i): k for k, i in enumerate(self.joint_q)},
+            {int(i): k for k, i in enumerate(self.joint_v)},
+            mass_matrix=mass_matrix,
+        )
 
     def refresh_inertias(self) -> None:
         """After the bodies' inertias changed in the model's context: the compiled mass

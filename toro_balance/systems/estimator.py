@@ -127,15 +127,8 @@ class BaseStateEstimator(LeafSystem):
         self._tree: native.TreeKinematics | None = None
         if config.kernel != "numpy" and native.available():
             self._ews = ews = native.EstimatorWorkspace(n_ee, config.alpha_imu, self._R_BI)
-            model = self._model
             try:
-                self._tree = native.TreeKinematics(
-                    plant,
-                    model.base,
-                    model.frames,
-                    {int(i): k for k, i in enumerate(model.joint_q)},
-                    {int(i): k for k, i in enumerate(model.joint_v)},
-                )
+                self._tree = self._model.tree_kinematics()
                 self._tree.use_buffers(ews.R_BE, ews.p_BE, ews.w_BE, ews.v_BE)
             except ValueError:
                 self._tree = None
