@@ -164,7 +164,7 @@ class _Library:
         lib.tb_tree_kinematics.argtypes += [ctypes.c_int] + [ctypes.c_void_p] * 7
         lib.tb_tree_kinematics.restype = None
         self.tree_kinematics = lib.tb_tree_kinematics
-        lib.tb_tree_world.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 5 + [ctypes.c_int]
+        lib.tb_tree_world.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
         lib.tb_tree_world.argtypes += [ctypes.c_void_p] * 6 + [ctypes.c_int] * 2
         lib.tb_tree_world.argtypes += [ctypes.c_void_p] * 3
         lib.tb_tree_world.restype = None
@@ -172,7 +172,7 @@ class _Library:
         lib.tb_com_from_mass_matrix.argtypes = [ctypes.c_int] * 2 + [ctypes.c_void_p] * 3
         lib.tb_com_from_mass_matrix.restype = None
         self.com_from_mass_matrix = lib.tb_com_from_mass_matrix
-        lib.tb_mass_matrix.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 8
+        lib.tb_mass_matrix.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 7
         lib.tb_mass_matrix.argtypes += [ctypes.c_int] * 2 + [ctypes.c_void_p] * 2
         lib.tb_mass_matrix.restype = None
         self.mass_matrix = lib.tb_mass_matrix
@@ -478,7 +478,7 @@ class TreeKinematics:
         self.p_BE = np.zeros((k, 3))
         self.w_BE = np.zeros((k, 3))
         self.v_BE = np.zeros((k, 3))
-        self._work = np.zeros(30 * nj)
+        self._work = np.zeros(24 * nj)  # TREE_STRIDE per joint (tick.c)
         self._nj = nj
         self.base = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # (quat_WB, p_WB)
         self.R_WB = np.eye(3)
@@ -497,7 +497,7 @@ class TreeKinematics:
         p_WB), ``R_WB``, ``p_WB``, ``R_WE``, ``p_WE`` and the Jacobian ``J`` (Drake's
         ``CalcJacobianSpatialVelocity`` layout, with respect to v; buffers set by
         :meth:`use_world_buffers`)."""
-        self._world_fn(self._nj, *self._wargs1, self.k, *self._wargs2)
+        self._world_fn(*self._wargs1, self.k, *self._wargs2)
 
     def use_world_buffers(
         self, R_WE: np.ndarray, p_WE: np.ndarray, J: np.ndarray, base_velocity_start: int
@@ -510,7 +510,7 @@ class TreeKinematics:
         _check(J, (6 * k, J.shape[1]))
         self.R_WE, self.p_WE, self.J = R_WE, p_WE, J
         nv = J.shape[1]
-        wargs = (self.parent, self.qi, self.vcol, self.axis, self._work)
+        wargs = (self.parent, self.qi, self.vcol, self._work)
         self._wargs1 = [a.ctypes.data for a in wargs]
         self._wargs2 = [
             *(a.ctypes.data for a in (self.body, self.R_BE, self.p_BE, self.base)),
@@ -558,7 +558,7 @@ class TreeKinematics:
         _check(M, (M.shape[0], M.shape[0]))
         self._margs = [
             self._nj,
-            *(a.ctypes.data for a in (self.parent, self.qi, self.vcol, self.axis)),
+            *(a.ctypes.data for a in (self.parent, self.qi, self.vcol)),
             *(a.ctypes.data for a in (self._work, self.inertia, self.reflected, self.base)),
             M.shape[0],
             int(base_velocity_start),

@@ -641,6 +641,14 @@ int tb_estimate(int k, double alpha_imu, const double *alpha, const double *R_WE
 
 /* ------------------------------------------------------ joint-tree kinematics */
 
+/* Per joint in tb_tree_kinematics' work: the child body's R (9), p, w, v (3 each) in B,
+ * the joint frame's origin p_BF (3) and the joint axis a_B (3) in B (0 for a weld). */
+#define TREE_STRIDE 24
+#define TREE_P_BF 18
+#define TREE_AXIS 21
+
+static const double I3[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, Z3[3] = {0, 0, 0};
+
 static void cross3(const double *a, const double *b, double *c) {
     c[0] = a[1] * b[2] - a[2] * b[1];
     c[1] = a[2] * b[0] - a[0] * b[2];
@@ -655,23 +663,23 @@ static void cross3(const double *a, const double *b, double *c) {
  * (a weld's fixed X_FM folded in); X_MC[j] (12), the child body C in the joint's child
  * frame M; axis[j] (3), the unit axis in F (= M). Revolute: R_FM = rot(axis, q[qi]),
  * p_FM = 0. Frame i is fixed in the child body of joint body[i] at X_CE[i] (12).
- * work: 30 per joint (per joint: the child body's R, p, w, v, then R_BF, p_BF, which
- * tb_tree_world reads). Out R_BE (k x 9), p_BE, w_BE, v_BE (k x 3). */
+ * work: TREE_STRIDE per joint (the layout above; tb_tree_world and tb_mass_matrix read
+ * it). Out R_BE (k x 9), p_BE, w_BE, v_BE (k x 3). */
 void tb_tree_kinematics(int nj, const int *parent, const int *qi, const int *vi,
                         const double *X_PF, const double *X_MC, const double *axis,
                         const double *q, const double *qd, int k, const int *body,
                         const double *X_CE, double *work, double *R_BE, double *p_BE,
                         double *w_BE, double *v_BE) {
-    static const double I3[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, Z3[3] = {0, 0, 0};
     for (int j = 0; j < nj; j++) {
         const int pj = parent[j];
-        const double *Rp = pj < 0 ? I3 : work + 30 * pj, *pp = pj < 0 ? Z3 : work + 30 * pj + 9;
-        const double *wp = pj < 0 ? Z3 : work + 30 * pj + 12;
-        const double *vp = pj < 0 ? Z3 : work + 30 * pj + 15;
-        double *R = work + 30 * j, *p = R + 9, *w = R + 12, *v = R + 15;
-        double *R_BF = R + 18, *p_BF = R + 27;
+        const double *P = pj < 0 ? NULL : work + TREE_STRIDE * pj;
+        const double *Rp = P ? P : I3, *pp = P ? P + 9 : Z3;
+        const double *wp = P ? P + 12 : Z3, *vp = P ? P + 15 : Z3;
+        double *R = work + TREE_STRIDE * j, *p = R + 9, *w = R + 12, *v = R + 15;
+        double *p_BF = R + TREE_P_BF, *a = R + TREE_AXIS;
         const double *XF = X_PF + 12 * j, *XM = X_MC + 12 * j;
-        double R_BM[9], t[3], a[3] = {0, 0, 0}, aq = 0.0;
+        double R_BF[9], R_BM[9], t[3], aq = 0.0;
+        a[0] = a[1] = a[2] = 0.0;
         mat_mul(Rp, XF, R_BF);
         r_mul(Rp, XF + 9, t);
         for (int c = 0; c < 3; c++) p_BF[c] = pp[c] + t[c];
@@ -701,7 +709,7 @@ void tb_tree_kinematics(int nj, const int *parent, const int *qi, const int *vi,
         for (int c = 0; c < 3; c++) v[c] = vp[c] + t[c] + u[c];
     }
     for (int i = 0; i < k; i++) {
-        const double *R = work + 30 * body[i], *p = R + 9, *w = R + 12, *v = R + 15;
+        const double *R = work + TREE_STRIDE * body[i], *p = R + 9, *w = R + 12, *v = R + 15;
         const double *XE = X_CE + 12 * i;
         double t[3], u[3];
         mat_mul(R, XE, R_BE + 9 * i);
@@ -715,18 +723,16 @@ void tb_tree_kinematics(int nj, const int *parent, const int *qi, const int *vi,
     }
 }
 
-/* After tb_tree_kinematics (its work, R_BE, p_BE): for the base pose base = (quat_WB
+/* After tb_tree_kinematics (its work: the joint axes and origins in B; R_BE, p_BE): for the base pose base = (quat_WB
  * (w, x, y, z, normalized here), p_WB) its R_WB (9) and p_WB (3), the frames in world
  * and their spatial-velocity Jacobians with respect to v in Drake's layout (rows w, v
  * per frame; the base's w_WB, v_WB at columns vs..vs+5, expressed in world; joint j's
  * rate at column vcol[j]; nv columns, zero elsewhere).
  * Out R_WE (k x 9), p_WE (k x 3), J (6k x nv). */
-void tb_tree_world(int nj, const int *parent, const int *qi, const int *vcol,
-                   const double *axis, const double *work, int k, const int *body,
-                   const double *R_BE, const double *p_BE, const double *base,
-                   double *R_WB, double *p_WB, int nv, int vs, double *R_WE,
-                   double *p_WE, double *J) {
-    (void)nj;
+void tb_tree_world(const int *parent, const int *qi, const int *vcol, const double *work,
+                   int k, const int *body, const double *R_BE, const double *p_BE,
+                   const double *base, double *R_WB, double *p_WB, int nv, int vs,
+                   double *R_WE, double *p_WE, double *J) {
     quat_to_mat(base, R_WB);
     for (int c = 0; c < 3; c++) p_WB[c] = base[4 + c];
     memset(J, 0, sizeof(double) * 6 * k * nv);
@@ -746,9 +752,9 @@ void tb_tree_world(int nj, const int *parent, const int *qi, const int *vcol,
         L[2 * nv] = r[1]; L[2 * nv + 1] = -r[0];
         for (int j = body[i]; j >= 0; j = parent[j]) {
             if (qi[j] < 0) continue; /* welded */
-            const double *R_BF = work + 30 * j + 18, *p_BF = work + 30 * j + 27;
-            double aB[3], d[3], lB[3], aW[3], lW[3];
-            r_mul(R_BF, axis + 3 * j, aB);
+            const double *aB = work + TREE_STRIDE * j + TREE_AXIS;
+            const double *p_BF = work + TREE_STRIDE * j + TREE_P_BF;
+            double d[3], lB[3], aW[3], lW[3];
             for (int c = 0; c < 3; c++) d[c] = p_BE[3 * i + c] - p_BF[c];
             cross3(aB, d, lB);
             r_mul(R_WB, aB, aW);
@@ -777,21 +783,21 @@ void tb_com_from_mass_matrix(int nv, int vs, const double *M, const double *p_WB
  * spatial quantity about the base origin Bo in the base frame B, then the base's rows
  * and columns rotated to world (Drake's v: w_WB, v_WB in world at vs..vs+5, joint j's
  * rate at column vcol[j]). work: tb_tree_kinematics' work for these joints (the child
- * bodies' poses in B and the joint frames R_BF, p_BF) at the current q; cwork: 13 per
+ * bodies' poses in B, the joint frames' origins and axes in B) at the current q; cwork: 13 per
  * joint + 13. inertia (nj + 1) x 10: the base body's, then each joint's child body's
  * (mass, its COM in the body frame (3), its rotational inertia about the body origin
  * in the body frame: xx, yy, zz, xy, xz, yz). reflected (nj): added on the diagonal
  * (actuators' reflected inertia). base = (quat_WB (w, x, y, z), p_WB). M: nv x nv. */
 void tb_mass_matrix(int nj, const int *parent, const int *qi, const int *vcol,
-                    const double *axis, const double *work, const double *inertia,
+                    const double *work, const double *inertia,
                     const double *reflected, const double *base, int nv, int vs,
                     double *cwork, double *M) {
     /* Composite inertias (mass m, first moment h = m p_BoCm, rotational inertia about Bo
      * I (9)), own body first: I_Bo = R I_cm R^T + m (|r|^2 1 - r r^T), r = p + R c. */
     for (int j = -1; j < nj; j++) {
         const double *in = inertia + 10 * (j + 1);
-        static const double I3[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, Z3[3] = {0, 0, 0};
-        const double *R = j < 0 ? I3 : work + 30 * j, *p = j < 0 ? Z3 : work + 30 * j + 9;
+        const double *R = j < 0 ? I3 : work + TREE_STRIDE * j;
+        const double *p = j < 0 ? Z3 : work + TREE_STRIDE * j + 9;
         double *C = cwork + 13 * (j + 1);
         const double m = in[0], *c = in + 1;
         const double cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
@@ -836,10 +842,9 @@ void tb_mass_matrix(int nj, const int *parent, const int *qi, const int *vcol,
         }
     for (int i = 0; i < nj; i++) {
         if (qi[i] < 0) continue;
-        const double *C = cwork + 13 * (i + 1), *R_BF = work + 30 * i + 18;
-        const double *p_BF = work + 30 * i + 27;
-        double a[3], bv[3], F[6], t[3];
-        r_mul(R_BF, axis + 3 * i, a);
+        const double *C = cwork + 13 * (i + 1), *Wi = work + TREE_STRIDE * i;
+        const double *p_BF = Wi + TREE_P_BF, *a = Wi + TREE_AXIS;
+        double bv[3], F[6], t[3];
         cross3(p_BF, a, bv); /* S_i = (a, p_BF x a) about Bo */
         r_mul(C + 4, a, F);
         cross3(C + 1, bv, t);
@@ -858,9 +863,9 @@ void tb_mass_matrix(int nj, const int *parent, const int *qi, const int *vcol,
                           F[3] * bv[0] + F[4] * bv[1] + F[5] * bv[2] + reflected[i];
         for (int k = parent[i]; k >= 0; k = parent[k]) {
             if (qi[k] < 0) continue;
-            const double *Rk = work + 30 * k + 18, *pk = work + 30 * k + 27;
-            double ak[3], bk[3];
-            r_mul(Rk, axis + 3 * k, ak);
+            const double *Wk = work + TREE_STRIDE * k;
+            const double *pk = Wk + TREE_P_BF, *ak = Wk + TREE_AXIS;
+            double bk[3];
             cross3(pk, ak, bk);
             const double mik = F[0] * ak[0] + F[1] * ak[1] + F[2] * ak[2] +
                                F[3] * bk[0] + F[4] * bk[1] + F[5] * bk[2];
@@ -976,9 +981,9 @@ static void givens_cols(int n, double *J, int j0, int j1, double c, double s) {
     }
 }
 
-int tb_qp_solve(int n, int m, const double *H, const double *g, const double *A,
-                const double *lo, const double *hi, double tol, int max_iter, double *x,
-                double *work, int *active, int *iters) {
+static int tb_qp_solve(int n, int m, const double *H, const double *g, const double *A,
+                       const double *lo, const double *hi, double tol, int max_iter,
+                       double *x, double *work, int *active, int *iters) {
     double *L = work, *J = L + n * n, *R = J + n * n;
     double *d = R + n * n, *z = d + n, *r = z + n, *np_ = r + n, *u = np_ + n; /* u: n + 1 */
     *iters = 0;
