@@ -306,7 +306,7 @@ class MultiContactBalancer(LeafSystem):
         diag[_SAT] = out.saturated
         diag[_CLAMPED] += out.saturated
         diag[DIAG.WC : DIAG.WC + 6] = out.W_c
-        diag[_LOST] = float(np.count_nonzero(lost)) if lost is not self._none_lost else 0.0
+        diag[_LOST] = float(np.count_nonzero(lost))
         mem[0 : 6 * n_ee] = F_last
         mem[6 * n_ee : 12 * n_ee] = w_eff.ravel()
         mem[12 * n_ee] = streak
