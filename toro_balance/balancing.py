@@ -57,6 +57,9 @@ class TickOutput:
     p_WC: np.ndarray  # (3,) CoM of the state the tick used
     p_WE: np.ndarray  # (Psi, 3) contact frame origins
     R_WE: np.ndarray  # (Psi, 3, 3) contact frame orientations
+    # sum over the frames of |p_WE - p_E^d|^2 [m^2] (the compiled kernel's; None: not
+    # computed, the contact supervision computes it)
+    drift2: float | None = None
 
 
 def apply_model_error(model: RobotModel, mass_scale: float, com_offset: np.ndarray) -> None:
@@ -408,7 +411,7 @@ class BalancerAlgorithm:
             F = F_fallback if F_fallback is not None else np.zeros(6 * n_ee)
         b["F"][:] = F
         ws.post()
-        dc, di, saturated = b["res"].tolist()
+        dc, di, saturated, drift2 = b["res"].tolist()
         t4 = time.perf_counter()
         self.timing.update(
             plant_queries=t1 - t0, qp_assembly=t2 - t1, qp_solve=t3 - t2, torque_mapping=t4 - t3
@@ -427,6 +430,7 @@ class BalancerAlgorithm:
             p_WC=b["p_WC"].copy(),
             p_WE=b["p_WE"].copy(),
             R_WE=b["R_WE"].copy(),
+            drift2=drift2,
         )
 
     def _qp_copy(self, free: np.ndarray) -> QpData:

@@ -96,7 +96,7 @@ def _buffer_sizes(nv: int, n: int, k: int, nkeep: int) -> dict[str, tuple[int, .
         "F": (m,),
         "tau": (n,),
         "F_local": (m,),
-        "res": (3,),
+        "res": (4,),
         "work_n": (n,),
         "work_m": (m,),
         "work_nm": (n, m + 1),

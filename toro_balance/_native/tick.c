@@ -9,8 +9,9 @@
  *   stage 2: the desired CoM wrench, the right side of (25); the null-space torque
  *            N tau_Null^imp of (37)-(39); the QP (26)-(33) with its shift to the
  *            min-norm point of G~ F = W_c;
- *   post:    tau = J^T (ff_2 - F^opt) + N tau_Null^imp (35)/(37), clamped, and the
- *            residuals of (28)/(29).
+ *   post:    tau = J^T (ff_2 - F^opt) + N tau_Null^imp (35)/(37), clamped, the
+ *            residuals of (28)/(29), and how far the end-effector frames are from
+ *            their reference positions (the balancer's contact supervision).
  *
  * Every array lives in a workspace owned by Python (toro_balance/kernel.py), addressed
  * through tb_ws.buf[] in the order of BUFFER_NAMES below; all matrices are row-major.
@@ -502,9 +503,19 @@ int tb_post(tb_ws *ws) {
             rt_mul(R, F + o, b[F_LOCAL] + o);
         }
     }
+    /* The sum over the frames of |p_WE - p_E^d|^2: it bounds each frame's drift. */
+    double drift2 = 0.0;
+    for (int f = 0; f < k; f++) {
+        const double *pd = b[REF] + REF_EE0 + REF_EE * f;
+        for (int c = 0; c < 3; c++) {
+            const double d = b[P_WE][3 * f + c] - pd[c];
+            drift2 += d * d;
+        }
+    }
     b[RES][0] = sqrt(dc);
     b[RES][1] = sqrt(di);
     b[RES][2] = (double)sat;
+    b[RES][3] = drift2;
     return 0;
 }
 

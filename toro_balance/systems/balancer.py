@@ -165,10 +165,14 @@ class MultiContactBalancer(LeafSystem):
         """Balancing contacts (normal DoF assigned > 0.5) whose frame left its reference
         position by more than ``contact_loss_distance``; never the last support
         (:func:`core.contact.newly_lost`). None when no frame is that far."""
-        d = out.p_WE.ravel() - ref[self._ee_p_rows]
         limit = self._cfg.contact_loss_distance
-        if d @ d <= limit * limit:  # the common case: every contact in place (the sum
-            return None  # of the squared drifts bounds each one)
+        # The common case: every contact in place (the sum of the squared drifts bounds
+        # each one; the compiled kernel sums it).
+        if out.drift2 is not None and out.drift2 <= limit * limit:
+            return None
+        d = out.p_WE.ravel() - ref[self._ee_p_rows]
+        if d @ d <= limit * limit:
+            return None
         d = d.reshape(-1, 3)
         drift2 = np.einsum("ij,ij->i", d, d)
         drift = np.sqrt(drift2)
@@ -201,20 +205,22 @@ class MultiContactBalancer(LeafSystem):
 
     def _update(self, context: Context, discrete: DiscreteValues) -> EventStatus:
         t0 = time.perf_counter()
-        n_ee = self._n_ee
-        mem = context.get_discrete_state(self._mem).get_value().copy()
-        F_last = mem[0 : 6 * n_ee]
-        w_eff = mem[6 * n_ee : 12 * n_ee].reshape(n_ee, 6)
-        streak, initialized = mem[12 * n_ee], mem[12 * n_ee + 1] > 0.5
-        t_fault = mem[12 * n_ee + 2]
-        u_valid = mem[12 * n_ee + 3 : self._L0]
-        L0 = self._L0
+        n_ee, L0 = self._n_ee, self._L0
+        # Drake hands the update the current discrete state: the memory and the
+        # diagnostics are updated in place (views), the other groups written when they
+        # change.
+        mem = discrete.get_mutable_vector(self._mem).get_mutable_value()
+        diag = discrete.get_mutable_vector(self._diag).get_mutable_value()
+        F_last = mem[0 : 6 * n_ee].copy()
+        w_held = mem[6 * n_ee : 12 * n_ee]
+        streak, init_flag, t_fault = mem[12 * n_ee : 12 * n_ee + 3].tolist()
+        initialized = init_flag > 0.5
+        u_valid = mem[12 * n_ee + 3 : L0].copy()
+        hold_flag, hold_x, hold_y = mem[L0 : L0 + 3].tolist()
+        hold = hold_flag > 0.5
         lost_flags = context.get_discrete_state(self._lost).get_value()
-        any_lost = bool(lost_flags.any())  # (flags are 0 or 1)
+        any_lost = max(lost_flags.tolist()) > 0.5  # (flags are 0 or 1)
         lost = lost_flags > 0.5 if any_lost else self._none_lost
-        hold = mem[L0] > 0.5
-        hold_xy = mem[L0 + 1 : L0 + 3].copy()
-        diag = context.get_discrete_state(self._diag).get_value().copy()
         t = context.get_time()
 
         s0 = SENSOR_CLOCK.total
@@ -235,15 +241,14 @@ class MultiContactBalancer(LeafSystem):
             diag[_TICK] = time.perf_counter() - t0
             mem[12 * n_ee + 2] = t_fault
             discrete.get_mutable_vector(self._u).SetFromVector(u)
-            discrete.get_mutable_vector(self._diag).SetFromVector(diag)
-            discrete.get_mutable_vector(self._mem).SetFromVector(mem)
             return EventStatus.Succeeded()
 
         # Blend assignment changes continuously: at most dt / blend_time per tick. (The
-        # common case, the assignment held and no contact lost, compares once.)
+        # common case, the assignment held and no contact lost, compares bytes once: a
+        # held assignment is the same floats.)
         if not initialized:
             w_eff = np.minimum(np.maximum(w_raw.reshape(n_ee, 6), 0.0), 1.0)
-        elif any_lost or not (w_raw == mem[6 * n_ee : 12 * n_ee]).all():
+        elif any_lost or w_raw.tobytes() != w_held.tobytes():
             w_in = np.minimum(np.maximum(w_raw.reshape(n_ee, 6), 0.0), 1.0)
             T = self._cfg.assignment_blend_time
             step = np.full((n_ee, 1), self._cfg.control_period / T if T > 0 else 1.0)
@@ -251,7 +256,9 @@ class MultiContactBalancer(LeafSystem):
             # contact_loss_blend_time.
             w_in[lost] = 0.0
             step[lost] = self._cfg.control_period / self._cfg.contact_loss_blend_time
-            w_eff = w_eff + np.clip(w_in - w_eff, -step, step)
+            w_eff = w_held.reshape(n_ee, 6) + np.clip(w_in - w_held.reshape(n_ee, 6), -step, step)
+        else:
+            w_eff = w_held.reshape(n_ee, 6).copy()
 
         if any_lost:
             # ... their F^d is dropped, and the CoM reference holds at the hold point.
@@ -259,7 +266,7 @@ class MultiContactBalancer(LeafSystem):
             r = self._layout.unpack(ref)
             r["F_d"][lost] = 0.0
             if hold:
-                r["com_p"][0:2] = hold_xy
+                r["com_p"][0:2] = (hold_x, hold_y)
                 r["com_v"][:] = 0.0
                 r["com_a"][:] = 0.0
 
@@ -271,13 +278,15 @@ class MultiContactBalancer(LeafSystem):
             F_last if initialized else None,
             lost if any_lost else None,
         )
+        n_lost = int(np.count_nonzero(lost)) if any_lost else 0
         if self._cfg.contact_loss_distance > 0 and initialized:
             newly = self._detect_lost(out, ref, w_eff, lost)
             if newly is not None and newly.any():
                 lost = lost | newly
+                n_lost = int(np.count_nonzero(lost))
                 discrete.get_mutable_vector(self._lost).SetFromVector(lost.astype(float))
                 if not hold:
-                    hold_xy = self._hold_point(out, w_eff, lost)
+                    hold_x, hold_y = self._hold_point(out, w_eff, lost).tolist()
                     hold = True
         if out.qp_ok:
             streak = 0.0
@@ -306,15 +315,12 @@ class MultiContactBalancer(LeafSystem):
         diag[_SAT] = out.saturated
         diag[_CLAMPED] += out.saturated
         diag[DIAG.WC : DIAG.WC + 6] = out.W_c
-        diag[_LOST] = float(np.count_nonzero(lost))
+        diag[_LOST] = n_lost
         mem[0 : 6 * n_ee] = F_last
-        mem[6 * n_ee : 12 * n_ee] = w_eff.ravel()
-        mem[12 * n_ee] = streak
-        mem[12 * n_ee + 1] = 1.0
-        mem[12 * n_ee + 2] = t_fault
+        w_held[:] = w_eff.ravel()
+        mem[12 * n_ee : 12 * n_ee + 3] = (streak, 1.0, t_fault)
         mem[12 * n_ee + 3 : L0] = u_valid
-        mem[L0] = 1.0 if hold else 0.0
-        mem[L0 + 1 : L0 + 3] = hold_xy
+        mem[L0 : L0 + 3] = (1.0 if hold else 0.0, hold_x, hold_y)
         # tick_time_s: this update (up to writing its state back) with the estimator it
         # evaluates, without the time the simulated sensors took inside it (their
         # hardware costs the controller nothing).
@@ -327,8 +333,6 @@ class MultiContactBalancer(LeafSystem):
             self.tick_recorder.append((diag[_TICK], stages))
         discrete.get_mutable_vector(self._u).SetFromVector(u)
         discrete.get_mutable_vector(self._F).SetFromVector(out.F_local)
-        discrete.get_mutable_vector(self._diag).SetFromVector(diag)
-        discrete.get_mutable_vector(self._mem).SetFromVector(mem)
         return EventStatus.Succeeded()
 
 
