@@ -7,7 +7,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
-from pydrake.systems.framework import BasicVector, Context, LeafSystem
+from pydrake.systems.framework import BasicVector, Context, LeafSystem, ValueProducer
 
 from ..core.spatial import cross
 
@@ -79,6 +79,11 @@ class ContactMonitor(LeafSystem):
             self._reactions = self.DeclareAbstractInputPort(
                 "reaction_forces", AbstractValue.Make([SpatialForce()])
             )
+        self._contacts_entry = self.DeclareCacheEntry(
+            "contact sums",
+            ValueProducer(allocate=AbstractValue.Make(({}, False)).Clone, calc=self._calc_contacts),
+            {self.input_port_ticket(self._contacts.get_index())},
+        )
         n = len(self._frames)
         self.DeclareVectorOutputPort("contact_wrenches", 6 * n, self._calc_wrenches)
         self.DeclareVectorOutputPort("illegal_contact", 1, self._calc_illegal)
@@ -88,41 +93,48 @@ class ContactMonitor(LeafSystem):
         """Indices of the end effectors measured through their weld's reaction."""
         return [grasp[0] for grasp in self._grasps]
 
-    def _bodies(self, context: Context):
-        """(info, body A, body B) per point contact, the indices as ints."""
+    def _calc_contacts(self, context: Context, value: AbstractValue) -> None:
+        """The contact results read once for both outputs: per end effector touched, the
+        environment's forces on its body summed in world (f) with their moments about
+        the world origin (p x f), and whether a robot body other than the allowed ones
+        touches the environment. In floats: a handful of contact points costs less than
+        numpy's per-call overhead."""
         results: ContactResults = self._contacts.Eval(context)
+        sums: dict[int, list[float]] = {}
+        robot, allowed, ee = self._robot_bodies, self._allowed, self._ee_bodies
+        bad = False
         for k in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(k)
-            yield info, int(info.bodyA_index()), int(info.bodyB_index())
+            a, b = int(info.bodyA_index()), int(info.bodyB_index())
+            a_robot, b_robot = a in robot, b in robot
+            if a_robot == b_robot:
+                continue  # the robot on itself, or the environment on itself
+            mine = a if a_robot else b
+            if mine not in allowed:
+                bad = True
+            if mine not in ee:
+                continue
+            fx, fy, fz = info.contact_force().tolist()
+            if mine == a:  # the force is on B: on A it is the opposite
+                fx, fy, fz = -fx, -fy, -fz
+            px, py, pz = info.contact_point().tolist()
+            for i, body in enumerate(ee):
+                if body == mine:
+                    acc = sums.setdefault(i, [0.0] * 6)
+                    acc[0] += fx
+                    acc[1] += fy
+                    acc[2] += fz
+                    acc[3] += py * fz - pz * fy
+                    acc[4] += pz * fx - px * fz
+                    acc[5] += px * fy - py * fx
+        value.set_value((sums, bad))
 
     def _calc_wrenches(self, context: Context, output: BasicVector) -> None:
         self._plant.SetPositionsAndVelocities(self._ctx, self._state.Eval(context))
         n = len(self._frames)
         F = np.zeros((n, 6))
-        # Per end effector, the environment's forces on its body summed in world (f) and
-        # their moments about the world origin (p x f), in floats (a handful of contact
-        # points costs less than numpy's per-call overhead); taken to the contact frame
-        # once per end effector.
-        sums: dict[int, list[float]] = {}
-        robot = self._robot_bodies
-        for info, a, b in self._bodies(context):
-            if (a in robot) == (b in robot):
-                continue  # the robot on itself, or the environment on itself
-            for i, body in enumerate(self._ee_bodies):
-                if body == b:
-                    fx, fy, fz = info.contact_force().tolist()
-                elif body == a:
-                    fx, fy, fz = (-info.contact_force()).tolist()
-                else:
-                    continue
-                px, py, pz = info.contact_point().tolist()
-                acc = sums.setdefault(i, [0.0] * 6)
-                acc[0] += fx
-                acc[1] += fy
-                acc[2] += fz
-                acc[3] += py * fz - pz * fy
-                acc[4] += pz * fx - px * fz
-                acc[5] += px * fy - py * fx
+        # The sums are taken to the contact frame once per end effector.
+        sums = self._contacts_entry.Eval(context)[0]
         poses = {i: self._frames[i].CalcPoseInWorld(self._ctx) for i in sums}
         for i, acc in sums.items():
             X = poses[i]
@@ -154,10 +166,4 @@ class ContactMonitor(LeafSystem):
         output.SetFromVector(F.reshape(-1))
 
     def _calc_illegal(self, context: Context, output: BasicVector) -> None:
-        bad = 0.0
-        for _, a, b in self._bodies(context):
-            for mine, other in ((a, b), (b, a)):
-                if mine in self._robot_bodies and other not in self._robot_bodies:
-                    if mine not in self._allowed:
-                        bad = 1.0
-        output.SetFromVector([bad])
+        output.SetFromVector([1.0 if self._contacts_entry.Eval(context)[1] else 0.0])

@@ -62,6 +62,20 @@ def _normal(seed: int, stream: int, k: int, size: int) -> np.ndarray:
     return hit[1][row]
 
 
+def _scaled_normal(seed: int, stream: int, k: int, scale: np.ndarray) -> np.ndarray:
+    """``scale * _normal(seed, stream, k, scale.size)``, the product cached per block
+    (the same floats, one numpy operation less per sample)."""
+    blk, row = divmod(max(k, 0), _BLOCK)
+    key = (seed, stream, -2 - scale.size)
+    hit = _CACHE.get(key)
+    if hit is None or hit[0] != blk or hit[2] != scale.tobytes():
+        if len(_CACHE) > 64:  # as in _normal
+            _CACHE.clear()
+        hit = (blk, scale * _normal_block(seed, stream, scale.size, blk), scale.tobytes())
+        _CACHE[key] = hit
+    return hit[1][row]
+
+
 def _bias_walk(seed: int, scale: float, k: int) -> list[float]:
     """The gyro bias at sample ``k``: the random walk ``scale * sum_{j < k} n_j`` of the
     standard normal 3-vectors n_j of stream ``_BIAS``, summed in order. A pure function
@@ -250,8 +264,7 @@ class JointEncoders(LeafSystem):
     def _calc(self, context: Context, output: BasicVector) -> None:
         x = self._state.Eval(context)
         k = int(round(context.get_time() / self._dt))
-        n = _normal(self._seed, _ENC, k, 2 * self._n)
-        output.SetFromVector(x[self._rows] + self._scale * n)
+        output.SetFromVector(x[self._rows] + _scaled_normal(self._seed, _ENC, k, self._scale))
 
 
 class AnkleForceTorque(LeafSystem):
@@ -289,11 +302,11 @@ class AnkleForceTorque(LeafSystem):
     def _calc(self, context: Context, output: BasicVector) -> None:
         reactions = self._in.Eval(context)
         k = int(round(context.get_time() / self._dt))
-        n = _normal(self._seed, _FT, k, 6 * len(self._idx))
+        noise = _scaled_normal(self._seed, _FT, k, self._scale)
         # Each reaction is on the plate (child) by the foot, at and in the joint frame,
         # coefficients (tau, f); the sensor reads (f, tau) on the foot: negated, swapped.
         C = np.concatenate([reactions[i].get_coeffs() for i in self._idx])
-        output.SetFromVector(self._scale * n - C[self._order])
+        output.SetFromVector(noise - C[self._order])
 
 
 class ContactLoads(Diagram):
