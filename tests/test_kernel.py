@@ -123,8 +123,12 @@ def test_tick_equals_numpy_with_saturated_torques_and_box_lift():
     a, b = _compare_ticks(alg, x, ref, w)
     limit = alg.model.u_limit * 0.15
     assert np.any(np.isclose(np.abs(a.u), limit, rtol=1e-6) & np.isfinite(limit))
-    # Clamping (counted) happens when the QP falls back: a wrench outside the rows.
+    # Clamping (counted) happens when the QP falls back: a wrench outside the rows. The
+    # compiled solve fails at once (no iteration allowed: rows bind), and so does its
+    # DAQP fallback (patched), as do the solves of the numpy path.
     F_bad = np.full(6 * alg.model.num_ee, 300.0)
+    alg.solver.native_qp(*(alg._ws.b[k] for k in ("H", "g_s", "A", "lo", "hi"))).max_iter = 0
+    alg.solver.native_result = lambda status, *args: _failed(args[3][0].shape[0])
     alg.solver.solve_arrays = lambda *args: _failed(args[0].shape[0])
     alg.solver.solve = lambda qp, x0=None: _failed(qp.H.shape[0])
     a = alg.tick_numpy(x, ref, w, F_bad, F_bad)
@@ -444,3 +448,41 @@ def test_dense_qp_reports_infeasible_and_indefinite_problems(rng):
         H, g, A, lo, hi, np.zeros(n), None, lambda: None
     )
     assert not sol.success and sol.status.startswith("native: infeasible")
+
+
+@needs_kernel
+def test_program_steps_do_what_numpy_does_and_stop_on_failure(rng):
+    a, b = rng.normal(size=5), rng.normal(size=5)
+    idx = np.array([4, 0, 2])
+    gathered, scattered, product, summed, copied = (np.zeros(3), np.zeros(5), *np.zeros((3, 5)))
+    prog = kernel.Program(
+        [
+            kernel.copy_step(a, copied),
+            kernel.gather_step(idx, a, gathered),
+            kernel.scatter_step(idx, b[0:3], scattered),
+            kernel.mul_step(a, b, product),
+            kernel.add_finite_step(a, b, summed),
+        ]
+    )
+    assert prog.run() == 5 and not prog.status.any() and (prog.seconds >= 0).all()
+    np.testing.assert_array_equal(copied, a)
+    np.testing.assert_array_equal(gathered, a[idx])
+    expected = np.zeros(5)
+    expected[idx] = b[0:3]
+    np.testing.assert_array_equal(scattered, expected)
+    np.testing.assert_array_equal(product, a * b)
+    np.testing.assert_array_equal(summed, a + b)
+    # A non-finite sum stops the program: the step after it does not run.
+    b[3] = np.nan
+    after = np.zeros(5)
+    prog = kernel.Program([kernel.add_finite_step(a, b, summed), kernel.copy_step(a, after)])
+    assert prog.run() == 1 and prog.status[0] == 1 and not after.any()
+    # Pointers are checked when the program is built, never at run time.
+    with pytest.raises(ValueError, match="indices"):
+        kernel.gather_step(np.array([5]), a, np.zeros(1))
+    with pytest.raises(ValueError, match="indices"):
+        kernel.scatter_step(np.array([0, 1]), a[0:1], np.zeros(5))
+    with pytest.raises(ValueError, match="contiguous float64"):
+        kernel.copy_step(a[::2], np.zeros(3))
+    with pytest.raises(ValueError, match="contiguous float64"):
+        kernel.mul_step(a, b[0:4], np.zeros(5))

@@ -147,15 +147,43 @@ class BalancerAlgorithm:
         # The compiled kernel (``kernel``): "native" or "numpy", per ``cfg.kernel``.
         self.kernel = "numpy"
         self._ws: native.TickWorkspace | None = None
+        # Kernel programs (one call each): the plant queries on the joint tree with stage
+        # 1 (``_front``, reading the state from ``_x``), and stage 2 with the native QP
+        # solve and the torque mapping (``_back``). None where Python runs those steps.
+        self._front: native.Program | None = None
+        self._back: native.Program | None = None
+        self._x = np.zeros(model.nq + model.nv)
+        self._p_WB = np.zeros(3)
+        self._dense: native.DenseQp | None = None
         self._ws_weights: object = None  # the assignment's weights last copied into it
         self._ws_ff = False  # whether its feed-forward buffers hold nonzero values
         if cfg.kernel != "numpy" and native.available():
             self._ws = self._make_workspace()
             self.kernel = "native"
             model.attach_tree_kinematics(self._ws.b)
+            self._make_programs()
         elif cfg.kernel == "native":
             raise ValueError(f"'kernel': 'native' was asked for, but {native.status()}")
         model.use_kernel = self.kernel == "native"
+
+    def _make_programs(self) -> None:
+        ws = self._ws
+        assert ws is not None
+        b = ws.b
+        front = self.model.query_steps(self._x, b)
+        if front is not None:
+            steps, self._p_WB = front
+            self._front = native.Program([*steps, ws.step("stage1")])
+        self._dense = self.solver.native_qp(b["H"], b["g_s"], b["A"], b["lo"], b["hi"])
+        if self._dense is not None:
+            self._back = native.Program(
+                [
+                    ws.step("stage2"),
+                    self._dense.step(),
+                    native.add_finite_step(self._dense.x, b["x_shift"], b["F"]),
+                    ws.step("post"),
+                ]
+            )
 
     def _make_workspace(self) -> native.TickWorkspace:
         m = self.model
@@ -361,18 +389,28 @@ class BalancerAlgorithm:
         lost: np.ndarray | None = None,
     ) -> TickOutput | None:
         """:meth:`tick_numpy`'s steps with the arithmetic in the compiled kernel; the
-        plant queries, the feed-forward (when the reference moves) and the QP solve
-        stay in Python. None if M22 or Lambda is not positive definite (numpy then)."""
+        feed-forward (when the reference moves), and the plant queries and the QP solve
+        where the kernel does not run them, stay in Python. None if M22 or Lambda is not
+        positive definite (numpy then)."""
         m, cfg, ws = self.model, self.cfg, self._ws
         assert ws is not None
         b = ws.b
         t0 = time.perf_counter()
-        p_WB = m.query_into(x, b)
-        b["ref"][:] = ref
-        moving = ws.stage1()
+        front = self._front
+        if front is not None:
+            self._x[:] = x
+            b["ref"][:] = ref
+            front.run()
+            m.queried_by_kernel()
+            moving = front.status[-1] != 0
+            p_WB = self._p_WB
+        else:
+            p_WB = m.query_into(x, b)
+            b["ref"][:] = ref
+            moving = ws.stage1()
         if cfg.feedforward and moving:
             v_d, a_d = self._desired_task_motion(ref)
-            k = m.kinematics_from(b, p_WB)
+            k = m.kinematics_from(b, p_WB.copy())
             b["ff1"][:], b["ff2"][:] = m.feedforward(
                 x, v_d, a_d, cfg.pinv_damping, cfg.coriolis_feedforward, kin=k
             )
@@ -388,29 +426,51 @@ class BalancerAlgorithm:
             b["qb"][:], b["qi"][:], b["ub_c"][:] = w
             b["w"][:] = weights
             self._ws_weights = w
-        if not ws.stage2():
-            return None
-        if self.qp_recorder is not None:
-            self.qp_recorder.append(self._qp_copy(free))
-        t2 = time.perf_counter()
-        sol = self.solver.solve_arrays(
-            b["H"],
-            b["g_s"],
-            b["A"],
-            b["lo"],
-            b["hi"],
-            b["x_shift"],
-            F_warm,
-            lambda: self._qp_copy(free),
-        )
-        t3 = time.perf_counter()
-        n_ee = m.num_ee
-        if sol.success:
-            F = sol.x
+        back = self._back
+        if back is not None:
+            # stage 2, the QP, F = y + x_shift (finite) and the torque mapping, in one call
+            ta = time.perf_counter()
+            ran = back.run()
+            tb = time.perf_counter()
+            if back.status[0] != 0:
+                return None
+            if self.qp_recorder is not None:  # (post leaves the QP's buffers as they were)
+                self.qp_recorder.append(self._qp_copy(free))
+            sec = back.seconds
+            dense = self._dense
+            assert dense is not None
+            if ran == back.size:
+                ok, iters, t_qp = True, dense.iterations, float(sec[1] + sec[2])
+                t2, t3 = tb - t_qp - float(sec[3]), tb - float(sec[3])
+            else:  # the compiled solver failed: DAQP on the same QP, or the fallback
+                t2 = ta + float(sec[0])
+                sol = self.solver.native_result(
+                    dense.status, dense.iterations, b["x_shift"], t2, self._qp_arrays()
+                )
+                ok, iters, t_qp = sol.success, sol.iterations, sol.solve_time_s
+                b["F"][:] = sol.x if ok else self._fallback_wrench(F_fallback)
+                t3 = time.perf_counter()
+                ws.post()
         else:
-            F = F_fallback if F_fallback is not None else np.zeros(6 * n_ee)
-        b["F"][:] = F
-        ws.post()
+            if not ws.stage2():
+                return None
+            if self.qp_recorder is not None:
+                self.qp_recorder.append(self._qp_copy(free))
+            t2 = time.perf_counter()
+            sol = self.solver.solve_arrays(
+                b["H"],
+                b["g_s"],
+                b["A"],
+                b["lo"],
+                b["hi"],
+                b["x_shift"],
+                F_warm,
+                lambda: self._qp_copy(free),
+            )
+            t3 = time.perf_counter()
+            ok, iters, t_qp = sol.success, sol.iterations, sol.solve_time_s
+            b["F"][:] = sol.x if ok else self._fallback_wrench(F_fallback)
+            ws.post()
         dc, di, saturated, drift2 = b["res"].tolist()
         t4 = time.perf_counter()
         self.timing.update(
@@ -418,12 +478,12 @@ class BalancerAlgorithm:
         )
         return TickOutput(
             u=m.actuation_from_joint_torques(b["tau"]),
-            F_world=np.array(F),
+            F_world=b["F"].copy(),
             F_local=b["F_local"].copy(),
             W_c=b["W_c"].copy(),
-            qp_ok=sol.success,
-            qp_iterations=sol.iterations,
-            qp_time_s=sol.solve_time_s,
+            qp_ok=ok,
+            qp_iterations=iters,
+            qp_time_s=t_qp,
             delta_c=dc,
             delta_int=di,
             saturated=int(saturated),
@@ -432,6 +492,16 @@ class BalancerAlgorithm:
             R_WE=b["R_WE"].copy(),
             drift2=drift2,
         )
+
+    def _fallback_wrench(self, F_fallback: np.ndarray | None) -> np.ndarray:
+        """The wrench used when the QP failed: the last valid one, else zero."""
+        return F_fallback if F_fallback is not None else np.zeros(6 * self.model.num_ee)
+
+    def _qp_arrays(self) -> tuple[np.ndarray, ...]:
+        """The kernel's shifted QP (H, g_s, A, lo, hi)."""
+        assert self._ws is not None
+        b = self._ws.b
+        return b["H"], b["g_s"], b["A"], b["lo"], b["hi"]
 
     def _qp_copy(self, free: np.ndarray) -> QpData:
         """The kernel's QP (26)-(33) as a :class:`QpData` (copies)."""

@@ -120,6 +120,37 @@ class _QpArgs(ctypes.Structure):
     ]
 
 
+class _Op(ctypes.Structure):
+    """One step of a kernel program (``tb_op``)."""
+
+    _fields_ = [
+        ("op", ctypes.c_int),
+        ("stop", ctypes.c_int),
+        ("i", ctypes.c_int * 4),
+        ("d", ctypes.c_double * 2),
+        ("p", ctypes.c_void_p * 16),
+    ]
+
+
+# The program ops of tick.c, in its enum's order.
+_OPS = (
+    "copy",
+    "gather",
+    "scatter",
+    "mul",
+    "add_finite",
+    "tree",
+    "world",
+    "com",
+    "mass",
+    "stage1",
+    "stage2",
+    "post",
+    "qp",
+    "estimate",
+)
+
+
 class _Library:
     """The loaded library and its buffer layout."""
 
@@ -185,6 +216,12 @@ class _Library:
         lib.tb_qp_solve_args.argtypes = [ctypes.c_void_p]
         lib.tb_qp_solve_args.restype = ctypes.c_int
         self.qp_solve_args = lib.tb_qp_solve_args
+        lib.tb_op_size.restype = ctypes.c_int
+        if ctypes.sizeof(_Op) != lib.tb_op_size():
+            raise OSError("the library's program layout differs from kernel.py's")
+        lib.tb_run.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p]
+        lib.tb_run.restype = ctypes.c_int
+        self.run = lib.tb_run
         self.lib = lib
 
 
@@ -232,6 +269,116 @@ def status() -> str:
     """``"native: <library>"`` or ``"numpy: <why the kernel is not used>"``."""
     _load()
     return _STATUS
+
+
+class Step:
+    """One op of a :class:`Program`: ``op`` (one of tick.c's program ops), its int,
+    double and pointer arguments in the order of the C function's parameters, the
+    objects whose memory the pointers address (kept alive with the program), and
+    whether the program ends when the op returns nonzero."""
+
+    __slots__ = ("op", "ints", "doubles", "ptrs", "keep", "stop")
+
+    def __init__(
+        self,
+        op: str,
+        ints: tuple[int, ...] | list[int] = (),
+        doubles: tuple[float, ...] | list[float] = (),
+        ptrs: tuple[int, ...] | list[int] = (),
+        keep: tuple[Any, ...] = (),
+        stop: bool = False,
+    ) -> None:
+        if op not in _OPS or len(ints) > 4 or len(doubles) > 2 or len(ptrs) > 16:
+            raise ValueError(f"kernel program: bad op {op!r}")
+        self.op, self.ints, self.doubles, self.ptrs = op, list(ints), list(doubles), list(ptrs)
+        self.keep, self.stop = keep, stop
+
+
+def _vector(a: np.ndarray, n: int | None = None) -> int:
+    """The address of a contiguous float64 vector (of ``n`` entries when given)."""
+    if a.dtype != np.float64 or not a.flags.c_contiguous or (n is not None and a.size != n):
+        raise ValueError(f"kernel program: need a contiguous float64 vector ({a.size} entries)")
+    return a.ctypes.data
+
+
+def copy_step(src: np.ndarray, dst: np.ndarray) -> Step:
+    """dst[:] = src (contiguous float64, as many entries)."""
+    return Step("copy", [dst.size], ptrs=[_vector(src, dst.size), _vector(dst)], keep=(src, dst))
+
+
+def _indexed(op: str, idx: np.ndarray, src: np.ndarray, dst: np.ndarray) -> Step:
+    """gather (dst[j] = src[idx[j]]) or scatter (dst[idx[j]] = src[j]), checked: one
+    index per entry of the short side, each inside the long side."""
+    ix = np.ascontiguousarray(idx, dtype=np.int32)
+    short, long_ = (dst, src) if op == "gather" else (src, dst)
+    if ix.size != short.size or (ix.size and (ix.min() < 0 or ix.max() >= long_.size)):
+        raise ValueError(f"kernel program: {op} indices do not fit the vectors")
+    ptrs = [ix.ctypes.data, _vector(src), _vector(dst)]
+    return Step(op, [ix.size], ptrs=ptrs, keep=(ix, src, dst))
+
+
+def gather_step(idx: np.ndarray, src: np.ndarray, dst: np.ndarray) -> Step:
+    """dst[j] = src[idx[j]]."""
+    return _indexed("gather", idx, src, dst)
+
+
+def scatter_step(idx: np.ndarray, src: np.ndarray, dst: np.ndarray) -> Step:
+    """dst[idx[j]] = src[j]."""
+    return _indexed("scatter", idx, src, dst)
+
+
+def mul_step(a: np.ndarray, b: np.ndarray, dst: np.ndarray) -> Step:
+    """dst = a * b (entrywise)."""
+    n = dst.size
+    return Step("mul", [n], ptrs=[_vector(a, n), _vector(b, n), _vector(dst)], keep=(a, b, dst))
+
+
+def add_finite_step(a: np.ndarray, b: np.ndarray, dst: np.ndarray) -> Step:
+    """dst = a + b; the program stops (status 1) if an entry is not finite."""
+    n = dst.size
+    ptrs = [_vector(a, n), _vector(b, n), _vector(dst)]
+    return Step("add_finite", [n], ptrs=ptrs, keep=(a, b, dst), stop=True)
+
+
+class Program:
+    """A fixed sequence of kernel steps run in one call (``tb_run``): each crossing
+    from Python into the library costs more than most of the steps themselves.
+
+    The steps address buffers by pointer, so build a program after the buffers are
+    final (``use_buffers`` and the like). :meth:`run` returns the number of steps run;
+    ``status`` holds each step's return value, ``seconds`` its wall time.
+    """
+
+    def __init__(self, steps: list[Step]) -> None:
+        lib = _load()
+        if lib is None:
+            raise RuntimeError(status())
+        n = len(steps)
+        self._ops = (_Op * n)()
+        for o, st in zip(self._ops, steps, strict=True):
+            o.op, o.stop = _OPS.index(st.op), int(st.stop)
+            for j, v in enumerate(st.ints):
+                o.i[j] = int(v)
+            for j, d in enumerate(st.doubles):
+                o.d[j] = float(d)
+            for j, ptr in enumerate(st.ptrs):
+                o.p[j] = int(ptr)
+        self.names = [st.op for st in steps]
+        self.status = np.zeros(n, dtype=np.int32)
+        self.seconds = np.zeros(n)
+        self._keep = [st.keep for st in steps]
+        self._fn = lib.run
+        self._args = (
+            ctypes.addressof(self._ops),
+            n,
+            self.status.ctypes.data,
+            self.seconds.ctypes.data,
+        )
+        self.size = n
+
+    def run(self) -> int:
+        """Run the steps (up to one that stops); how many ran."""
+        return int(self._fn(*self._args))
 
 
 class TickWorkspace:
@@ -299,6 +446,10 @@ class TickWorkspace:
         """Torques, clamping and residuals for the wrench in ``b["F"]``."""
         self._lib.post(self._ptr)
 
+    def step(self, stage: str) -> Step:
+        """``stage1``, ``stage2`` (stopping on failure) or ``post`` as a program step."""
+        return Step(stage, ptrs=[self._ptr], keep=(self,), stop=stage == "stage2")
+
 
 class EstimatorWorkspace:
     """Buffers of the compiled base estimation (section 4.2) for ``k`` end effectors.
@@ -344,6 +495,10 @@ class EstimatorWorkspace:
         """True on success; False when no weight is positive or the orientations cancel
         (the numpy path then decides)."""
         return self._fn(self.k, self.alpha_imu, *self._args) == 0
+
+    def step(self) -> Step:
+        """:meth:`estimate` as a program step (stopping on failure)."""
+        return Step("estimate", [self.k], [self.alpha_imu], self._args, keep=(self,), stop=True)
 
 
 def _check(a: np.ndarray, shape: tuple[int, ...]) -> None:
@@ -491,6 +646,32 @@ class TreeKinematics:
     def compute(self) -> None:
         """From ``q``, ``qd`` into ``R_BE``, ``p_BE``, ``w_BE``, ``v_BE``."""
         self._fn(self._nj, *self._args1, self.k, *self._args2)
+
+    def compute_step(self, q: np.ndarray | None = None, qd: np.ndarray | None = None) -> Step:
+        """:meth:`compute` as a program step, reading q and qd from these vectors when
+        given (else from ``q``, ``qd``)."""
+        a1 = list(self._args1)
+        if q is not None:
+            a1[6] = _vector(q, self.q.size)
+        if qd is not None:
+            a1[7] = _vector(qd, self.qd.size)
+        return Step("tree", [self._nj, self.k], ptrs=a1 + self._args2, keep=(self, q, qd))
+
+    def world_step(self) -> Step:
+        """:meth:`world` as a program step."""
+        w2 = self._wargs2
+        ptrs = [*self._wargs1, *w2[0:6], *w2[8:11]]
+        return Step("world", [self.k, w2[6], w2[7]], ptrs=ptrs, keep=(self,))
+
+    def mass_step(self) -> Step:
+        """:meth:`mass_matrix` as a program step."""
+        m = self._margs
+        return Step("mass", [m[0], m[8], m[9]], ptrs=[*m[1:8], *m[10:12]], keep=(self,))
+
+    def com_step(self) -> Step:
+        """:meth:`com` as a program step."""
+        c = self._cargs
+        return Step("com", c[0:2], ptrs=c[2:5], keep=(self,))
 
     def world(self) -> None:
         """After :meth:`compute`: for the base pose in ``base`` (quat_WB (w, x, y, z),
@@ -724,6 +905,23 @@ class DenseQp:
     def bound_to(self) -> np.ndarray | None:
         """The H that :meth:`use_buffers` bound (None before)."""
         return self._bound[0] if self._bound is not None else None
+
+    def step(self) -> Step:
+        """:meth:`solve_bound` as a program step (stopping unless optimal; the status and
+        iterations are then in ``status`` and ``iterations``)."""
+        if self._bound is None:
+            raise ValueError("DenseQp.step: bind the buffers first (use_buffers)")
+        return Step("qp", ptrs=[self._ref], keep=(self,), stop=True)
+
+    @property
+    def status(self) -> int:
+        """The last solve's status (``STATUS``)."""
+        return int(self._args.status)
+
+    @property
+    def iterations(self) -> int:
+        """The last solve's active-set changes."""
+        return int(self._args.iters)
 
     def solve_bound(self) -> tuple[int, int]:
         """Solve on the bound buffers into ``x``: (status, iterations)."""

@@ -374,6 +374,38 @@ class RobotModel:
         b["v_j"][:] = v[self.joint_v]
         return X_WB[:, 3].copy()
 
+    def query_steps(
+        self, x: np.ndarray, b: dict[str, np.ndarray]
+    ) -> tuple[list[kernel.Step], np.ndarray] | None:
+        """:meth:`query_into`'s compiled path as kernel program steps reading the state
+        from the buffer ``x`` (nq + nv), and the buffer that then holds p_WB; None when
+        :meth:`query_into` would ask Drake (no joint tree for ``b``, or one without the
+        mass matrix). After running them, call :meth:`queried_by_kernel`."""
+        tree = self._tree
+        if tree is None or b is not self._tree_b or not self._tree_mass:
+            return None
+        v, qs = x[self.nq :], self._qs
+        steps = [
+            kernel.copy_step(v, b["v"]),
+            kernel.gather_step(self.joint_q, x, tree.q),
+            kernel.gather_step(self.joint_v, v, tree.qd),
+            tree.compute_step(),
+            kernel.copy_step(x[qs : qs + 7], tree.base),
+            tree.world_step(),
+            kernel.copy_step(tree.R_WB.ravel(), b["R_WB"].ravel()),
+            tree.mass_step(),
+            tree.com_step(),
+            kernel.gather_step(self.w_idx, v, b["w_WB"]),
+            kernel.copy_step(tree.q, b["q_j"]),
+            kernel.copy_step(tree.qd, b["v_j"]),
+        ]
+        return steps, tree.p_WB
+
+    def queried_by_kernel(self) -> None:
+        """The buffers were filled by :meth:`query_steps` (the model's context was not
+        set to that state)."""
+        self._ctx_at_x = False
+
     def kinematics_from(self, b: dict[str, np.ndarray], p_WB: np.ndarray) -> Kinematics:
         """The :class:`Kinematics` that :meth:`update` returns, from the kernel's buffers
         after stage 1 (copies) and :meth:`query_into`'s p_WB."""

@@ -132,6 +132,31 @@ class WrenchQpSolver:
             return self.solve(make_qp(), x0)
         return self._solve_daqp(H, g_s, A, lo, hi, x_shift, time.perf_counter())
 
+    def native_qp(
+        self, H: np.ndarray, g_s: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> kernel.DenseQp | None:
+        """For the ``native`` back end, the compiled solver bound to these arrays (the
+        kernel's buffers, in the shifted form of :meth:`solve_arrays`), to run as a step
+        of a kernel program; None for another back end."""
+        if self.backend != "native" or self._dense is None:
+            return None
+        if self._dense.bound_to is not H:
+            self._dense.use_buffers(H, g_s, A, lo, hi)
+        return self._dense
+
+    def native_result(
+        self,
+        status: int,
+        iters: int,
+        x_shift: np.ndarray,
+        t0: float,
+        arrays: tuple[np.ndarray, ...],
+    ) -> QpSolution:
+        """The answer of the solver of :meth:`native_qp` after it ran (status,
+        iterations) on ``arrays`` (H, g_s, A, lo, hi): DAQP's on the same QP when it
+        failed or its x is not finite."""
+        return self._native_result(status, iters, x_shift, t0, arrays)
+
     def _native_result(
         self,
         status: int,

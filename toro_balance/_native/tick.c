@@ -17,8 +17,10 @@
  * through tb_ws.buf[] in the order of BUFFER_NAMES below; all matrices are row-major.
  * No allocation, no global state.
  */
+#define _POSIX_C_SOURCE 199309L /* clock_gettime */
 #include <math.h>
 #include <string.h>
+#include <time.h>
 
 #define NINT 3
 #define NDIM 6
@@ -1143,4 +1145,124 @@ int tb_qp_solve_args(tb_qp_args *a) {
     a->status = tb_qp_solve(a->n, a->m, a->H, a->g, a->A, a->lo, a->hi, a->tol, a->max_iter,
                             a->x, a->work, a->active, &a->iters);
     return a->status;
+}
+
+/* ------------------------------------------------------------------ programs */
+/* A program: a sequence of the calls above and of copies between buffers, run by one
+ * call from Python (a crossing from Python costs more than most of these steps). An
+ * op's arguments are positional: i[] the ints, d[] the doubles, p[] the pointers, each
+ * in the order of the parameters of the function it calls (run_op). */
+enum {
+    OP_COPY,       /* i0 n; p0 src, p1 dst: dst[j] = src[j] */
+    OP_GATHER,     /* i0 n; p0 idx (int), p1 src, p2 dst: dst[j] = src[idx[j]] */
+    OP_SCATTER,    /* i0 n; p0 idx (int), p1 src, p2 dst: dst[idx[j]] = src[j] */
+    OP_MUL,        /* i0 n; p0 a, p1 b, p2 dst: dst[j] = a[j] b[j] */
+    OP_ADD_FINITE, /* i0 n; p0 a, p1 b, p2 dst: dst = a + b; 1 if an entry is not finite */
+    OP_TREE,       /* tb_tree_kinematics: i0 nj, i1 k; p0..p14 */
+    OP_WORLD,      /* tb_tree_world: i0 k, i1 nv, i2 vs; p0..p12 */
+    OP_COM,        /* tb_com_from_mass_matrix: i0 nv, i1 vs; p0 M, p1 p_WB, p2 p_WC */
+    OP_MASS,       /* tb_mass_matrix: i0 nj, i1 nv, i2 vs; p0..p8 */
+    OP_STAGE1,     /* p0 tb_ws */
+    OP_STAGE2,     /* p0 tb_ws */
+    OP_POST,       /* p0 tb_ws */
+    OP_QP,         /* p0 tb_qp_args */
+    OP_ESTIMATE,   /* tb_estimate: i0 k; d0 alpha_imu; p0..p9 */
+    NOPS
+};
+
+typedef struct {
+    int op, stop; /* stop: end the program when this op returns nonzero */
+    int i[4];
+    double d[2];
+    void *p[16];
+} tb_op;
+
+int tb_op_size(void) { return (int)sizeof(tb_op); }
+
+static int run_op(const tb_op *o) {
+    void *const *p = o->p;
+    const int *i = o->i;
+    switch (o->op) {
+    case OP_COPY:
+        memcpy(p[1], p[0], sizeof(double) * (size_t)i[0]);
+        return 0;
+    case OP_GATHER: {
+        const int *idx = p[0];
+        const double *src = p[1];
+        double *dst = p[2];
+        for (int j = 0; j < i[0]; j++) dst[j] = src[idx[j]];
+        return 0;
+    }
+    case OP_SCATTER: {
+        const int *idx = p[0];
+        const double *src = p[1];
+        double *dst = p[2];
+        for (int j = 0; j < i[0]; j++) dst[idx[j]] = src[j];
+        return 0;
+    }
+    case OP_MUL: {
+        const double *a = p[0], *b = p[1];
+        double *dst = p[2];
+        for (int j = 0; j < i[0]; j++) dst[j] = a[j] * b[j];
+        return 0;
+    }
+    case OP_ADD_FINITE: {
+        const double *a = p[0], *b = p[1];
+        double *dst = p[2];
+        int bad = 0;
+        for (int j = 0; j < i[0]; j++) {
+            dst[j] = a[j] + b[j];
+            if (!isfinite(dst[j])) bad = 1;
+        }
+        return bad;
+    }
+    case OP_TREE:
+        tb_tree_kinematics(i[0], p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], i[1], p[8],
+                           p[9], p[10], p[11], p[12], p[13], p[14]);
+        return 0;
+    case OP_WORLD:
+        tb_tree_world(p[0], p[1], p[2], p[3], i[0], p[4], p[5], p[6], p[7], p[8], p[9], i[1],
+                      i[2], p[10], p[11], p[12]);
+        return 0;
+    case OP_COM:
+        tb_com_from_mass_matrix(i[0], i[1], p[0], p[1], p[2]);
+        return 0;
+    case OP_MASS:
+        tb_mass_matrix(i[0], p[0], p[1], p[2], p[3], p[4], p[5], p[6], i[1], i[2], p[7], p[8]);
+        return 0;
+    case OP_STAGE1:
+        return tb_stage1(p[0]);
+    case OP_STAGE2:
+        return tb_stage2(p[0]);
+    case OP_POST:
+        return tb_post(p[0]);
+    case OP_QP:
+        return tb_qp_solve_args(p[0]);
+    case OP_ESTIMATE:
+        return tb_estimate(i[0], o->d[0], p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7],
+                           p[8], p[9]);
+    default:
+        return -100;
+    }
+}
+
+static double now_s(void) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+/* Run ops[0..n): each one's return value into status[k], its wall time [s] into
+ * seconds[k]. Stops after an op flagged stop returns nonzero. Returns the number of
+ * ops run. */
+int tb_run(const tb_op *ops, int n, int *status, double *seconds) {
+    double t = now_s();
+    for (int k = 0; k < n; k++) {
+        status[k] = run_op(ops + k);
+        const double t1 = now_s();
+        seconds[k] = t1 - t;
+        t = t1;
+        if (status[k] != 0 && ops[k].stop) return k + 1;
+    }
+    return n;
 }

@@ -134,6 +134,27 @@ class BaseStateEstimator(LeafSystem):
                 self._tree = None
         elif config.kernel == "native":
             raise ConfigError(f"estimator: 'kernel': 'native' was asked for, but {native.status()}")
+        # With the joint tree, the whole output in one kernel program: the encoders'
+        # joints through the tree, alpha_i times the captured flags, the estimate, and
+        # the state vector assembled.
+        self._prog: native.Program | None = None
+        if self._tree is not None and self._ews is not None:
+            self._js = np.zeros(2 * n)
+            self._w_raw = np.zeros(n_ee)
+            self._valid = np.zeros(n_ee)
+            self._xbuf = self._x0.copy()
+            q, qd, o = self._js[:n], self._js[n:], self._ews.out
+            self._prog = native.Program(
+                [
+                    self._tree.compute_step(q, qd),
+                    native.mul_step(self._w_raw, self._valid, self._ews.alpha),
+                    self._ews.step(),
+                    native.scatter_step(self._model.joint_q, q, self._xbuf),
+                    native.scatter_step(self._model.nq + self._model.joint_v, qd, self._xbuf),
+                    native.copy_step(o[0:7], self._xbuf[self._qs : self._qs + 7]),
+                    native.copy_step(o[7:13], self._xbuf[self._vs : self._vs + 6]),
+                ]
+            )
         self.DeclareVectorOutputPort(
             "estimated_state", nq + nv, self._calc if self._ews is None else self._calc_native
         )
@@ -251,6 +272,22 @@ class BaseStateEstimator(LeafSystem):
         assert ews is not None
         n_ee = self._n_ee
         poses = context.get_discrete_state(self._poses).get_value()
+        R_WE, p_WE = self._captured(poses)
+        if self._ews_key is not self._poses_key:  # copied into the kernel's buffers once
+            ews.R_WE[:] = R_WE
+            ews.p_WE[:] = p_WE
+            self._ews_key = self._poses_key
+        prog = self._prog
+        if prog is not None:
+            self._js[:] = self._joint_in.Eval(context)
+            self._w_raw[:] = self._weights(context)
+            self._valid[:] = poses[7 * n_ee :]
+            ews.imu[:] = self._imu_in.Eval(context)
+            if prog.run() == prog.size:
+                output.SetFromVector(self._xbuf)
+            else:  # no contact to lean on (or a degenerate average): numpy
+                self._calc(context, output)
+            return
         js = self._joint_in.Eval(context)
         tree = self._tree
         if tree is None:
@@ -262,11 +299,6 @@ class BaseStateEstimator(LeafSystem):
             x = self._x0.copy()
             x[self._xq] = tree.q
             x[self._xv] = tree.qd
-        R_WE, p_WE = self._captured(poses)
-        if self._ews_key is not self._poses_key:  # copied into the kernel's buffers once
-            ews.R_WE[:] = R_WE
-            ews.p_WE[:] = p_WE
-            self._ews_key = self._poses_key
         ews.alpha[:] = self._weights(context)
         ews.alpha *= poses[7 * n_ee :]
         ews.imu[:] = self._imu_in.Eval(context)
