@@ -476,7 +476,10 @@ def test_program_steps_do_what_numpy_does_and_stop_on_failure(rng):
     b[3] = np.nan
     after = np.zeros(5)
     prog = kernel.Program([kernel.add_finite_step(a, b, summed), kernel.copy_step(a, after)])
-    assert prog.run() == 1 and prog.status[0] == 1 and not after.any()
+    assert prog.run() == 0 and prog.status[0] == 1 and not after.any()
+    # ... also when it is the last step (then the run is not complete either).
+    prog = kernel.Program([kernel.copy_step(a, after), kernel.finite_step(b)])
+    assert prog.run() == 1 and prog.status[1] == 1 and prog.size == 2
     # Pointers are checked when the program is built, never at run time.
     with pytest.raises(ValueError, match="indices"):
         kernel.gather_step(np.array([5]), a, np.zeros(1))

@@ -15,6 +15,7 @@ Per tick, from the estimated state, the reference and the task assignment:
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -154,6 +155,7 @@ class BalancerAlgorithm:
         self._back: native.Program | None = None
         self._x = np.zeros(model.nq + model.nv)
         self._p_WB = np.zeros(3)
+        self._finite: native.Program | None = None  # the check of inputs_finite
         self._dense: native.DenseQp | None = None
         self._ws_weights: object = None  # the assignment's weights last copied into it
         self._ws_ff = False  # whether its feed-forward buffers hold nonzero values
@@ -166,10 +168,23 @@ class BalancerAlgorithm:
             raise ValueError(f"'kernel': 'native' was asked for, but {native.status()}")
         model.use_kernel = self.kernel == "native"
 
+    def inputs_finite(self, x: np.ndarray, ref: np.ndarray) -> bool:
+        """No NaN or inf in the state ``x`` and the reference ``ref`` (in the kernel when
+        there is one: the entries checked one by one, cheaper than numpy's reductions)."""
+        prog = self._finite
+        if prog is None:
+            # a non-finite entry makes the sum non-finite (and sums beyond 1e308 count too)
+            return math.isfinite(x.sum() + ref.sum())
+        self._x[:] = x
+        self._ref[:] = ref
+        return prog.run() == prog.size
+
     def _make_programs(self) -> None:
         ws = self._ws
         assert ws is not None
         b = ws.b
+        self._ref = np.zeros_like(b["ref"])
+        self._finite = native.Program([native.finite_step(self._x), native.finite_step(self._ref)])
         front = self.model.query_steps(self._x, b)
         if front is not None:
             steps, self._p_WB = front

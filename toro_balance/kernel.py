@@ -148,6 +148,7 @@ _OPS = (
     "post",
     "qp",
     "estimate",
+    "finite",
 )
 
 
@@ -340,13 +341,19 @@ def add_finite_step(a: np.ndarray, b: np.ndarray, dst: np.ndarray) -> Step:
     return Step("add_finite", [n], ptrs=ptrs, keep=(a, b, dst), stop=True)
 
 
+def finite_step(a: np.ndarray) -> Step:
+    """Whether every entry of ``a`` is finite; the program stops (status 1) if not."""
+    return Step("finite", [a.size], ptrs=[_vector(a)], keep=(a,), stop=True)
+
+
 class Program:
     """A fixed sequence of kernel steps run in one call (``tb_run``): each crossing
     from Python into the library costs more than most of the steps themselves.
 
     The steps address buffers by pointer, so build a program after the buffers are
-    final (``use_buffers`` and the like). :meth:`run` returns the number of steps run;
-    ``status`` holds each step's return value, ``seconds`` its wall time.
+    final (``use_buffers`` and the like). :meth:`run` returns ``size`` when every step
+    ran, else the index of the step that stopped it; ``status`` holds each step's return
+    value, ``seconds`` its wall time (both valid up to the step that stopped).
     """
 
     def __init__(self, steps: list[Step]) -> None:
@@ -377,7 +384,7 @@ class Program:
         self.size = n
 
     def run(self) -> int:
-        """Run the steps (up to one that stops); how many ran."""
+        """Run the steps: ``size``, or the index of the step that stopped."""
         return int(self._fn(*self._args))
 
 

@@ -1167,6 +1167,7 @@ enum {
     OP_POST,       /* p0 tb_ws */
     OP_QP,         /* p0 tb_qp_args */
     OP_ESTIMATE,   /* tb_estimate: i0 k; d0 alpha_imu; p0..p9 */
+    OP_FINITE,     /* i0 n; p0 a: 1 if an entry of a is not finite */
     NOPS
 };
 
@@ -1241,6 +1242,12 @@ static int run_op(const tb_op *o) {
     case OP_ESTIMATE:
         return tb_estimate(i[0], o->d[0], p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7],
                            p[8], p[9]);
+    case OP_FINITE: {
+        const double *a = p[0];
+        for (int j = 0; j < i[0]; j++)
+            if (!isfinite(a[j])) return 1;
+        return 0;
+    }
     default:
         return -100;
     }
@@ -1253,8 +1260,8 @@ static double now_s(void) {
 }
 
 /* Run ops[0..n): each one's return value into status[k], its wall time [s] into
- * seconds[k]. Stops after an op flagged stop returns nonzero. Returns the number of
- * ops run. */
+ * seconds[k]. Stops after an op flagged stop returns nonzero, and returns its index;
+ * n when every op ran. */
 int tb_run(const tb_op *ops, int n, int *status, double *seconds) {
     double t = now_s();
     for (int k = 0; k < n; k++) {
@@ -1262,7 +1269,7 @@ int tb_run(const tb_op *ops, int n, int *status, double *seconds) {
         const double t1 = now_s();
         seconds[k] = t1 - t;
         t = t1;
-        if (status[k] != 0 && ops[k].stop) return k + 1;
+        if (status[k] != 0 && ops[k].stop) return k;
     }
     return n;
 }

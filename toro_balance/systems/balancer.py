@@ -37,12 +37,6 @@ _TICK, _FAILS, _CLAMPED = (
 _LOST = DIAG.index("contacts_lost")
 
 
-def _all_finite(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> bool:
-    """No NaN or inf in the three arrays (one reduction each: a non-finite entry makes
-    the sum non-finite; finite sums beyond 1e308 count as non-finite too)."""
-    return math.isfinite(a.sum() + b.sum() + c.sum())
-
-
 class MultiContactBalancer(LeafSystem):
     """Passivity-based multi-contact balancing (Henze, Roa, Ott 2016, sections 3, 4.1).
 
@@ -218,21 +212,28 @@ class MultiContactBalancer(LeafSystem):
         u_valid = mem[12 * n_ee + 3 : L0].copy()
         hold_flag, hold_x, hold_y = mem[L0 : L0 + 3].tolist()
         hold = hold_flag > 0.5
-        lost_flags = context.get_discrete_state(self._lost).get_value()
-        any_lost = max(lost_flags.tolist()) > 0.5  # (flags are 0 or 1)
-        lost = lost_flags > 0.5 if any_lost else self._none_lost
-        t = context.get_time()
+        # The latched lost flags are read only when some are set: the diagnostics count
+        # them (contacts_lost), and nothing else writes either.
+        any_lost = diag[_LOST] > 0.5
+        lost = (
+            context.get_discrete_state(self._lost).get_value() > 0.5
+            if any_lost
+            else self._none_lost
+        )
 
         s0 = SENSOR_CLOCK.total
         x = self._state_in.Eval(context)  # evaluates the estimator (and the sensors)
         t_est = time.perf_counter()
         ref = self._ref_in.Eval(context)
         w_raw = self._task_in.Eval(context)
-        finite = _all_finite(x, ref, w_raw)
+        # A held assignment is finite (it was checked when it arrived).
+        held = initialized and w_raw.tobytes() == w_held.tobytes()
+        finite = self._alg.inputs_finite(x, ref) and (held or math.isfinite(w_raw.sum()))
         diag[_NAN] = 0.0 if finite else 1.0
         if not finite:
             # Safe output: the last valid torques, decaying, plus joint damping where the
             # velocities are finite; flagged. The next valid input resumes control.
+            t = context.get_time()
             if t_fault < 0:
                 t_fault = t
             u = self._safe_torques(x, u_valid, t - t_fault)
@@ -248,7 +249,7 @@ class MultiContactBalancer(LeafSystem):
         # held assignment is the same floats.)
         if not initialized:
             w_eff = np.minimum(np.maximum(w_raw.reshape(n_ee, 6), 0.0), 1.0)
-        elif any_lost or w_raw.tobytes() != w_held.tobytes():
+        elif any_lost or not held:
             w_in = np.minimum(np.maximum(w_raw.reshape(n_ee, 6), 0.0), 1.0)
             T = self._cfg.assignment_blend_time
             step = np.full((n_ee, 1), self._cfg.control_period / T if T > 0 else 1.0)
@@ -302,6 +303,7 @@ class MultiContactBalancer(LeafSystem):
             u = out.u  # computed from the last valid solution (fallback)
         safe = streak > self._cfg.max_failed_solves
         if safe:
+            t = context.get_time()
             if t_fault < 0:
                 t_fault = t
             u = self._safe_torques(x, u_valid, t - t_fault)
