@@ -322,8 +322,8 @@ class BaseStateEstimator(LeafSystem):
     def _recapture_poses(self, context: Context, discrete: DiscreteValues) -> EventStatus:
         current = context.get_discrete_state(self._poses).get_value()
         weights = self._weights(context)
-        flags = current[7 * self._n_ee :].tolist()
-        if all((a > 0.0) == (c > 0.5) for a, c in zip(weights, flags, strict=True)):
+        # The flags are 0 or 1: compared as lists (the common case: they match).
+        if [1.0 if a > 0.0 else 0.0 for a in weights] == current[7 * self._n_ee :].tolist():
             return EventStatus.Succeeded()  # nothing to capture or drop: the state holds
         alpha = np.array(weights)
         captured = current[7 * self._n_ee :] > 0.5

@@ -30,7 +30,6 @@ from ..signals import SENSOR_CLOCK
 _IMU, _ENC, _FT, _BIAS = 1, 2, 3, 4
 
 
-_FT_ORDER = np.array([3, 4, 5, 0, 1, 2])  # (tau, f) coefficients -> (f, tau)
 _BLOCK = 512  # samples drawn per generator call
 _CACHE: dict[tuple[int, int, int], tuple] = {}
 
@@ -290,7 +289,6 @@ class AnkleForceTorque(LeafSystem):
         self._idx = [int(plant.GetJointByName(w).index()) for w in welds]
         self._cfg = config
         self._scale = np.tile([config.force_noise] * 3 + [config.torque_noise] * 3, len(welds))
-        self._order = np.concatenate([6 * j + _FT_ORDER for j in range(len(welds))])
         self._seed = seed
         self._dt = period
         self._in = self.DeclareAbstractInputPort(
@@ -302,11 +300,16 @@ class AnkleForceTorque(LeafSystem):
     def _calc(self, context: Context, output: BasicVector) -> None:
         reactions = self._in.Eval(context)
         k = int(round(context.get_time() / self._dt))
-        noise = _scaled_normal(self._seed, _FT, k, self._scale)
+        noise = _scaled_normal(self._seed, _FT, k, self._scale).tolist()
         # Each reaction is on the plate (child) by the foot, at and in the joint frame,
         # coefficients (tau, f); the sensor reads (f, tau) on the foot: negated, swapped.
-        C = np.concatenate([reactions[i].get_coeffs() for i in self._idx])
-        output.SetFromVector(noise - C[self._order])
+        # (In floats: two sensors cost less than numpy's per-call overhead.)
+        out = []
+        for j, i in enumerate(self._idx):
+            t0, t1, t2, f0, f1, f2 = reactions[i].get_coeffs().tolist()
+            n0, n1, n2, n3, n4, n5 = noise[6 * j : 6 * j + 6]
+            out += (n0 - f0, n1 - f1, n2 - f2, n3 - t0, n4 - t1, n5 - t2)
+        output.SetFromVector(out)
 
 
 class ContactLoads(Diagram):
