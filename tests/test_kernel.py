@@ -296,8 +296,8 @@ def test_tree_kinematics_equals_drake(rng):
     end-effector frames at 20 random joint states, and the balancer's world poses and
     Jacobians, and the CoM read off the mass matrix, at 10 random states with a random
     base pose; the mass matrix itself (composite-rigid-body algorithm), also with the
-    model error applied. A prismatic joint on a path is refused (Drake's queries then
-    stay)."""
+    model error applied, and the bias terms (Newton-Euler). A prismatic joint on a path
+    is refused (Drake's queries then stay)."""
     from pydrake.multibody.plant import MultibodyPlant
     from pydrake.multibody.tree import PrismaticJoint, SpatialInertia
 
@@ -378,6 +378,28 @@ def test_tree_kinematics_equals_drake(rng):
             np.testing.assert_allclose(
                 b["p_WC"], plant.CalcCenterOfMassPositionInWorld(m.ctx), atol=1e-12
             )
+
+    # The velocity-product terms by Newton-Euler on the tree: Drake's bias term C(q, v) v
+    # and the frames' bias spatial accelerations Jdot v, at random states and velocities
+    # (the model error still applied: the tree reads the context's inertias).
+    tree = m._tree
+    for _ in range(5):
+        x = np.zeros(plant.num_positions() + nv)
+        quat = rng.normal(size=4)
+        x[0:4], x[4:7] = quat / np.linalg.norm(quat), rng.normal(size=3)
+        x[m.joint_q] = rng.uniform(-1.5, 1.5, m.n)
+        x[m.nq :] = rng.normal(0.0, 2.0, nv)
+        m.query_into(x, b)
+        m.set_state(x)
+        tree.bias_v[:] = x[m.nq :]
+        tree.bias(frames=True)
+        b_drake = plant.CalcBiasTerm(m.ctx)
+        np.testing.assert_allclose(tree.bias_b, b_drake, atol=1e-12 * np.abs(b_drake).max())
+        for i, f in enumerate(m.frames):
+            A = plant.CalcBiasSpatialAcceleration(
+                m.ctx, JacobianWrtVariable.kV, f, np.zeros(3), W, W
+            ).get_coeffs()
+            np.testing.assert_allclose(tree.bias_A[i], A, atol=1e-12 * np.abs(A).max())
 
     slider = MultibodyPlant(0.0)
     inertia = SpatialInertia.SolidBoxWithMass(1.0, 0.1, 0.1, 0.1)

@@ -154,8 +154,8 @@ class BalancerAlgorithm:
         self._front: native.Program | None = None
         self._back: native.Program | None = None
         self._x = np.zeros(model.nq + model.nv)
-        self._p_WB = np.zeros(3)
         self._finite: native.Program | None = None  # the check of inputs_finite
+        self._task_motion_rows: tuple[np.ndarray, np.ndarray] | None = None
         self._dense: native.DenseQp | None = None
         self._ws_weights: object = None  # the assignment's weights last copied into it
         self._ws_ff = False  # whether its feed-forward buffers hold nonzero values
@@ -187,8 +187,7 @@ class BalancerAlgorithm:
         self._finite = native.Program([native.finite_step(self._x), native.finite_step(self._ref)])
         front = self.model.query_steps(self._x, b)
         if front is not None:
-            steps, self._p_WB = front
-            self._front = native.Program([*steps, ws.step("stage1")])
+            self._front = native.Program([*front, ws.step("stage1")])
         self._dense = self.solver.native_qp(b["H"], b["g_s"], b["A"], b["lo"], b["hi"])
         if self._dense is not None:
             self._back = native.Program(
@@ -389,10 +388,18 @@ class BalancerAlgorithm:
     def _desired_task_motion(self, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(v_d, vdot_d) of the tasks (xdot_c, w_c, v_1, ..., v_Psi) from the reference,
         twists (linear, angular), for the feed-forward of (25)/(35)."""
-        r = self.layout.unpack(ref)
-        v_d = np.concatenate((r["com_v"], r["hip_w"], np.hstack((r["ee_v"], r["ee_w"])).ravel()))
-        a_d = np.concatenate((r["com_a"], r["hip_wd"], np.hstack((r["ee_a"], r["ee_wd"])).ravel()))
-        return v_d, a_d
+        if self._task_motion_rows is None:  # where they sit in the reference (once)
+            r = self.layout.unpack(np.arange(self.layout.size, dtype=float))
+            rows = (
+                np.concatenate((r[v], r[w], np.hstack((r[ev], r[ew])).ravel()))
+                for v, w, ev, ew in (
+                    ("com_v", "hip_w", "ee_v", "ee_w"),
+                    ("com_a", "hip_wd", "ee_a", "ee_wd"),
+                )
+            )
+            self._task_motion_rows = tuple(a.astype(np.intp) for a in rows)
+        v_rows, a_rows = self._task_motion_rows
+        return ref[v_rows], ref[a_rows]
 
     def _tick_native(
         self,
@@ -416,18 +423,16 @@ class BalancerAlgorithm:
             self._x[:] = x
             b["ref"][:] = ref
             front.run()
-            m.queried_by_kernel()
+            m.queried_by_kernel(x)
             moving = front.status[-1] != 0
-            p_WB = self._p_WB
         else:
-            p_WB = m.query_into(x, b)
+            m.query_into(x, b)
             b["ref"][:] = ref
             moving = ws.stage1()
         if cfg.feedforward and moving:
             v_d, a_d = self._desired_task_motion(ref)
-            k = m.kinematics_from(b, p_WB.copy())
             b["ff1"][:], b["ff2"][:] = m.feedforward(
-                x, v_d, a_d, cfg.pinv_damping, cfg.coriolis_feedforward, kin=k
+                x, v_d, a_d, cfg.pinv_damping, cfg.coriolis_feedforward, kin=m.task_rows(b)
             )
             self._ws_ff = True
         elif self._ws_ff:  # regulation: Lambda 0 + mu 0 = 0

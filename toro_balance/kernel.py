@@ -208,6 +208,10 @@ class _Library:
         lib.tb_mass_matrix.argtypes += [ctypes.c_int] * 2 + [ctypes.c_void_p] * 2
         lib.tb_mass_matrix.restype = None
         self.mass_matrix = lib.tb_mass_matrix
+        lib.tb_bias.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 6 + [ctypes.c_int] * 2
+        lib.tb_bias.argtypes += [ctypes.c_void_p, ctypes.c_int] + [ctypes.c_void_p] * 5
+        lib.tb_bias.restype = None
+        self.bias = lib.tb_bias
         lib.tb_qp_work_size.argtypes = [ctypes.c_int]
         lib.tb_qp_work_size.restype = ctypes.c_int
         self.qp_work_size = lib.tb_qp_work_size
@@ -554,6 +558,7 @@ class TreeKinematics:
         self._world_fn = lib.tree_world
         self._com_fn = lib.com_from_mass_matrix
         self._mass_fn = lib.mass_matrix
+        self._bias_fn = lib.bias
         parent_joint = {}
         for j in plant.GetJointIndices():
             joint = plant.get_joint(j)
@@ -754,6 +759,28 @@ class TreeKinematics:
             M.ctypes.data,
         ]
 
+    def use_bias_buffers(self, nv: int, base_velocity_start: int) -> None:
+        """Allocate :meth:`bias`'s buffers for a plant of ``nv`` velocities (the base's
+        w_WB, v_WB from ``base_velocity_start``): ``bias_v`` (nv) in, ``bias_b`` (nv)
+        and ``bias_A`` (k, 6) out; needs ``mass_matrix=True`` (the inertias)."""
+        assert self._inertia_bodies is not None
+        k, nj = self.k, self._nj
+        self.bias_v, self.bias_b, self.bias_A = np.zeros(nv), np.zeros(nv), np.zeros((k, 6))
+        self._bwork = np.zeros(21 * (nj + 1))
+        head = [nj, *(a.ctypes.data for a in (self.parent, self.qi, self.vcol, self._work))]
+        head += [self.inertia.ctypes.data, self.base.ctypes.data, nv, int(base_velocity_start)]
+        head += [self.bias_v.ctypes.data, k, self.body.ctypes.data, self.p_BE.ctypes.data]
+        self._bias_args = [*head, self._bwork.ctypes.data, self.bias_b.ctypes.data]
+        self._bias_a = self.bias_A.ctypes.data
+
+    def bias(self, frames: bool = True) -> None:
+        """After :meth:`compute` (the poses at ``q``) and with ``base`` set: Drake's bias
+        term C(q, v) v (``CalcBiasTerm``) at the velocity ``bias_v`` into ``bias_b`` and,
+        with ``frames``, each frame's bias spatial acceleration (``Jdot v``, Drake's
+        ``CalcBiasSpatialAcceleration``: angular, then translational, in world) into
+        ``bias_A``; by Newton-Euler on the tree (:meth:`use_bias_buffers` first)."""
+        self._bias_fn(*self._bias_args, self._bias_a if frames else None)
+
     def mass_matrix(self) -> None:
         """After :meth:`compute` (the poses at ``q``) and with ``base`` set: Drake's mass
         matrix (``CalcMassMatrix``, v = (w_WB, v_WB, joint rates)) of the bodies moving
@@ -772,6 +799,8 @@ class TreeKinematics:
         self._args2[3:] = [a.ctypes.data for a in (R_BE, p_BE, w_BE, v_BE)]
         if hasattr(self, "_wargs2"):  # :meth:`world` reads them too
             self._wargs2[1:3] = [R_BE.ctypes.data, p_BE.ctypes.data]
+        if hasattr(self, "_bias_args"):  # ... and :meth:`bias` p_BE
+            self._bias_args[12] = p_BE.ctypes.data
 
 
 class DampedPinv:

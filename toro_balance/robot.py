@@ -36,6 +36,16 @@ from .kernel import DampedPinv
 
 
 @dataclass
+class TaskRows:
+    """The task Jacobian's CoM rows (3, nv), the end-effector Jacobians (Drake's layout)
+    and the mass matrix: what the feed-forward reads of a :class:`Kinematics`."""
+
+    J_com: np.ndarray
+    J_D: np.ndarray
+    M_D: np.ndarray
+
+
+@dataclass
 class Kinematics:
     """The robot's state in the paper's terms, at one (q, v)."""
 
@@ -158,12 +168,16 @@ class RobotModel:
         # use_kernel (the balancer sets it from BalancerConfig.kernel).
         self.use_kernel = True
         self._pinv: DampedPinv | None = None
+        self._hip_rows = False  # whether its Jacobian holds the constant hip rows
         # The compiled joint-tree kinematics for the end effectors' poses and Jacobians,
         # writing into one set of buffers (attach_tree_kinematics); Drake's otherwise.
         self._tree: Any = None
         self._tree_b: dict[str, np.ndarray] | None = None
         self._tree_mass = False  # whether it computes the mass matrix too
         self._ctx_at_x = False  # whether ctx holds the last query_into's state
+        # The state (bytes) at which the joint tree holds its kinematics (the feed-forward
+        # then takes its bias terms from the tree); None: at none.
+        self._tree_x: bytes | None = None
         self._qs = qs
 
     def attach_tree_kinematics(self, b: dict[str, np.ndarray]) -> bool:
@@ -187,6 +201,8 @@ class RobotModel:
         if self._tree_mass:
             tree.read_inertias(self.ctx)
             tree.use_mass_buffers(b["M_D"], vs)
+            tree.use_bias_buffers(self.nv, vs)
+            self._task_bias = np.zeros(6 + 6 * self.num_ee)
         self._tree, self._tree_b = tree, b
         return True
 
@@ -350,6 +366,7 @@ class RobotModel:
                 b["M_D"][:] = plant.CalcMassMatrix(ctx)
                 self._ctx_at_x = True
             tree.com()  # into b["p_WC"], from M_D
+            self._tree_x = x.tobytes() if self._tree_mass else None
             b["w_WB"][:] = v[self.w_idx]
             b["q_j"][:] = tree.q
             b["v_j"][:] = tree.qd
@@ -374,13 +391,11 @@ class RobotModel:
         b["v_j"][:] = v[self.joint_v]
         return X_WB[:, 3].copy()
 
-    def query_steps(
-        self, x: np.ndarray, b: dict[str, np.ndarray]
-    ) -> tuple[list[kernel.Step], np.ndarray] | None:
+    def query_steps(self, x: np.ndarray, b: dict[str, np.ndarray]) -> list[kernel.Step] | None:
         """:meth:`query_into`'s compiled path as kernel program steps reading the state
-        from the buffer ``x`` (nq + nv), and the buffer that then holds p_WB; None when
-        :meth:`query_into` would ask Drake (no joint tree for ``b``, or one without the
-        mass matrix). After running them, call :meth:`queried_by_kernel`."""
+        from the buffer ``x`` (nq + nv); None when :meth:`query_into` would ask Drake (no
+        joint tree for ``b``, or one without the mass matrix). After running them, call
+        :meth:`queried_by_kernel`."""
         tree = self._tree
         if tree is None or b is not self._tree_b or not self._tree_mass:
             return None
@@ -399,12 +414,13 @@ class RobotModel:
             kernel.copy_step(tree.q, b["q_j"]),
             kernel.copy_step(tree.qd, b["v_j"]),
         ]
-        return steps, tree.p_WB
+        return steps
 
-    def queried_by_kernel(self) -> None:
-        """The buffers were filled by :meth:`query_steps` (the model's context was not
-        set to that state)."""
+    def queried_by_kernel(self, x: np.ndarray) -> None:
+        """The buffers were filled by :meth:`query_steps` at the state ``x`` (the model's
+        context was not set to it)."""
         self._ctx_at_x = False
+        self._tree_x = x.tobytes()
 
     def kinematics_from(self, b: dict[str, np.ndarray], p_WB: np.ndarray) -> Kinematics:
         """The :class:`Kinematics` that :meth:`update` returns, from the kernel's buffers
@@ -430,6 +446,12 @@ class RobotModel:
             J_com=M_D[self.v_idx] / self.mass,
             M_D=M_D,
         )
+
+    def task_rows(self, b: dict[str, np.ndarray]) -> TaskRows:
+        """What :meth:`feedforward` reads of a :class:`Kinematics`, from the kernel's
+        buffers after stage 1 (views of J_D and M_D: use them before the next query)."""
+        M_D = b["M_D"]
+        return TaskRows(J_com=M_D[self.v_idx] / self.mass, J_D=b["J_D"], M_D=M_D)
 
     # ------------------------------------------------------------------ extras for tests
     def mass_matrix_com_coordinates(self, x: np.ndarray) -> np.ndarray:
@@ -492,7 +514,7 @@ class RobotModel:
         vdot_task_d: np.ndarray,
         rho: float,
         coriolis: str = "polarization",
-        kin: Kinematics | None = None,
+        kin: Kinematics | TaskRows | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """(ff_1, ff_2): the CoM rows (6,) and end-effector rows (6 Psi,) of
         Lambda vdot_d + mu v_d, used in (25)/(29) and (33)/(35).
@@ -503,30 +525,40 @@ class RobotModel:
                 (xdot_c, w_c, v_1, ..., v_Psi) (6 + 6 Psi,), twists (linear, angular).
             rho: damping of the pseudo-inverse (36).
             coriolis: "polarization" or "bias_at_desired" (module docstring).
-            kin: the result of ``update(x)`` (or of ``query_into`` + ``kinematics_from``) at
-                this ``x``, to reuse its queries (the model's context is set to ``x`` here
-                when the compiled path did not set it).
+            kin: the result of ``update(x)`` (or of ``query_into`` + ``kinematics_from``
+                or ``task_rows``) at this ``x``, to reuse its queries (the model's context
+                is set to ``x`` here when the compiled path did not set it and the joint
+                tree does not hold x).
         """
         plant, ctx = self.plant, self.ctx
         if self._pinv is None or self._pinv.native != self.use_kernel:
             self._pinv = DampedPinv(6 + 6 * self.num_ee, self.nv, native=self.use_kernel)
+            self._hip_rows = False
         P = self._pinv
         v = x[self.nq :].copy()
+        # The joint tree holds its kinematics at x: its bias terms, no Drake context.
+        on_tree = kin is not None and self._tree_x is not None and self._tree_x == x.tobytes()
         if kin is None:
             plant.SetPositionsAndVelocities(ctx, x)
             P.J[:] = self.task_jacobian()
+            self._hip_rows = False
             M_D = None
         else:  # the same rows from update()'s queries at this x
-            if not self._ctx_at_x:  # (the compiled path did not set the context)
+            if not on_tree and not self._ctx_at_x:  # (the compiled path did not set it)
                 plant.SetPositionsAndVelocities(ctx, x)
                 self._ctx_at_x = True
             P.J[0:3] = kin.J_com
-            P.J[3:6] = 0.0
-            P.J[3:6, self.w_idx] = np.eye(3)
+            if not self._hip_rows:  # w_c = w_WB: constant rows
+                P.J[3:6] = 0.0
+                P.J[3:6, self.w_idx] = np.eye(3)
+                self._hip_rows = True
             P.J[6:] = kin.J_D[self._row_perm]
             M_D = kin.M_D
         P.factor(rho)  # calT^+ of (36), applied without forming it
         vD_d = P.apply(v_task_d)
+        if on_tree:
+            assert M_D is not None
+            return self._feedforward_tree(P, v, vD_d, vdot_task_d, M_D, coriolis)
         vdD_d = P.apply(vdot_task_d - self.task_bias(vD_d))
         if coriolis == "polarization":
             plant.SetVelocities(ctx, v + vD_d)
@@ -540,6 +572,39 @@ class RobotModel:
         plant.SetVelocities(ctx, v)
         if M_D is None:
             M_D = plant.CalcMassMatrix(ctx)
+        h = P.apply_t(M_D @ vdD_d + Cw)
+        return h[0:6], h[6:]
+
+    def _feedforward_tree(
+        self,
+        P: DampedPinv,
+        v: np.ndarray,
+        vD_d: np.ndarray,
+        vdot_task_d: np.ndarray,
+        M_D: np.ndarray,
+        coriolis: str,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`feedforward`'s rest with the bias terms of the compiled joint tree
+        (``kernel.TreeKinematics.bias``, tested against Drake's): the task bias of
+        :meth:`task_bias` and C(q, v) v at the velocities it needs."""
+        tree, tb = self._tree, self._task_bias
+        tree.bias_v[:] = vD_d
+        tree.bias(frames=True)
+        tb[0:3] = tree.bias_b[self.v_idx] / self.mass  # (w_c: no bias)
+        A = tb[6:].reshape(self.num_ee, 6)
+        A[:, 0:3] = tree.bias_A[:, 3:6]  # (v, w) per frame
+        A[:, 3:6] = tree.bias_A[:, 0:3]
+        vdD_d = P.apply(vdot_task_d - tb)
+        if coriolis == "polarization":
+            tree.bias_v[:] = v + vD_d
+            tree.bias(frames=False)
+            Cw = tree.bias_b.copy()
+            tree.bias_v[:] = v - vD_d
+            tree.bias(frames=False)
+            Cw -= tree.bias_b
+            Cw *= 0.25
+        else:
+            Cw = tree.bias_b.copy()  # at vD_d, from above
         h = P.apply_t(M_D @ vdD_d + Cw)
         return h[0:6], h[6:]
 

@@ -1147,6 +1147,133 @@ int tb_qp_solve_args(tb_qp_args *a) {
     return a->status;
 }
 
+/* The velocity-product terms of the floating-base tree at generalized velocity v
+ * (Drake's layout, nv entries: w_WB, v_WB in world at vs..vs+5, joint j's rate at
+ * vcol[j]), after tb_tree_kinematics (its work at q) and for the base pose base =
+ * (quat_WB, p_WB): b = C(q, v) v (nv; Drake's CalcBiasTerm: inverse dynamics with
+ * vdot = 0, without gravity or other forces), and, when A is not NULL, the bias spatial
+ * acceleration Jdot v of each of the k frames (k x 6: alpha_WF then a_WFo, in world;
+ * Drake's CalcBiasSpatialAcceleration). p_BE: the frames' origins in B
+ * (tb_tree_kinematics). inertia: as for tb_mass_matrix. bwork: 21 per joint + 21.
+ * Newton-Euler in world: forward, each body's angular velocity and bias acceleration
+ * and the velocity and bias acceleration of its joint's origin (for the base, its
+ * origin); backward, each body's m a_cm and I_cm alpha + w x I_cm w summed into the
+ * subtrees, projected on the joint axes about the joint origins. */
+void tb_bias(int nj, const int *parent, const int *qi, const int *vcol, const double *work,
+             const double *inertia, const double *base, int nv, int vs, const double *v,
+             int k, const int *body, const double *p_BE, double *bwork, double *b,
+             double *A) {
+    /* per body (base first): w, alpha, o, v_o, a_o, F, N (about the world origin) */
+    enum { BW = 0, BAL = 3, BO = 6, BV = 9, BA = 12, BF = 15, BN = 18, BSTRIDE = 21 };
+    double Rw[9];
+    quat_to_mat(base, Rw);
+    const double *p_WB = base + 4;
+    double *B0 = bwork;
+    for (int c = 0; c < 3; c++) {
+        B0[BW + c] = v[vs + c];
+        B0[BAL + c] = 0.0;
+        B0[BO + c] = p_WB[c];
+        B0[BV + c] = v[vs + 3 + c];
+        B0[BA + c] = 0.0;
+    }
+    for (int j = -1; j < nj; j++) {
+        double *Bj = bwork + BSTRIDE * (j + 1);
+        if (j >= 0) {
+            const double *Wj = work + TREE_STRIDE * j;
+            const double *Bp = bwork + BSTRIDE * (parent[j] + 1);
+            double o[3], a[3], r[3], t[3], u[3], wr[3];
+            r_mul(Rw, Wj + TREE_P_BF, o);
+            r_mul(Rw, Wj + TREE_AXIS, a);
+            const double qd = qi[j] >= 0 ? v[vcol[j]] : 0.0;
+            for (int c = 0; c < 3; c++) {
+                o[c] += p_WB[c];
+                r[c] = o[c] - Bp[BO + c];
+                wr[c] = a[c] * qd;
+            }
+            cross3(Bp + BW, r, t); /* w_P x r */
+            cross3(Bp + BW, t, u); /* w_P x (w_P x r) */
+            double ar[3];
+            cross3(Bp + BAL, r, ar);
+            double wx[3];
+            cross3(Bp + BW, wr, wx);
+            for (int c = 0; c < 3; c++) {
+                Bj[BO + c] = o[c];
+                Bj[BV + c] = Bp[BV + c] + t[c];
+                Bj[BA + c] = Bp[BA + c] + ar[c] + u[c];
+                Bj[BW + c] = Bp[BW + c] + wr[c];
+                Bj[BAL + c] = Bp[BAL + c] + wx[c];
+            }
+        }
+        /* the body's m a_cm and moment about the world origin */
+        const double *in = inertia + 10 * (j + 1);
+        const double *R = j < 0 ? I3 : work + TREE_STRIDE * j;
+        const double *p = j < 0 ? Z3 : work + TREE_STRIDE * j + 9;
+        const double m = in[0], *cb = in + 1;
+        const double cc = cb[0] * cb[0] + cb[1] * cb[1] + cb[2] * cb[2];
+        double Ic[9] = {in[4], in[7], in[8], in[7], in[5], in[9], in[8], in[9], in[6]};
+        for (int a = 0; a < 3; a++)
+            for (int c = 0; c < 3; c++) Ic[3 * a + c] -= m * ((a == c ? cc : 0.0) - cb[a] * cb[c]);
+        double RW[9], RI[9], IcW[9], pc[3], cW[3];
+        mat_mul(Rw, R, RW); /* the body's orientation in world */
+        mat_mul(RW, Ic, RI);
+        mat_mul_t(RI, RW, IcW);
+        for (int c = 0; c < 3; c++) pc[c] = p[c];
+        for (int c = 0; c < 3; c++) pc[c] += R[3 * c] * cb[0] + R[3 * c + 1] * cb[1] + R[3 * c + 2] * cb[2];
+        r_mul(Rw, pc, cW);
+        double d[3], t[3], u[3], al[3], Iw[3], Ia[3], wI[3];
+        for (int c = 0; c < 3; c++) {
+            cW[c] += p_WB[c];
+            d[c] = cW[c] - Bj[BO + c];
+        }
+        cross3(Bj + BAL, d, al);
+        cross3(Bj + BW, d, t);
+        cross3(Bj + BW, t, u);
+        r_mul(IcW, Bj + BW, Iw);
+        r_mul(IcW, Bj + BAL, Ia);
+        cross3(Bj + BW, Iw, wI);
+        for (int c = 0; c < 3; c++) Bj[BF + c] = m * (Bj[BA + c] + al[c] + u[c]);
+        cross3(cW, Bj + BF, t);
+        for (int c = 0; c < 3; c++) Bj[BN + c] = Ia[c] + wI[c] + t[c];
+    }
+    if (A != NULL) {
+        for (int i = 0; i < k; i++) {
+            const double *Bb = bwork + BSTRIDE * (body[i] + 1);
+            double pF[3], d[3], t[3], u[3], al[3];
+            r_mul(Rw, p_BE + 3 * i, pF);
+            for (int c = 0; c < 3; c++) d[c] = pF[c] + p_WB[c] - Bb[BO + c];
+            cross3(Bb + BAL, d, al);
+            cross3(Bb + BW, d, t);
+            cross3(Bb + BW, t, u);
+            for (int c = 0; c < 3; c++) {
+                A[6 * i + c] = Bb[BAL + c];
+                A[6 * i + 3 + c] = Bb[BA + c] + al[c] + u[c];
+            }
+        }
+    }
+    memset(b, 0, sizeof(double) * nv);
+    for (int j = nj - 1; j >= 0; j--) { /* subtrees into parents; joint torques */
+        double *Bj = bwork + BSTRIDE * (j + 1), *Bp = bwork + BSTRIDE * (parent[j] + 1);
+        if (qi[j] >= 0) {
+            double a[3], t[3];
+            r_mul(Rw, work + TREE_STRIDE * j + TREE_AXIS, a);
+            cross3(Bj + BO, Bj + BF, t); /* the moment about the joint origin */
+            double s = 0.0;
+            for (int c = 0; c < 3; c++) s += a[c] * (Bj[BN + c] - t[c]);
+            b[vcol[j]] = s;
+        }
+        for (int c = 0; c < 3; c++) {
+            Bp[BF + c] += Bj[BF + c];
+            Bp[BN + c] += Bj[BN + c];
+        }
+    }
+    double t[3];
+    cross3(p_WB, B0 + BF, t);
+    for (int c = 0; c < 3; c++) {
+        b[vs + c] = B0[BN + c] - t[c]; /* about the base origin */
+        b[vs + 3 + c] = B0[BF + c];
+    }
+}
+
 /* ------------------------------------------------------------------ programs */
 /* A program: a sequence of the calls above and of copies between buffers, run by one
  * call from Python (a crossing from Python costs more than most of these steps). An
