@@ -41,4 +41,6 @@ def test_bench_quick_writes_complete_json(tmp_path):
         # reference with at most 0.5 N violation (design.md section 8).
         assert q["max_error_N"] < 1.0 and q["max_violation_N"] <= 0.5
     assert set(b["real_time_factor"]) == {"stand", "tracking"}
+    for name, runs in b["real_time_factor_runs"].items():
+        assert len(runs) >= 1 and b["real_time_factor"][name] in runs  # (the median of 1)
     assert set(b["scaling"]["contacts"]) == {"2", "4", "6", "8"}

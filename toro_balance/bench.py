@@ -162,17 +162,21 @@ def bench(quick: bool = False) -> dict[str, Any]:
             "max_violation_N": max(viols),
         }
 
-    # 3. Closed-loop real-time factors.
+    # 3. Closed-loop real-time factors: the median of three interleaved runs (one with
+    # quick) of 5 s each from t = 0 (the machine's speed drifts within minutes here).
     dur = 1.0 if quick else 5.0
-    out["real_time_factor"] = {}
-    for name in ("stand", "tracking"):
-        scenario = load_scenario(scenario_path(name), [f"duration={dur}"])
-        station = build_diagram(scenario)
-        sim = Simulator(station.diagram)
-        sim.Initialize()
-        t0 = time.perf_counter()
-        sim.AdvanceTo(dur)
-        out["real_time_factor"][name] = dur / (time.perf_counter() - t0)
+    runs: dict[str, list[float]] = {"stand": [], "tracking": []}
+    for _ in range(1 if quick else 3):
+        for name, factors in runs.items():
+            scenario = load_scenario(scenario_path(name), [f"duration={dur}"])
+            station = build_diagram(scenario)
+            sim = Simulator(station.diagram)
+            sim.Initialize()
+            t0 = time.perf_counter()
+            sim.AdvanceTo(dur)
+            factors.append(dur / (time.perf_counter() - t0))
+    out["real_time_factor"] = {name: float(np.median(f)) for name, f in runs.items()}
+    out["real_time_factor_runs"] = runs
 
     # 4. Tick against the number of balancing end effectors (synthetic robot).
     # Three interleaved rounds, the median of each count (single runs scattered by up to
@@ -220,9 +224,13 @@ def main(json_path: str | None, quick: bool = False) -> int:
             f"QP {b:8s}: p50 {q['p50_us']:.0f} us, p99 {q['p99_us']:.0f} us, max error {q['max_error_N']:.3g} N, "
             f"max violation {q['max_violation_N']:.3g} N ({result['qp']['instances']} QPs)"
         )
+    runs = result["real_time_factor_runs"]
     print(
-        "real-time factor: "
-        + ", ".join(f"{k} {v:.2f}x" for k, v in result["real_time_factor"].items())
+        "real-time factor (median of the runs): "
+        + ", ".join(
+            f"{k} {v:.2f}x ({' / '.join(f'{r:.2f}' for r in runs[k])})"
+            for k, v in result["real_time_factor"].items()
+        )
     )
     print(
         "tick p50 vs balancing contacts: "

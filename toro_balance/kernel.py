@@ -7,11 +7,17 @@ When the library was built at install time, C runs:
 - the base estimation of section 4.2 (:class:`EstimatorWorkspace`);
 - the robot's kinematics and mass matrix on the joint tree read from Drake's model
   (:class:`TreeKinematics`: the end effectors relative to the base for the estimator,
-  their world poses and Jacobians, the mass matrix and the CoM for the balancer;
-  tested against Drake's queries);
+  their world poses and Jacobians, the mass matrix and the CoM for the balancer, and
+  the feed-forward's bias terms C(q, v) v and Jdot v by Newton-Euler; tested against
+  Drake's queries);
 - the feed-forward's damped pseudo-inverse (36) (:class:`DampedPinv`);
 - the wrench QP (26)-(33), by a dual active-set solver (:class:`DenseQp`, the QP back
   end ``native``; tested against DAQP on random QPs).
+
+A :class:`Program` runs a fixed sequence of these steps (and copies between buffers)
+in one call: per tick, the estimator's output is one program, the balancer's plant
+queries with stage 1 another, and stage 2 with the QP and the torque mapping a third
+(a call from Python costs more than most steps).
 
 The numpy modules remain the reference, and ``tests/test_kernel.py`` checks that both
 give the same QPs, torques and estimates. Without a C compiler at install time, or

@@ -90,6 +90,8 @@ class BalancePlanner(LeafSystem):
         self._static_from = self._last_event_time()
         self._static: dict[str, np.ndarray] = {}
         self._ref_key: bytes | None = None
+        self._alpha_key: bytes | None = None  # contact_weights' cache (the assignment)
+        self._alpha = np.zeros(0)
         self._ref_base = np.zeros(0)
         self.DeclareVectorOutputPort("reference", self._layout.size, self._calc_reference)
         self.DeclareVectorOutputPort("task_assignment", 6 * self._num_ee, self._calc_tasks)
@@ -202,6 +204,10 @@ class BalancePlanner(LeafSystem):
 
     def contact_weights(self, t: float) -> np.ndarray:
         """alpha_i at ``t``: equal over the fully balancing end effectors, else 0."""
-        full = np.clip(np.min(self.weights(t), axis=1), 0.0, 1.0)
-        total = full.sum()
-        return full / total if total > 0 else full
+        w = self.weights(t)
+        key = w.tobytes()
+        if key != self._alpha_key:  # they change only with the assignment
+            full = np.clip(np.min(w, axis=1), 0.0, 1.0)
+            total = full.sum()
+            self._alpha_key, self._alpha = key, full / total if total > 0 else full
+        return self._alpha.copy()
