@@ -127,7 +127,7 @@ class WrenchQpSolver:
             if dense.bound_to is not H:  # the kernel's buffers: bound once
                 dense.use_buffers(H, g_s, A, lo, hi)
             status, iters = dense.solve_bound()
-            return self._native_result(status, iters, x_shift, t0, (H, g_s, A, lo, hi))
+            return self.native_result(status, iters, x_shift, t0, (H, g_s, A, lo, hi))
         if self.backend != "daqp":
             return self.solve(make_qp(), x0)
         return self._solve_daqp(H, g_s, A, lo, hi, x_shift, time.perf_counter())
@@ -152,20 +152,9 @@ class WrenchQpSolver:
         t0: float,
         arrays: tuple[np.ndarray, ...],
     ) -> QpSolution:
-        """The answer of the solver of :meth:`native_qp` after it ran (status,
-        iterations) on ``arrays`` (H, g_s, A, lo, hi): DAQP's on the same QP when it
-        failed or its x is not finite."""
-        return self._native_result(status, iters, x_shift, t0, arrays)
-
-    def _native_result(
-        self,
-        status: int,
-        iters: int,
-        x_shift: np.ndarray,
-        t0: float,
-        arrays: tuple[np.ndarray, ...],
-    ) -> QpSolution:
-        """The compiled solver's answer, or DAQP's on the same QP when it failed."""
+        """The compiled solver's answer after it ran (status, iterations) on ``arrays``
+        (H, g_s, A, lo, hi; e.g. as a step of a kernel program, :meth:`native_qp`), or
+        DAQP's on the same QP when it failed or its x is not finite."""
         assert self._dense is not None
         x = self._dense.x + x_shift
         if status == 0 and math.isfinite(x.sum()):
@@ -202,7 +191,7 @@ class WrenchQpSolver:
             if self.backend == "native":  # (it clips infinite bounds to +-1e30 itself)
                 assert self._dense is not None
                 _, status, iters = self._dense.solve(qp.H, g, qp.A, lb, ub)
-                return self._native_result(status, iters, shift, t0, (qp.H, g, qp.A, lb, ub))
+                return self.native_result(status, iters, shift, t0, (qp.H, g, qp.A, lb, ub))
             lo = np.where(np.isfinite(lb), lb, -1e30)
             hi = np.where(np.isfinite(ub), ub, 1e30)
             return self._solve_daqp(qp.H, g, qp.A, lo, hi, shift, t0)

@@ -49,6 +49,7 @@ class ContactMonitor(LeafSystem):
         super().__init__()
         self._plant = plant
         self._ctx = plant.CreateDefaultContext()
+        self._nq = plant.num_positions()
         self._frames = [plant.GetFrameByName(f, robot) for f in ee_frames]
         # Body indices as ints (comparing and hashing pydrake's BodyIndex costs more).
         self._ee_bodies = [int(f.body().index()) for f in self._frames]
@@ -130,7 +131,8 @@ class ContactMonitor(LeafSystem):
         value.set_value((sums, bad))
 
     def _calc_wrenches(self, context: Context, output: BasicVector) -> None:
-        self._plant.SetPositionsAndVelocities(self._ctx, self._state.Eval(context))
+        # (poses only: the positions)
+        self._plant.SetPositions(self._ctx, self._state.Eval(context)[: self._nq])
         n = len(self._frames)
         F = np.zeros((n, 6))
         # The sums are taken to the contact frame once per end effector.
