@@ -422,31 +422,6 @@ class RobotModel:
         self._ctx_at_x = False
         self._tree_x = x.tobytes()
 
-    def kinematics_from(self, b: dict[str, np.ndarray], p_WB: np.ndarray) -> Kinematics:
-        """The :class:`Kinematics` that :meth:`update` returns, from the kernel's buffers
-        after stage 1 (copies) and :meth:`query_into`'s p_WB."""
-        M_D = b["M_D"].copy()
-        return Kinematics(
-            mass=self.mass,
-            p_WB=p_WB,
-            R_WB=b["R_WB"].copy(),
-            w_WB=b["w_WB"].copy(),
-            p_WC=b["p_WC"].copy(),
-            v_WC=b["v_WC"].copy(),
-            p_WE=b["p_WE"].copy(),
-            R_WE=b["R_WE"].copy(),
-            V_WE=b["V_WE"].copy(),
-            G=b["G"].copy(),
-            J=b["J"].copy(),
-            J_bc=b["J_bc"].copy(),
-            M22=b["M22"].copy(),
-            q_joints=b["q_j"].copy(),
-            v_joints=b["v_j"].copy(),
-            J_D=b["J_D"].copy(),
-            J_com=M_D[self.v_idx] / self.mass,
-            M_D=M_D,
-        )
-
     def task_rows(self, b: dict[str, np.ndarray]) -> TaskRows:
         """What :meth:`feedforward` reads of a :class:`Kinematics`, from the kernel's
         buffers after stage 1 (views of J_D and M_D: use them before the next query)."""
@@ -525,10 +500,10 @@ class RobotModel:
                 (xdot_c, w_c, v_1, ..., v_Psi) (6 + 6 Psi,), twists (linear, angular).
             rho: damping of the pseudo-inverse (36).
             coriolis: "polarization" or "bias_at_desired" (module docstring).
-            kin: the result of ``update(x)`` (or of ``query_into`` + ``kinematics_from``
-                or ``task_rows``) at this ``x``, to reuse its queries (the model's context
-                is set to ``x`` here when the compiled path did not set it and the joint
-                tree does not hold x).
+            kin: the result of ``update(x)`` (or of ``query_into`` + ``task_rows``) at
+                this ``x``, to reuse its queries (the model's context is set to ``x``
+                here when the compiled path did not set it and the joint tree does not
+                hold x).
         """
         plant, ctx = self.plant, self.ctx
         if self._pinv is None or self._pinv.native != self.use_kernel:
