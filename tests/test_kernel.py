@@ -215,6 +215,13 @@ def test_estimator_system_native_equals_numpy():
     est._calc(ctx, a)
     est._calc_native(ctx, b)
     np.testing.assert_allclose(b.get_value(), a.get_value(), atol=1e-12)
+    # No contact to lean on (every weight 0): the kernel program stops at the estimate
+    # and the numpy path answers (the IMU's orientation), never a half-written state.
+    est.GetInputPort("contact_weights").FixValue(ctx, np.zeros(4))
+    est._calc(ctx, a)
+    est._calc_native(ctx, b)
+    assert np.all(np.isfinite(b.get_value()))
+    np.testing.assert_array_equal(b.get_value(), a.get_value())
 
 
 @needs_kernel
