@@ -6,6 +6,7 @@ reference built from them has a continuous acceleration (no spikes at waypoints)
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -43,22 +44,19 @@ def waypoint_path(
         interpolation: "minimum_jerk" (rest-to-rest segments ending at each waypoint
             time, starting at the previous waypoint's time) or "step" (jump at each time).
     """
-    zero = np.zeros(points.shape[1] if points.ndim == 2 else 3)
-    if len(times) == 0:
-        return zero, zero.copy(), zero.copy()
-    prev_t, prev_p = 0.0, zero
-    for ti, pi in zip(times, points, strict=True):
-        if t < ti:
-            if interpolation == "step":
-                return prev_p.copy(), zero, zero.copy()
-            T = ti - prev_t
-            if T <= 0.0:
-                return prev_p.copy(), zero, zero.copy()
-            h, dh, ddh = min_jerk((t - prev_t) / T)
-            d = pi - prev_p
-            return prev_p + h * d, dh / T * d, ddh / (T * T) * d
-        prev_t, prev_p = ti, pi
-    return prev_p.copy(), zero, zero.copy()
+    dim = points.shape[1] if points.ndim == 2 else 3
+    ts = [float(ti) for ti in times]  # (plain floats: the segment's arithmetic is scalar)
+    k = bisect.bisect_right(ts, t)  # the waypoints at or before t; t < ts[k]
+    prev_p = points[k - 1] if k > 0 else np.zeros(dim)
+    if k == len(ts) or interpolation == "step":
+        return np.array(prev_p, dtype=np.float64), np.zeros(dim), np.zeros(dim)
+    prev_t = ts[k - 1] if k > 0 else 0.0
+    T = ts[k] - prev_t
+    if T <= 0.0:
+        return np.array(prev_p, dtype=np.float64), np.zeros(dim), np.zeros(dim)
+    h, dh, ddh = min_jerk((t - prev_t) / T)
+    d = points[k] - prev_p
+    return prev_p + h * d, dh / T * d, ddh / (T * T) * d
 
 
 def sine_with_envelope(
