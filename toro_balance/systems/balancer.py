@@ -35,6 +35,18 @@ _TICK, _FAILS, _CLAMPED = (
     DIAG.index(n) for n in ("tick_time_s", "qp_failures_total", "torque_clamped_total")
 )
 _LOST = DIAG.index("contacts_lost")
+# The tick's results, written as one slice of the diagnostics.
+_TICK_ROW_NAMES = (
+    "qp_status",
+    "qp_iterations",
+    "qp_solve_time_s",
+    "delta_c_norm",
+    "delta_int_norm",
+    "fallback",
+    "safe_mode",
+    "torque_saturated",
+)
+assert DIAG.NAMES[_QP_STATUS : _SAT + 1] == _TICK_ROW_NAMES, "the diagnostics layout moved"
 
 
 class MultiContactBalancer(LeafSystem):
@@ -307,14 +319,16 @@ class MultiContactBalancer(LeafSystem):
             if t_fault < 0:
                 t_fault = t
             u = self._safe_torques(x, u_valid, t - t_fault)
-        diag[_QP_STATUS] = status
-        diag[_QP_ITER] = out.qp_iterations
-        diag[_QP_TIME] = out.qp_time_s
-        diag[_DC] = out.delta_c
-        diag[_DI] = out.delta_int
-        diag[_FALLBACK] = 0.0 if out.qp_ok else 1.0
-        diag[_SAFE] = 1.0 if safe else 0.0
-        diag[_SAT] = out.saturated
+        diag[_QP_STATUS : _SAT + 1] = (  # (one slice: _TICK_ROW_NAMES)
+            status,
+            out.qp_iterations,
+            out.qp_time_s,
+            out.delta_c,
+            out.delta_int,
+            0.0 if out.qp_ok else 1.0,
+            1.0 if safe else 0.0,
+            out.saturated,
+        )
         diag[_CLAMPED] += out.saturated
         diag[DIAG.WC : DIAG.WC + 6] = out.W_c
         diag[_LOST] = n_lost

@@ -61,18 +61,22 @@ def _normal(seed: int, stream: int, k: int, size: int) -> np.ndarray:
     return hit[1][row]
 
 
-def _scaled_normal(seed: int, stream: int, k: int, scale: np.ndarray) -> np.ndarray:
-    """``scale * _normal(seed, stream, k, scale.size)``, the product cached per block
-    (the same floats, one numpy operation less per sample)."""
-    blk, row = divmod(max(k, 0), _BLOCK)
-    key = (seed, stream, -2 - scale.size)
-    hit = _CACHE.get(key)
-    if hit is None or hit[0] != blk or hit[2] != scale.tobytes():
-        if len(_CACHE) > 64:  # as in _normal
-            _CACHE.clear()
-        hit = (blk, scale * _normal_block(seed, stream, scale.size, blk), scale.tobytes())
-        _CACHE[key] = hit
-    return hit[1][row]
+class _ScaledNoise:
+    """``scale * _normal(seed, stream, k, scale.size)`` for one sensor, its current block
+    kept (a memo of a pure function of k: the same floats, one numpy operation and one
+    cache lookup less per sample; (block index, block) replaced as one tuple)."""
+
+    def __init__(self, seed: int, stream: int, scale: np.ndarray) -> None:
+        self._seed, self._stream, self._scale = seed, stream, np.asarray(scale, dtype=float)
+        self._memo: tuple[int, np.ndarray] = (-1, np.zeros((_BLOCK, self._scale.size)))
+
+    def row(self, k: int) -> np.ndarray:
+        blk, row = divmod(max(k, 0), _BLOCK)
+        memo = self._memo
+        if memo[0] != blk:
+            block = _normal_block(self._seed, self._stream, self._scale.size, blk)
+            memo = self._memo = (blk, self._scale * block)
+        return memo[1][row]
 
 
 def _bias_walk(seed: int, scale: float, k: int) -> list[float]:
@@ -253,7 +257,9 @@ class JointEncoders(LeafSystem):
         self._dt = period
         self._n = len(joints)
         self._rows = np.concatenate((self._qi, self._vi))  # (q, qdot) in x
-        self._scale = np.repeat([config.position_noise, config.velocity_noise], self._n)
+        self._noise = _ScaledNoise(
+            seed, _ENC, np.repeat([config.position_noise, config.velocity_noise], self._n)
+        )
         self._state = self.DeclareVectorInputPort(
             "plant_state", plant.num_positions() + plant.num_velocities()
         )
@@ -263,7 +269,7 @@ class JointEncoders(LeafSystem):
     def _calc(self, context: Context, output: BasicVector) -> None:
         x = self._state.Eval(context)
         k = int(round(context.get_time() / self._dt))
-        output.SetFromVector(x[self._rows] + _scaled_normal(self._seed, _ENC, k, self._scale))
+        output.SetFromVector(x[self._rows] + self._noise.row(k))
 
 
 class AnkleForceTorque(LeafSystem):
@@ -288,7 +294,9 @@ class AnkleForceTorque(LeafSystem):
         super().__init__()
         self._idx = [int(plant.GetJointByName(w).index()) for w in welds]
         self._cfg = config
-        self._scale = np.tile([config.force_noise] * 3 + [config.torque_noise] * 3, len(welds))
+        self._noise = _ScaledNoise(
+            seed, _FT, np.tile([config.force_noise] * 3 + [config.torque_noise] * 3, len(welds))
+        )
         self._seed = seed
         self._dt = period
         self._in = self.DeclareAbstractInputPort(
@@ -300,7 +308,7 @@ class AnkleForceTorque(LeafSystem):
     def _calc(self, context: Context, output: BasicVector) -> None:
         reactions = self._in.Eval(context)
         k = int(round(context.get_time() / self._dt))
-        noise = _scaled_normal(self._seed, _FT, k, self._scale).tolist()
+        noise = self._noise.row(k).tolist()
         # Each reaction is on the plate (child) by the foot, at and in the joint frame,
         # coefficients (tau, f); the sensor reads (f, tau) on the foot: negated, swapped.
         # (In floats: two sensors cost less than numpy's per-call overhead.)
