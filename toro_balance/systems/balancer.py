@@ -35,18 +35,9 @@ _TICK, _FAILS, _CLAMPED = (
     DIAG.index(n) for n in ("tick_time_s", "qp_failures_total", "torque_clamped_total")
 )
 _LOST = DIAG.index("contacts_lost")
-# The tick's results, written as one slice of the diagnostics.
-_TICK_ROW_NAMES = (
-    "qp_status",
-    "qp_iterations",
-    "qp_solve_time_s",
-    "delta_c_norm",
-    "delta_int_norm",
-    "fallback",
-    "safe_mode",
-    "torque_saturated",
-)
-assert DIAG.NAMES[_QP_STATUS : _SAT + 1] == _TICK_ROW_NAMES, "the diagnostics layout moved"
+# The tick's results are written as one slice of the diagnostics: in this order.
+_TICK_ROWS = (_QP_STATUS, _QP_ITER, _QP_TIME, _DC, _DI, _FALLBACK, _SAFE, _SAT)
+assert _TICK_ROWS == tuple(range(_QP_STATUS, _SAT + 1)), "the diagnostics layout moved"
 
 
 class MultiContactBalancer(LeafSystem):
@@ -319,7 +310,7 @@ class MultiContactBalancer(LeafSystem):
             if t_fault < 0:
                 t_fault = t
             u = self._safe_torques(x, u_valid, t - t_fault)
-        diag[_QP_STATUS : _SAT + 1] = (  # (one slice: _TICK_ROW_NAMES)
+        diag[_QP_STATUS : _SAT + 1] = (  # (one slice: _TICK_ROWS)
             status,
             out.qp_iterations,
             out.qp_time_s,
