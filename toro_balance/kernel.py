@@ -968,7 +968,7 @@ class DenseQp:
     def solve_bound(self) -> tuple[int, int]:
         """Solve on the bound buffers into ``x``: (status, iterations)."""
         self._lib.qp_solve_args(self._ref)
-        return self._args.status, self._args.iters
+        return self.status, self.iterations
 
     def solve(
         self, H: np.ndarray, g: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray

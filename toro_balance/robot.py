@@ -178,6 +178,9 @@ class RobotModel:
         # The state (bytes) at which the joint tree holds its kinematics (the feed-forward
         # then takes its bias terms from the tree); None: at none.
         self._tree_x: bytes | None = None
+        # query_into's kernel program on the tree with M, reading the state from _qx.
+        self._query_prog: kernel.Program | None = None
+        self._qx = np.zeros(self.nq + self.nv)
         self._qs = qs
 
     def attach_tree_kinematics(self, b: dict[str, np.ndarray]) -> bool:
@@ -204,6 +207,9 @@ class RobotModel:
             tree.use_bias_buffers(self.nv, vs)
             self._task_bias = np.zeros(6 + 6 * self.num_ee)
         self._tree, self._tree_b = tree, b
+        # query_into runs query_steps itself (one definition of the sequence).
+        steps = self.query_steps(self._qx, b)
+        self._query_prog = kernel.Program(steps) if steps is not None else None
         return True
 
     def tree_kinematics(self, mass_matrix: bool = False) -> kernel.TreeKinematics:
@@ -344,13 +350,19 @@ class RobotModel:
         :meth:`attach_tree_kinematics` they come from the compiled joint tree, and the
         model's context is then not set (``feedforward`` sets it when it needs Drake)."""
         plant, ctx, W = self.plant, self.ctx, self.W
+        tree = self._tree
+        if tree is not None and b is self._tree_b and self._query_prog is not None:
+            # The end effectors, M and the CoM from the joint tree: no Drake query, the
+            # context not set (feedforward sets it when it asks Drake).
+            self._qx[:] = x
+            self._query_prog.run()
+            self.queried_by_kernel(x)
+            return tree.p_WB.copy()
         v = x[self.nq :]
         b["v"][:] = v
-        tree = self._tree
         if tree is not None and b is self._tree_b:
-            # The end effectors and M from the joint tree (M from Drake when the tree
-            # does not carry it), the CoM from M: no Drake query. The context is set only
-            # when Drake is asked (feedforward, or M).
+            # The end effectors from the joint tree, M from Drake (the tree does not
+            # carry it), the CoM from M.
             qs = self._qs
             tree.q[:] = x[self.joint_q]
             tree.qd[:] = v[self.joint_v]
@@ -358,15 +370,11 @@ class RobotModel:
             tree.base[:] = x[qs : qs + 7]
             tree.world()  # into b["R_WE"], b["p_WE"], b["J_D"]
             b["R_WB"][:] = tree.R_WB
-            if self._tree_mass:
-                tree.mass_matrix()  # into b["M_D"]
-                self._ctx_at_x = False
-            else:
-                plant.SetPositionsAndVelocities(ctx, x)
-                b["M_D"][:] = plant.CalcMassMatrix(ctx)
-                self._ctx_at_x = True
+            plant.SetPositionsAndVelocities(ctx, x)
+            b["M_D"][:] = plant.CalcMassMatrix(ctx)
+            self._ctx_at_x = True
             tree.com()  # into b["p_WC"], from M_D
-            self._tree_x = x.tobytes() if self._tree_mass else None
+            self._tree_x = None
             b["w_WB"][:] = v[self.w_idx]
             b["q_j"][:] = tree.q
             b["v_j"][:] = tree.qd

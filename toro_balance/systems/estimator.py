@@ -288,17 +288,9 @@ class BaseStateEstimator(LeafSystem):
             else:  # no contact to lean on (or a degenerate average): numpy
                 self._calc(context, output)
             return
+        # Without the joint tree (a tree it does not cover): Drake's kinematics.
         js = self._joint_in.Eval(context)
-        tree = self._tree
-        if tree is None:
-            x = self._relative(js[:n], js[n:], (ews.R_BE, ews.p_BE, ews.w_BE, ews.v_BE))[0]
-        else:
-            tree.q[:] = js[:n]
-            tree.qd[:] = js[n:]
-            tree.compute()  # into ews.R_BE, p_BE, w_BE, v_BE
-            x = self._x0.copy()
-            x[self._xq] = tree.q
-            x[self._xv] = tree.qd
+        x = self._relative(js[:n], js[n:], (ews.R_BE, ews.p_BE, ews.w_BE, ews.v_BE))[0]
         ews.alpha[:] = self._weights(context)
         ews.alpha *= poses[7 * n_ee :]
         ews.imu[:] = self._imu_in.Eval(context)
