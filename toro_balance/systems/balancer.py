@@ -15,7 +15,6 @@ from pydrake.systems.framework import (
     DiscreteValues,
     EventStatus,
     InputPort,
-    LeafSystem,
     OutputPort,
 )
 
@@ -24,6 +23,7 @@ from ..config import BalancerConfig, ConfigError, PlannerConfig, validate_balanc
 from ..core.contact import closest_point_in_polygon, newly_lost, support_polygon
 from ..robot import RobotModel
 from ..signals import DIAG, SENSOR_CLOCK, ReferenceLayout
+from .leaf import Leaf
 
 # Diagnostics indices, looked up once.
 _QP_STATUS, _QP_ITER, _QP_TIME = (
@@ -40,7 +40,7 @@ _TICK_ROWS = (_QP_STATUS, _QP_ITER, _QP_TIME, _DC, _DI, _FALLBACK, _SAFE, _SAT)
 assert _TICK_ROWS == tuple(range(_QP_STATUS, _SAT + 1)), "the diagnostics layout moved"
 
 
-class MultiContactBalancer(LeafSystem):
+class MultiContactBalancer(Leaf):
     """Passivity-based multi-contact balancing (Henze, Roa, Ott 2016, sections 3, 4.1).
 
     A periodic discrete update at ``config.control_period`` computes the joint torques;

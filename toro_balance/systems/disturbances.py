@@ -6,12 +6,13 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlant
-from pydrake.systems.framework import Context, LeafSystem
+from pydrake.systems.framework import Context
 
 from ..config import ConfigError, Push
+from .leaf import Leaf
 
 
-class PushSchedule(LeafSystem):
+class PushSchedule(Leaf):
     """Applies each push ``{body, start_time, duration, force_W, offset_B}`` as a
     constant world-frame force at a point of the body during its time window.
 

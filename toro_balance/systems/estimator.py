@@ -14,7 +14,6 @@ from pydrake.systems.framework import (
     Context,
     DiscreteValues,
     EventStatus,
-    LeafSystem,
     ValueProducer,
 )
 
@@ -24,6 +23,7 @@ from ..core.estimation import estimate_base
 from ..core.rotation import matrix_to_quat, quat_to_matrix
 from ..robot import RobotModel
 from ..signals import SENSOR_CLOCK
+from .leaf import Leaf
 
 
 def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
@@ -33,7 +33,7 @@ def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
     return idx
 
 
-class BaseStateEstimator(LeafSystem):
+class BaseStateEstimator(Leaf):
     """Lag-free estimate of the full plant state from joint encoders, the IMU and the
     end effectors' contact weights alpha_i (section 4.2, Fig. 7, Table 2 defaults).
 

@@ -7,12 +7,13 @@ from pydrake.common.value import AbstractValue
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
-from pydrake.systems.framework import BasicVector, Context, LeafSystem, ValueProducer
+from pydrake.systems.framework import BasicVector, Context, ValueProducer
 
 from ..core.spatial import cross
+from .leaf import Leaf
 
 
-class ContactMonitor(LeafSystem):
+class ContactMonitor(Leaf):
     """Measures what the environment applies to the robot.
 
     Output ``contact_wrenches``: per end effector the measured wrench (f, tau) [N, N m]

@@ -8,11 +8,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import BasicVector, Context, LeafSystem
+from pydrake.systems.framework import BasicVector, Context
 
 from ..config import PlannerConfig
 from ..core.trajectory import min_jerk, sine_with_envelope, waypoint_path
 from ..signals import ReferenceLayout
+from .leaf import Leaf
 
 G0 = np.array([0.0, 0.0, 9.81])
 
@@ -27,7 +28,7 @@ class InitialPose:
     mass: float
 
 
-class BalancePlanner(LeafSystem):
+class BalancePlanner(Leaf):
     """Time-indexed references for the balancer (CoM waypoints / sinusoid, hip, end
     effectors), desired wrenches F^d, task assignment and contact weights alpha_i.
 
@@ -93,9 +94,19 @@ class BalancePlanner(LeafSystem):
         self._alpha_key: bytes | None = None  # contact_weights' cache (the assignment)
         self._alpha = np.zeros(0)
         self._ref_base = np.zeros(0)
-        self.DeclareVectorOutputPort("reference", self._layout.size, self._calc_reference)
-        self.DeclareVectorOutputPort("task_assignment", 6 * self._num_ee, self._calc_tasks)
-        self.DeclareVectorOutputPort("contact_weights", self._num_ee, self._calc_alpha)
+        # A plan with no scheduled event (standing) is constant from t = 0: its outputs
+        # then depend on nothing, so Drake computes each once and never again (three
+        # Python callbacks less per tick). Otherwise they depend on the time.
+        deps = {self.nothing_ticket() if self._static_from <= 0.0 else self.all_sources_ticket()}
+        self.DeclareVectorOutputPort(
+            "reference", self._layout.size, self._calc_reference, prerequisites_of_calc=deps
+        )
+        self.DeclareVectorOutputPort(
+            "task_assignment", 6 * self._num_ee, self._calc_tasks, prerequisites_of_calc=deps
+        )
+        self.DeclareVectorOutputPort(
+            "contact_weights", self._num_ee, self._calc_alpha, prerequisites_of_calc=deps
+        )
 
     @property
     def layout(self) -> ReferenceLayout:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from pydrake.systems.framework import Context, DiscreteValues, EventStatus, LeafSystem
+from pydrake.systems.framework import Context, DiscreteValues, EventStatus
+
+from .leaf import Leaf
 
 
-class TickSampler(LeafSystem):
+class TickSampler(Leaf):
     """Holds its input as sampled at a controller tick, for a logger to read.
 
     A logger publishing at t_k reads its input before the updates at t_k: after the

@@ -20,12 +20,12 @@ from pydrake.systems.framework import (
     Context,
     Diagram,
     DiagramBuilder,
-    LeafSystem,
 )
 from pydrake.systems.primitives import MatrixGain
 
 from ..config import EncoderConfig, FtConfig, ImuConfig
 from ..signals import SENSOR_CLOCK
+from .leaf import Leaf
 
 _IMU, _ENC, _FT, _BIAS = 1, 2, 3, 4
 
@@ -123,7 +123,7 @@ def _qexp(ax: float, ay: float, az: float) -> tuple[float, float, float, float]:
     return (math.cos(0.5 * a), s * ax, s * ay, s * az)
 
 
-class Imu(LeafSystem):
+class Imu(Leaf):
     """IMU on a frame of the robot: orientation and angular velocity.
 
     Output ``imu``: (quat_WI (w, x, y, z), w >= 0, w_I) - the frame's orientation in
@@ -224,7 +224,7 @@ class Imu(LeafSystem):
         )
 
 
-class JointEncoders(LeafSystem):
+class JointEncoders(Leaf):
     """Joint positions and velocities of the named 1-DoF joints, with white noise.
 
     Output ``joint_state``: (q, qdot) in the order of ``joint_names``.
@@ -272,7 +272,7 @@ class JointEncoders(LeafSystem):
         output.SetFromVector(x[self._rows] + self._noise.row(k))
 
 
-class AnkleForceTorque(LeafSystem):
+class AnkleForceTorque(Leaf):
     """6-axis force/torque sensors read from weld-joint reactions.
 
     Output ``wrenches``: per sensor (f, tau) [N, N m], the wrench that the part below the

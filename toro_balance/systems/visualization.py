@@ -21,17 +21,18 @@ import numpy as np
 from pydrake.geometry import Cylinder, Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import Context, EventStatus, LeafSystem
+from pydrake.systems.framework import Context, EventStatus
 
 from ..config import EndEffectorConfig
 from ..core.contact import convex_hull_2d
 from ..signals import ReferenceLayout
+from .leaf import Leaf
 
 ROOT = "/toro_balance"
 FORCE_SCALE = 0.001  # [m/N]
 
 
-class BalanceVisualizer(LeafSystem):
+class BalanceVisualizer(Leaf):
     """Publishes the balancer's layers to Meshcat at ``period``.
 
     .. pydrake_system::
@@ -126,7 +127,7 @@ class BalanceVisualizer(LeafSystem):
         return EventStatus.Succeeded()
 
 
-class MeshcatCommands(LeafSystem):
+class MeshcatCommands(Leaf):
     """Interactive inputs from the Meshcat page: CoM offset sliders and a push button.
 
     Outputs ``com_offset`` (3) [m] (added to the planner's desired CoM) and
