@@ -8,11 +8,7 @@ the world frame unless stated.
 
 from __future__ import annotations
 
-import functools
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -116,23 +112,13 @@ class SensorClock:
 
     The sensors are evaluated lazily inside the controller's tick (the estimator pulls
     their outputs); the balancer subtracts their time from ``tick_time_s``, since the
-    real robot's sensors cost the controller nothing. :meth:`timed` decorates a
-    sensor's output callback.
+    real robot's sensors cost the controller nothing. Each sensor's output callback
+    adds its own duration to ``total`` (inline, not through a decorator: one Python
+    call less per sensor and tick).
     """
 
     def __init__(self) -> None:
         self.total = 0.0
-
-    def timed(self, fn: Callable[..., None]) -> Callable[..., None]:
-        @functools.wraps(fn)
-        def wrapper(*args: Any) -> None:
-            t0 = time.perf_counter()
-            try:
-                fn(*args)
-            finally:
-                self.total += time.perf_counter() - t0
-
-        return wrapper
 
 
 SENSOR_CLOCK = SensorClock()

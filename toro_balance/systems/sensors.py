@@ -9,6 +9,7 @@ from t = 0, summed from the same kind of draws.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -168,28 +169,32 @@ class Imu(Leaf):
         body = self._frame.body()
         self._from_state = body.is_floating_base_body() and body.has_quaternion_dofs()
         if self._from_state:
-            self._q0 = body.floating_positions_start()
-            self._w0 = plant.num_positions() + body.floating_velocities_start_in_v()
+            q0 = body.floating_positions_start()
+            w0 = plant.num_positions() + body.floating_velocities_start_in_v()
+            self._qw_rows = np.r_[q0 : q0 + 4, w0 : w0 + 3]  # quat_WB, w_WB in x
             q_BI = self._frame.GetFixedPoseInBodyFrame().rotation().ToQuaternion()
             self._q_BI = (q_BI.w(), q_BI.x(), q_BI.y(), q_BI.z())
+        self._rows: tuple[int, list] = (-1, [])  # (block, its noise rows as lists)
         self.DeclareVectorOutputPort("imu", 7, self._calc)
 
-    @SENSOR_CLOCK.timed
     def _calc(self, context: Context, output: BasicVector) -> None:
+        t0 = time.perf_counter()  # (SENSOR_CLOCK)
         t = context.get_time()
         k = int(round(t / self._dt))
         x = self._state.Eval(context)
         if self._from_state:
-            qw, qx, qy, qz = x[self._q0 : self._q0 + 4].tolist()
+            qw, qx, qy, qz, wx, wy, wz = x[self._qw_rows].tolist()
             s = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
             q = _qmul((qw * s, qx * s, qy * s, qz * s), self._q_BI)
-            wx, wy, wz = x[self._w0 : self._w0 + 3].tolist()
         else:
             self._plant.SetPositionsAndVelocities(self._ctx, x)
             R_WI = self._frame.CalcPoseInWorld(self._ctx).rotation().ToQuaternion()
             q = (R_WI.w(), R_WI.x(), R_WI.y(), R_WI.z())
             wx, wy, wz = self._frame.CalcSpatialVelocityInWorld(self._ctx).rotational().tolist()
-        n = _normal(self._seed, _IMU, k, 6).tolist()
+        blk, row = divmod(max(k, 0), _BLOCK)
+        if self._rows[0] != blk:  # (the same draws as _normal, kept as lists)
+            self._rows = (blk, _normal_block(self._seed, _IMU, 6, blk).tolist())
+        n = self._rows[1][row]
         c = self._noise
         q_meas = _qmul(q, _qexp(c * n[0], c * n[1], c * n[2]))
         if self._cfg.yaw_drift_rate != 0.0:
@@ -210,18 +215,17 @@ class Imu(Leaf):
         bias = _bias_walk(self._seed, self._walk, math.ceil(t / self._dt - 1e-6))
         g = self._cfg.gyro_noise
         output.SetFromVector(
-            np.array(
-                [
-                    mw * s,
-                    mx * s,
-                    my * s,
-                    mz * s,
-                    r[0] * wx + r[3] * wy + r[6] * wz + g * n[3] + bias[0],
-                    r[1] * wx + r[4] * wy + r[7] * wz + g * n[4] + bias[1],
-                    r[2] * wx + r[5] * wy + r[8] * wz + g * n[5] + bias[2],
-                ]
-            )
+            [
+                mw * s,
+                mx * s,
+                my * s,
+                mz * s,
+                r[0] * wx + r[3] * wy + r[6] * wz + g * n[3] + bias[0],
+                r[1] * wx + r[4] * wy + r[7] * wz + g * n[4] + bias[1],
+                r[2] * wx + r[5] * wy + r[8] * wz + g * n[5] + bias[2],
+            ]
         )
+        SENSOR_CLOCK.total += time.perf_counter() - t0
 
 
 class JointEncoders(Leaf):
@@ -265,11 +269,12 @@ class JointEncoders(Leaf):
         )
         self.DeclareVectorOutputPort("joint_state", 2 * self._n, self._calc)
 
-    @SENSOR_CLOCK.timed
     def _calc(self, context: Context, output: BasicVector) -> None:
+        t0 = time.perf_counter()  # (SENSOR_CLOCK)
         x = self._state.Eval(context)
         k = int(round(context.get_time() / self._dt))
         output.SetFromVector(x[self._rows] + self._noise.row(k))
+        SENSOR_CLOCK.total += time.perf_counter() - t0
 
 
 class AnkleForceTorque(Leaf):
@@ -304,8 +309,8 @@ class AnkleForceTorque(Leaf):
         )
         self.DeclareVectorOutputPort("wrenches", 6 * len(welds), self._calc)
 
-    @SENSOR_CLOCK.timed
     def _calc(self, context: Context, output: BasicVector) -> None:
+        t0 = time.perf_counter()  # (SENSOR_CLOCK)
         reactions = self._in.Eval(context)
         k = int(round(context.get_time() / self._dt))
         noise = self._noise.row(k).tolist()
@@ -314,10 +319,11 @@ class AnkleForceTorque(Leaf):
         # (In floats: two sensors cost less than numpy's per-call overhead.)
         out = []
         for j, i in enumerate(self._idx):
-            t0, t1, t2, f0, f1, f2 = reactions[i].get_coeffs().tolist()
+            m0, m1, m2, f0, f1, f2 = reactions[i].get_coeffs().tolist()
             n0, n1, n2, n3, n4, n5 = noise[6 * j : 6 * j + 6]
-            out += (n0 - f0, n1 - f1, n2 - f2, n3 - t0, n4 - t1, n5 - t2)
+            out += (n0 - f0, n1 - f1, n2 - f2, n3 - m0, n4 - m1, n5 - m2)
         output.SetFromVector(out)
+        SENSOR_CLOCK.total += time.perf_counter() - t0
 
 
 class ContactLoads(Diagram):
