@@ -41,6 +41,7 @@ def test_override_nested_and_list(tmp_path):
     )
     assert s.duration == 2.5
     assert s.controller.balancer.K_c == [1000.0, 1000.0, 2000.0]
+    assert load_scenario(scenario_path("stand"), ["plant.time_step=0.002"]).plant.time_step == 0.002
     assert s.disturbances.pushes[0].force_W == [0.0, 300.0, 0.0]
 
 
@@ -65,6 +66,11 @@ def test_override_nested_and_list(tmp_path):
         ("scene.step={enabled: true, foot: l_foot}", "'scene.step.foot': unknown sole 'l_foot'"),
         ("scene.step.height=0.2", "'scene.step.height': must be in (0, 0.05] m"),
         ("controller.balancer.null_space_damping=-1", "'controller.balancer.null_space_damping'"),
+        ("plant.sap_near_rigid=1", "unknown key 'plant.sap_near_rigid' (known: adjacent_"),
+        ("plant.sap_near_rigid_threshold=-1", "'plant.sap_near_rigid_threshold': must be >= 0"),
+        ("plant.stiction_tolerance=0", "'plant.stiction_tolerance': must be > 0"),
+        ("plant.penetration_allowance=0", "'plant.penetration_allowance': must be > 0"),
+        ("plant.time_step=0", "'plant.time_step': must be > 0"),
     ],
 )
 def test_bad_overrides_name_the_key(override, needle):

@@ -517,8 +517,10 @@ def apply_override(data: dict, assignment: str) -> None:
     for i, part in enumerate(parts):
         if typing.get_origin(schema) is dict:  # free-form mapping (e.g. posture.joints)
             hints = {part: typing.get_args(schema)[1]}
-        else:
-            hints = typing.get_type_hints(schema) if dc.is_dataclass(schema) else {}
+        elif dc.is_dataclass(schema):
+            hints = typing.get_type_hints(schema)
+        else:  # Drake's own config structs (MultibodyPlantConfig) list their __fields__
+            hints = {f.name: f.type for f in getattr(schema, "__fields__", ())}
         if part not in hints:
             known = ", ".join(sorted(hints)) if hints else "(none)"
             raise ConfigError(f"--set: unknown key '{'.'.join(parts[: i + 1])}' (known: {known})")
@@ -542,6 +544,10 @@ def validate_scenario(s: Scenario) -> None:
 
     need(s.duration > 0, "duration", f"must be > 0, got {s.duration}")
     need(s.plant.time_step > 0, "plant.time_step", "must be > 0 (a discrete plant)")
+    # (Drake aborts the process on these two instead of raising.)
+    need(s.plant.sap_near_rigid_threshold >= 0, "plant.sap_near_rigid_threshold", "must be >= 0")
+    need(s.plant.stiction_tolerance > 0, "plant.stiction_tolerance", "must be > 0")
+    need(s.plant.penetration_allowance > 0, "plant.penetration_allowance", "must be > 0")
     need(
         s.scene.ground in ("flat", "mats"),
         "scene.ground",
