@@ -23,7 +23,7 @@ from ..config import BalancerConfig, ConfigError, PlannerConfig, validate_balanc
 from ..core.contact import closest_point_in_polygon, newly_lost, support_polygon
 from ..robot import RobotModel
 from ..signals import DIAG, SENSOR_CLOCK, ReferenceLayout
-from .leaf import Leaf
+from .leaf import SUCCEEDED, Leaf
 
 # Diagnostics indices, looked up once.
 _QP_STATUS, _QP_ITER, _QP_TIME = (
@@ -245,7 +245,7 @@ class MultiContactBalancer(Leaf):
             diag[_TICK] = time.perf_counter() - t0
             mem[12 * n_ee + 2] = t_fault
             discrete.get_mutable_vector(self._u).SetFromVector(u)
-            return EventStatus.Succeeded()
+            return SUCCEEDED
 
         # Blend assignment changes continuously: at most dt / blend_time per tick. (The
         # common case, the assignment held and no contact lost, compares bytes once: a
@@ -340,7 +340,7 @@ class MultiContactBalancer(Leaf):
             self.tick_recorder.append((diag[_TICK], stages))
         discrete.get_mutable_vector(self._u).SetFromVector(u)
         discrete.get_mutable_vector(self._F).SetFromVector(out.F_local)
-        return EventStatus.Succeeded()
+        return SUCCEEDED
 
 
 @dataclass

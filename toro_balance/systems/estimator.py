@@ -23,7 +23,7 @@ from ..core.estimation import estimate_base
 from ..core.rotation import matrix_to_quat, quat_to_matrix
 from ..robot import RobotModel
 from ..signals import SENSOR_CLOCK
-from .leaf import Leaf
+from .leaf import SUCCEEDED, Leaf
 
 
 def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
@@ -316,7 +316,7 @@ class BaseStateEstimator(Leaf):
         weights = self._weights(context)
         # The flags are 0 or 1: compared as lists (the common case: they match).
         if [1.0 if a > 0.0 else 0.0 for a in weights] == current[7 * self._n_ee :].tolist():
-            return EventStatus.Succeeded()  # nothing to capture or drop: the state holds
+            return SUCCEEDED  # nothing to capture or drop: the state holds
         alpha = np.array(weights)
         captured = current[7 * self._n_ee :] > 0.5
         stale = (alpha > 0.0) & ~captured
@@ -333,4 +333,4 @@ class BaseStateEstimator(Leaf):
         valid[alpha <= 0.0] = 0.0
         poses[7 * self._n_ee :] = valid
         discrete.get_mutable_vector(self._poses).SetFromVector(poses)
-        return EventStatus.Succeeded()
+        return SUCCEEDED

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
+
+# An event handler's usual result, made once (Drake copies it): one binding call less
+# per handler and tick than EventStatus.Succeeded().
+SUCCEEDED = EventStatus.Succeeded()
 
 
 class Leaf(LeafSystem):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydrake.systems.framework import Context, DiscreteValues, EventStatus
 
-from .leaf import Leaf
+from .leaf import SUCCEEDED, Leaf
 
 
 class TickSampler(Leaf):
@@ -44,4 +44,4 @@ class TickSampler(Leaf):
 
     def _sample(self, context: Context, discrete: DiscreteValues) -> EventStatus:
         discrete.get_mutable_vector(self._held).SetFromVector(self._in.Eval(context))
-        return EventStatus.Succeeded()
+        return SUCCEEDED
