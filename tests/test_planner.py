@@ -23,13 +23,18 @@ NAMES = ["r_foot", "l_foot", "r_hand", "l_hand"]
 
 
 class _Counting(BalancePlanner):
-    """Counts the reference output's computations."""
+    """Counts the reference and task-assignment outputs' computations."""
 
     calls = 0
+    task_calls = 0
 
     def _calc_reference(self, context, output):
         self.calls += 1
         super()._calc_reference(context, output)
+
+    def _calc_tasks(self, context, output):
+        self.task_calls += 1
+        super()._calc_tasks(context, output)
 
 
 def _planner(config: PlannerConfig, **kw) -> _Counting:
@@ -88,6 +93,7 @@ def test_a_waypoint_plan_follows_time_and_holds_after_its_last_waypoint():
     np.testing.assert_allclose(end["com_v"], 0.0, atol=1e-12)
     np.testing.assert_allclose(after["com_p"], end["com_p"])
     assert planner.calls == 3
+    assert planner.task_calls == 1  # no assignment change is scheduled: computed once
 
 
 def test_an_assignment_change_blends_the_weights_and_the_wrench_split():
@@ -106,6 +112,7 @@ def test_an_assignment_change_blends_the_weights_and_the_wrench_split():
     F_d = lay.unpack(done["ref"])["F_d"]
     np.testing.assert_allclose(F_d[:3, 2], MASS * 9.81 / 3)
     np.testing.assert_allclose(F_d[3], 0.0)
+    assert planner.task_calls == 2  # it follows the time now
 
 
 def test_the_com_offset_input_moves_the_desired_com():

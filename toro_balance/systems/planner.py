@@ -94,18 +94,26 @@ class BalancePlanner(Leaf):
         self._alpha_key: bytes | None = None  # contact_weights' cache (the assignment)
         self._alpha = np.zeros(0)
         self._ref_base = np.zeros(0)
-        # A plan with no scheduled event (standing) is constant from t = 0: its outputs
-        # then depend on nothing, so Drake computes each once and never again (three
-        # Python callbacks less per tick). Otherwise they depend on the time.
-        deps = {self.nothing_ticket() if self._static_from <= 0.0 else self.all_sources_ticket()}
+
+        # An output that cannot change depends on nothing, so Drake computes it once per
+        # context and never again (a Python callback less per tick): the reference when
+        # the plan has no scheduled event (standing), the task assignment and the contact
+        # weights when no assignment change is scheduled. Otherwise they follow the time.
+        def deps(constant: bool) -> set:
+            return {self.nothing_ticket() if constant else self.all_sources_ticket()}
+
+        held = not any(changes for *_, changes in self._sched.values())
         self.DeclareVectorOutputPort(
-            "reference", self._layout.size, self._calc_reference, prerequisites_of_calc=deps
+            "reference",
+            self._layout.size,
+            self._calc_reference,
+            prerequisites_of_calc=deps(self._static_from <= 0.0),
         )
         self.DeclareVectorOutputPort(
-            "task_assignment", 6 * self._num_ee, self._calc_tasks, prerequisites_of_calc=deps
+            "task_assignment", 6 * self._num_ee, self._calc_tasks, prerequisites_of_calc=deps(held)
         )
         self.DeclareVectorOutputPort(
-            "contact_weights", self._num_ee, self._calc_alpha, prerequisites_of_calc=deps
+            "contact_weights", self._num_ee, self._calc_alpha, prerequisites_of_calc=deps(held)
         )
 
     @property
