@@ -17,14 +17,14 @@ class Leaf(LeafSystem):
     LeafSystem the binding first looks for a Python override of
     ``DoGetWitnessFunctions``. When it finds none it does not remember that, so the
     failed attribute lookup is repeated for every Python system at every step. Under
-    callgrind that cost 6,700 instructions per system per step: 1.7 % of the `stand`
-    simulation, which has nine Python systems.
+    callgrind that cost 6,700 instructions per system per step: 1.7 % of all the `stand`
+    simulation's instructions (it has nine Python systems).
 
     Here the name is bound to a C++ function, so the binding records once that the
     method is not overridden. After that it calls Drake's own
     ``LeafSystem::DoGetWitnessFunctions`` directly, which returns the same witness
     functions. A subclass can still override ``DoGetWitnessFunctions`` in Python as
-    usual (``tests/test_systems.py`` checks both cases).
+    usual (``tests/test_leaf.py`` checks both cases).
     """
 
     DoGetWitnessFunctions = LeafSystem.GetWitnessFunctions
