@@ -110,3 +110,15 @@ def test_wrong_type_in_data():
 def test_unknown_scenario_name():
     with pytest.raises(LookupError, match="unknown scenario 'nope'"):
         scenario_path("nope")
+
+
+def test_an_error_names_where_the_bad_value_came_from(tmp_path):
+    """A value set by --set is blamed on --set; one from the file, on the file."""
+    with pytest.raises(ConfigError) as e:
+        load_scenario(scenario_path("stand"), ["plant.time_step=0"])
+    assert str(e.value).startswith("--set: 'plant.time_step'")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("duration: -2\n")
+    with pytest.raises(ConfigError) as e:
+        load_scenario(bad, ["plant.time_step=0.002"])
+    assert str(e.value).startswith(f"{bad}: 'duration'")

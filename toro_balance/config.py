@@ -762,15 +762,30 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
         raise ConfigError(f"{path}: a scenario file must be a YAML mapping")
     for ov in overrides or []:
         apply_override(data, ov)
-    return scenario_from_data(data, source=str(path))
+    set_keys = [ov.partition("=")[0].strip() for ov in overrides or []]
+    return scenario_from_data(data, source=str(path), set_keys=set_keys)
 
 
-def scenario_from_data(data: dict, source: str = "<data>") -> Scenario:
-    """Build a Scenario from raw (already parsed) YAML data."""
+def _blame(source: str, error: ConfigError, set_keys: list[str]) -> ConfigError:
+    """``error`` prefixed by where its key came from: ``--set`` when an override set that
+    key (or a mapping or list above it), else ``source``."""
+    m = re.match(r"'([^']+)'", str(error))
+    key = m.group(1) if m else ""
+    if any(key == k or key.startswith((k + ".", k + "[")) for k in set_keys):
+        return ConfigError(f"--set: {error}")
+    return ConfigError(f"{source}: {error}")
+
+
+def scenario_from_data(
+    data: dict, source: str = "<data>", set_keys: list[str] | None = None
+) -> Scenario:
+    """Build a Scenario from raw (already parsed) YAML data. Errors name ``source``, or
+    ``--set`` for a key in ``set_keys`` (the dotted keys that overrides set)."""
+    keys = set_keys or []
     try:
         _check(Scenario, data, "")
     except ConfigError as e:
-        raise ConfigError(f"{source}: {e}") from None
+        raise _blame(source, e, keys) from None
     try:
         scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(data))
     except (RuntimeError, ValueError) as e:  # pragma: no cover - _check catches these first
@@ -780,5 +795,5 @@ def scenario_from_data(data: dict, source: str = "<data>") -> Scenario:
     try:
         validate_scenario(scenario)
     except ConfigError as e:
-        raise ConfigError(f"{source}: {e}") from None
+        raise _blame(source, e, keys) from None
     return scenario
