@@ -188,7 +188,7 @@ class BalancerAlgorithm:
         front = self.model.query_steps(self._x, b)
         if front is not None:
             self._front = native.Program([*front, ws.step("stage1")])
-        self._dense = self.solver.native_qp(b["H"], b["g_s"], b["A"], b["lo"], b["hi"])
+        self._dense = self.solver.native_qp(*self._qp_arrays())
         if self._dense is not None:
             self._back = native.Program(
                 [
@@ -478,14 +478,7 @@ class BalancerAlgorithm:
                 self.qp_recorder.append(self._qp_copy(free))
             t2 = time.perf_counter()
             sol = self.solver.solve_arrays(
-                b["H"],
-                b["g_s"],
-                b["A"],
-                b["lo"],
-                b["hi"],
-                b["x_shift"],
-                F_warm,
-                lambda: self._qp_copy(free),
+                *self._qp_arrays(), b["x_shift"], F_warm, lambda: self._qp_copy(free)
             )
             t3 = time.perf_counter()
             ok, iters, t_qp = sol.success, sol.iterations, sol.solve_time_s

@@ -122,10 +122,8 @@ class WrenchQpSolver:
         as they are; the other back ends get ``make_qp()``."""
         if self.backend == "native":
             t0 = time.perf_counter()
-            dense = self._dense
+            dense = self.native_qp(H, g_s, A, lo, hi)  # the kernel's buffers: bound once
             assert dense is not None
-            if dense.bound_to is not H:  # the kernel's buffers: bound once
-                dense.use_buffers(H, g_s, A, lo, hi)
             status, iters = dense.solve_bound()
             return self.native_result(status, iters, x_shift, t0, (H, g_s, A, lo, hi))
         if self.backend != "daqp":

@@ -168,7 +168,7 @@ class MultiContactBalancer(Leaf):
         if out.drift2 is not None and out.drift2 <= limit * limit:
             return None
         d = out.p_WE.ravel() - ref[self._ee_p_rows]
-        if d @ d <= limit * limit:
+        if out.drift2 is None and d @ d <= limit * limit:  # (the same sum, in numpy)
             return None
         d = d.reshape(-1, 3)
         drift2 = np.einsum("ij,ij->i", d, d)
