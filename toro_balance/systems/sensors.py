@@ -65,19 +65,32 @@ def _normal(seed: int, stream: int, k: int, size: int) -> np.ndarray:
 class _ScaledNoise:
     """``scale * _normal(seed, stream, k, scale.size)`` for one sensor, its current block
     kept (a memo of a pure function of k: the same floats, one numpy operation and one
-    cache lookup less per sample; (block index, block) replaced as one tuple)."""
+    cache lookup less per sample; (block index, block, its rows as lists or None)
+    replaced as one tuple)."""
 
-    def __init__(self, seed: int, stream: int, scale: np.ndarray) -> None:
+    def __init__(self, seed: int, stream: int, scale: np.ndarray | list[float]) -> None:
         self._seed, self._stream, self._scale = seed, stream, np.asarray(scale, dtype=float)
-        self._memo: tuple[int, np.ndarray] = (-1, np.zeros((_BLOCK, self._scale.size)))
+        self._memo: tuple[int, np.ndarray, list | None] = (-1, np.zeros(0), None)
 
-    def row(self, k: int) -> np.ndarray:
+    def _at(self, k: int) -> tuple[tuple[int, np.ndarray, list | None], int]:
         blk, row = divmod(max(k, 0), _BLOCK)
         memo = self._memo
         if memo[0] != blk:
             block = _normal_block(self._seed, self._stream, self._scale.size, blk)
-            memo = self._memo = (blk, self._scale * block)
+            memo = self._memo = (blk, self._scale * block, None)
+        return memo, row
+
+    def row(self, k: int) -> np.ndarray:
+        memo, row = self._at(k)
         return memo[1][row]
+
+    def row_list(self, k: int) -> list[float]:
+        """:meth:`row` as a list of floats (the block converted once)."""
+        memo, row = self._at(k)
+        if memo[2] is None:
+            memo = self._memo = (memo[0], memo[1], memo[1].tolist())
+        assert memo[2] is not None
+        return memo[2][row]
 
 
 def _bias_walk(seed: int, scale: float, k: int) -> list[float]:
@@ -158,7 +171,9 @@ class Imu(Leaf):
         self._cfg = config
         self._seed = seed
         self._dt = period
-        self._noise = math.radians(config.orientation_noise_deg)
+        # White orientation noise (3, [rad]) and gyro noise (3, [rad/s]) per sample.
+        c = math.radians(config.orientation_noise_deg)
+        self._noise = _ScaledNoise(seed, _IMU, [c] * 3 + [config.gyro_noise] * 3)
         self._walk = config.gyro_bias_walk * math.sqrt(period)
         self._state = self.DeclareVectorInputPort(
             "plant_state", plant.num_positions() + plant.num_velocities()
@@ -174,7 +189,6 @@ class Imu(Leaf):
             self._qw_rows = np.r_[q0 : q0 + 4, w0 : w0 + 3]  # quat_WB, w_WB in x
             q_BI = self._frame.GetFixedPoseInBodyFrame().rotation().ToQuaternion()
             self._q_BI = (q_BI.w(), q_BI.x(), q_BI.y(), q_BI.z())
-        self._rows: tuple[int, list] = (-1, [])  # (block, its noise rows as lists)
         self.DeclareVectorOutputPort("imu", 7, self._calc)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
@@ -191,12 +205,8 @@ class Imu(Leaf):
             R_WI = self._frame.CalcPoseInWorld(self._ctx).rotation().ToQuaternion()
             q = (R_WI.w(), R_WI.x(), R_WI.y(), R_WI.z())
             wx, wy, wz = self._frame.CalcSpatialVelocityInWorld(self._ctx).rotational().tolist()
-        blk, row = divmod(max(k, 0), _BLOCK)
-        if self._rows[0] != blk:  # (the same draws as _normal, kept as lists)
-            self._rows = (blk, _normal_block(self._seed, _IMU, 6, blk).tolist())
-        n = self._rows[1][row]
-        c = self._noise
-        q_meas = _qmul(q, _qexp(c * n[0], c * n[1], c * n[2]))
+        n = self._noise.row_list(k)  # (scaled: orientation, then gyro)
+        q_meas = _qmul(q, _qexp(n[0], n[1], n[2]))
         if self._cfg.yaw_drift_rate != 0.0:
             half = 0.5 * self._cfg.yaw_drift_rate * t
             q_meas = _qmul((math.cos(half), 0.0, 0.0, math.sin(half)), q_meas)
@@ -213,16 +223,15 @@ class Imu(Leaf):
         )  # fmt: skip
         # The walk holds between samples: at t_k it has k steps, just after t_k k + 1.
         bias = _bias_walk(self._seed, self._walk, math.ceil(t / self._dt - 1e-6))
-        g = self._cfg.gyro_noise
         output.SetFromVector(
             [
                 mw * s,
                 mx * s,
                 my * s,
                 mz * s,
-                r[0] * wx + r[3] * wy + r[6] * wz + g * n[3] + bias[0],
-                r[1] * wx + r[4] * wy + r[7] * wz + g * n[4] + bias[1],
-                r[2] * wx + r[5] * wy + r[8] * wz + g * n[5] + bias[2],
+                r[0] * wx + r[3] * wy + r[6] * wz + n[3] + bias[0],
+                r[1] * wx + r[4] * wy + r[7] * wz + n[4] + bias[1],
+                r[2] * wx + r[5] * wy + r[8] * wz + n[5] + bias[2],
             ]
         )
         SENSOR_CLOCK.total += time.perf_counter() - t0
@@ -313,7 +322,7 @@ class AnkleForceTorque(Leaf):
         t0 = time.perf_counter()  # (SENSOR_CLOCK)
         reactions = self._in.Eval(context)
         k = int(round(context.get_time() / self._dt))
-        noise = self._noise.row(k).tolist()
+        noise = self._noise.row_list(k)
         # Each reaction is on the plate (child) by the foot, at and in the joint frame,
         # coefficients (tau, f); the sensor reads (f, tau) on the foot: negated, swapped.
         # (In floats: two sensors cost less than numpy's per-call overhead.)
