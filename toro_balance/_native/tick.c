@@ -668,6 +668,27 @@ static void cross3(const double *a, const double *b, double *c) {
     c[2] = a[0] * b[1] - a[1] * b[0];
 }
 
+/* Body j (-1: the base) of the tree: its mass, its rotational inertia about its COM
+ * expressed in B (Icm, 9) and its COM in B (r, 3), from inertia (10 per body, as for
+ * tb_mass_matrix) and tb_tree_kinematics' work at the current q. */
+static double body_inertia(int j, const double *inertia, const double *work, double *Icm,
+                           double *r) {
+    const double *in = inertia + 10 * (j + 1);
+    const double *R = j < 0 ? I3 : work + TREE_STRIDE * j;
+    const double *p = j < 0 ? Z3 : work + TREE_STRIDE * j + 9;
+    const double m = in[0], *c = in + 1;
+    const double cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
+    double Ib[9] = {in[4], in[7], in[8], in[7], in[5], in[9], in[8], in[9], in[6]};
+    for (int a = 0; a < 3; a++)
+        for (int b = 0; b < 3; b++) Ib[3 * a + b] -= m * ((a == b ? cc : 0.0) - c[a] * c[b]);
+    double RI[9], cB[3];
+    mat_mul(R, Ib, RI);
+    mat_mul_t(RI, R, Icm);
+    r_mul(R, c, cB);
+    for (int a = 0; a < 3; a++) r[a] = p[a] + cB[a];
+    return m;
+}
+
 /* Poses and velocities of k frames relative to a tree's root body B, expressed in B (the
  * estimator's leg kinematics: what Drake gives with B at the identity and at rest).
  * Joints in topological order, revolute or (qi < 0) welded; per joint j: parent[j], the
@@ -808,20 +829,9 @@ void tb_mass_matrix(int nj, const int *parent, const int *qi, const int *vcol,
     /* Composite inertias (mass m, first moment h = m p_BoCm, rotational inertia about Bo
      * I (9)), own body first: I_Bo = R I_cm R^T + m (|r|^2 1 - r r^T), r = p + R c. */
     for (int j = -1; j < nj; j++) {
-        const double *in = inertia + 10 * (j + 1);
-        const double *R = j < 0 ? I3 : work + TREE_STRIDE * j;
-        const double *p = j < 0 ? Z3 : work + TREE_STRIDE * j + 9;
         double *C = cwork + 13 * (j + 1);
-        const double m = in[0], *c = in + 1;
-        const double cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
-        double Ib[9] = {in[4], in[7], in[8], in[7], in[5], in[9], in[8], in[9], in[6]};
-        for (int a = 0; a < 3; a++)
-            for (int b = 0; b < 3; b++) Ib[3 * a + b] -= m * ((a == b ? cc : 0.0) - c[a] * c[b]);
-        double RI[9], Icm[9], cB[3], r[3];
-        mat_mul(R, Ib, RI);
-        mat_mul_t(RI, R, Icm);
-        r_mul(R, c, cB);
-        for (int a = 0; a < 3; a++) r[a] = p[a] + cB[a];
+        double Icm[9], r[3];
+        const double m = body_inertia(j, inertia, work, Icm, r);
         const double rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
         C[0] = m;
         for (int a = 0; a < 3; a++) C[1 + a] = m * r[a];
@@ -1204,21 +1214,12 @@ void tb_bias(int nj, const int *parent, const int *qi, const int *vcol, const do
                 Bj[BAL + c] = Bp[BAL + c] + wx[c];
             }
         }
-        /* the body's m a_cm and moment about the world origin */
-        const double *in = inertia + 10 * (j + 1);
-        const double *R = j < 0 ? I3 : work + TREE_STRIDE * j;
-        const double *p = j < 0 ? Z3 : work + TREE_STRIDE * j + 9;
-        const double m = in[0], *cb = in + 1;
-        const double cc = cb[0] * cb[0] + cb[1] * cb[1] + cb[2] * cb[2];
-        double Ic[9] = {in[4], in[7], in[8], in[7], in[5], in[9], in[8], in[9], in[6]};
-        for (int a = 0; a < 3; a++)
-            for (int c = 0; c < 3; c++) Ic[3 * a + c] -= m * ((a == c ? cc : 0.0) - cb[a] * cb[c]);
-        double RW[9], RI[9], IcW[9], pc[3], cW[3];
-        mat_mul(Rw, R, RW); /* the body's orientation in world */
-        mat_mul(RW, Ic, RI);
-        mat_mul_t(RI, RW, IcW);
-        for (int c = 0; c < 3; c++) pc[c] = p[c];
-        for (int c = 0; c < 3; c++) pc[c] += R[3 * c] * cb[0] + R[3 * c + 1] * cb[1] + R[3 * c + 2] * cb[2];
+        /* the body's m a_cm and moment about the world origin (its inertia about the
+         * COM and the COM rotated from B to world) */
+        double IcB[9], pc[3], RI[9], IcW[9], cW[3];
+        const double m = body_inertia(j, inertia, work, IcB, pc);
+        mat_mul(Rw, IcB, RI);
+        mat_mul_t(RI, Rw, IcW);
         r_mul(Rw, pc, cW);
         double d[3], t[3], u[3], al[3], Iw[3], Ia[3], wI[3];
         for (int c = 0; c < 3; c++) {
