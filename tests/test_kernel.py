@@ -518,3 +518,38 @@ def test_program_steps_do_what_numpy_does_and_stop_on_failure(rng):
         kernel.copy_step(a[::2], np.zeros(3))
     with pytest.raises(ValueError, match="contiguous float64"):
         kernel.mul_step(a, b[0:4], np.zeros(5))
+
+
+@needs_kernel
+def test_baseline_build_gives_the_same_bits_as_the_installed_one(tmp_path, monkeypatch):
+    # Where the compiler supports it, the hot entry points are cloned for AVX2 and the
+    # loader picks one by the CPU (tick.c, TB_HOT). Without FMA and without
+    # reassociation both clones compute the same floats: a closed loop with the
+    # baseline build alone (-DTB_NO_CLONES, what a CPU without AVX2 runs) logs exactly
+    # what the installed library logs, the measured times aside.
+    from toro_balance._native.build import compile_kernel
+    from toro_balance.signals import DIAG
+
+    path, message = compile_kernel(tmp_path, ("-DTB_NO_CLONES",))
+    assert path is not None, message
+    runs = []
+    for lib in (None, kernel._Library(path)):
+        if lib is not None:
+            monkeypatch.setattr(kernel, "_LIB", lib)
+            assert kernel._load() is lib
+        sc = load_scenario(scenario_path("tracking"), ["duration=0.3"])
+        station = build_diagram(sc)
+        assert station.balancer.algorithm.kernel == "native"
+        sim = Simulator(station.diagram)
+        sim.AdvanceTo(sc.duration)
+        root = sim.get_context()
+        runs.append({k: v.FindLog(root).data().copy() for k, v in station.loggers.items()})
+    a, b = runs
+    assert a.keys() == b.keys() and "state" in a and "diagnostics" in a
+    timed = [i for i, name in enumerate(DIAG.NAMES) if name.endswith("time_s")]
+    for name in a:
+        x, y = a[name], b[name]
+        if name == "diagnostics":
+            x, y = np.delete(x, timed, axis=0), np.delete(y, timed, axis=0)
+        assert x.shape == y.shape and x.shape[1] > 50, name  # 0.3 s at 5 ms
+        assert np.array_equal(x, y, equal_nan=True), name

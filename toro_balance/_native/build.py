@@ -19,7 +19,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "tick.c"
 LIBRARY = "libtorotick.so"
-FLAGS = ["-O3", "-std=c11", "-shared", "-fPIC"]
+FLAGS = ["-O3", "-std=c11", "-ffp-contract=off", "-shared", "-fPIC"]
 
 
 def source_hash(source: Path = SOURCE) -> str:
@@ -39,8 +39,9 @@ def find_compiler() -> str | None:
     return None
 
 
-def compile_kernel(out_dir: Path = HERE) -> tuple[Path | None, str]:
-    """Build ``LIBRARY`` in ``out_dir``. Returns (its path, the command) or (None, why)."""
+def compile_kernel(out_dir: Path = HERE, extra: tuple[str, ...] = ()) -> tuple[Path | None, str]:
+    """Build ``LIBRARY`` in ``out_dir`` (``extra``: more compiler flags). Returns (its
+    path, the command) or (None, why)."""
     cc = find_compiler()
     if cc is None:
         return None, "no C compiler found (set CC)"
@@ -49,6 +50,7 @@ def compile_kernel(out_dir: Path = HERE) -> tuple[Path | None, str]:
     cmd = [
         cc,
         *FLAGS,
+        *extra,
         f'-DTB_SOURCE_HASH="{source_hash()}"',
         "-o",
         str(tmp),

@@ -28,6 +28,22 @@
 #define ROWS 17 /* rows of the contact model per end effector (core.contact) */
 #define BIG 1e30 /* DAQP's "no bound" */
 
+/* The hot entry points are compiled twice, for AVX2 and for baseline x86-64, with
+ * the helpers they call inlined (flatten), and the dynamic loader picks one for the
+ * CPU (function multiversioning, Linux/ELF only). The results are the same bits:
+ * neither clone has FMA (AVX2 alone does not enable it, and the build passes
+ * -ffp-contract=off) and neither reassociates sums; the wider vectors only run the
+ * independent iterations of a loop four at a time. (-DTB_NO_CLONES builds the
+ * baseline alone: the tests compare the two.) */
+#if defined(__linux__) && defined(__x86_64__) && defined(__has_attribute) && !defined(TB_NO_CLONES)
+#if __has_attribute(target_clones) && __has_attribute(flatten)
+#define TB_HOT __attribute__((target_clones("avx2", "default"), flatten))
+#endif
+#endif
+#ifndef TB_HOT
+#define TB_HOT
+#endif
+
 static const char *BUFFER_NAMES[] = {
     /* inputs from the plant queries */
     "M_D", "J_D", "v", "p_WC", "p_WE", "R_WE", "R_WB", "w_WB", "q_j", "v_j",
@@ -217,7 +233,7 @@ static void impedance(int world, const double *p, const double *pd, const double
  * robot.RobotModel.update; then F_c^imp (19) and F^d + F^imp (20).
  * Returns 1 when the reference has a nonzero velocity or acceleration (the caller then
  * computes the feed-forward of (25)/(35)), else 0. */
-int tb_stage1(tb_ws *ws) {
+TB_HOT int tb_stage1(tb_ws *ws) {
     const int nv = ws->dim[NV], n = ws->dim[N], k = ws->dim[K], r0 = ws->dim[VS] + 3;
     const int *jv = ws->ibuf[JV];
     double **b = ws->buf;
@@ -302,7 +318,7 @@ int tb_stage1(tb_ws *ws) {
 /* Stage 2: W_c (25), N tau_Null^imp (37)-(39), the QP (26)-(33) and its shifted form.
  * Returns 0, or -1 if M22 or Lambda is not positive definite (the caller then
  * uses the numpy path). */
-int tb_stage2(tb_ws *ws) {
+TB_HOT int tb_stage2(tb_ws *ws) {
     const int n = ws->dim[N], k = ws->dim[K], nkeep = ws->dim[NKEEP];
     const int nx = 6 * k, m = 6 * k, nc = ROWS * k, nr = ws->dim[NROWS];
     const int *keep = ws->ibuf[KEEP];
@@ -467,7 +483,7 @@ int tb_stage2(tb_ws *ws) {
 /* Post: (35)+(37) torques from F, the servo joints at 0, clamped to tau_max; the
  * residuals |G~ F - W_c| (29) and the interaction residual (28); F in local frames.
  * res = (|delta_c|, |delta_int|, number of clamped joints). */
-int tb_post(tb_ws *ws) {
+TB_HOT int tb_post(tb_ws *ws) {
     const int n = ws->dim[N], k = ws->dim[K], nx = 6 * k;
     const int *servo = ws->ibuf[SERVO];
     double **b = ws->buf;
@@ -699,7 +715,7 @@ static double body_inertia(int j, const double *inertia, const double *work, dou
  * p_FM = 0. Frame i is fixed in the child body of joint body[i] at X_CE[i] (12).
  * work: TREE_STRIDE per joint (the layout above; tb_tree_world and tb_mass_matrix read
  * it). Out R_BE (k x 9), p_BE, w_BE, v_BE (k x 3). */
-void tb_tree_kinematics(int nj, const int *parent, const int *qi, const int *vi,
+TB_HOT void tb_tree_kinematics(int nj, const int *parent, const int *qi, const int *vi,
                         const double *X_PF, const double *X_MC, const double *axis,
                         const double *q, const double *qd, int k, const int *body,
                         const double *X_CE, double *work, double *R_BE, double *p_BE,
@@ -822,7 +838,7 @@ void tb_com_from_mass_matrix(int nv, int vs, const double *M, const double *p_WB
  * (mass, its COM in the body frame (3), its rotational inertia about the body origin
  * in the body frame: xx, yy, zz, xy, xz, yz). reflected (nj): added on the diagonal
  * (actuators' reflected inertia). base = (quat_WB (w, x, y, z), p_WB). M: nv x nv. */
-void tb_mass_matrix(int nj, const int *parent, const int *qi, const int *vcol,
+TB_HOT void tb_mass_matrix(int nj, const int *parent, const int *qi, const int *vcol,
                     const double *work, const double *inertia,
                     const double *reflected, const double *base, int nv, int vs,
                     double *cwork, double *M) {
@@ -1151,7 +1167,7 @@ typedef struct {
 
 int tb_qp_args_size(void) { return (int)sizeof(tb_qp_args); }
 
-int tb_qp_solve_args(tb_qp_args *a) {
+TB_HOT int tb_qp_solve_args(tb_qp_args *a) {
     a->status = tb_qp_solve(a->n, a->m, a->H, a->g, a->A, a->lo, a->hi, a->tol, a->max_iter,
                             a->x, a->work, a->active, &a->iters);
     return a->status;
@@ -1169,7 +1185,7 @@ int tb_qp_solve_args(tb_qp_args *a) {
  * and the velocity and bias acceleration of its joint's origin (for the base, its
  * origin); backward, each body's m a_cm and I_cm alpha + w x I_cm w summed into the
  * subtrees, projected on the joint axes about the joint origins. */
-void tb_bias(int nj, const int *parent, const int *qi, const int *vcol, const double *work,
+TB_HOT void tb_bias(int nj, const int *parent, const int *qi, const int *vcol, const double *work,
              const double *inertia, const double *base, int nv, int vs, const double *v,
              int k, const int *body, const double *p_BE, double *bwork, double *b,
              double *A) {

@@ -52,8 +52,11 @@ class ContactMonitor(Leaf):
         self._ctx = plant.CreateDefaultContext()
         self._nq = plant.num_positions()
         self._frames = [plant.GetFrameByName(f, robot) for f in ee_frames]
-        # Body indices as ints (comparing and hashing pydrake's BodyIndex costs more).
-        self._ee_bodies = [int(f.body().index()) for f in self._frames]
+        # Body indices as ints (comparing and hashing pydrake's BodyIndex costs more);
+        # body -> the end effectors on it (two frames may share a body).
+        self._ee_of: dict[int, list[int]] = {}
+        for i, f in enumerate(self._frames):
+            self._ee_of.setdefault(int(f.body().index()), []).append(i)
         self._robot_bodies = {int(b) for b in plant.GetBodyIndices(robot)}
         self._allowed = {int(plant.GetBodyByName(b, robot).index()) for b in allowed_bodies}
         self._state = self.DeclareVectorInputPort(
@@ -103,7 +106,7 @@ class ContactMonitor(Leaf):
         numpy's per-call overhead."""
         results: ContactResults = self._contacts.Eval(context)
         sums: dict[int, list[float]] = {}
-        robot, allowed, ee = self._robot_bodies, self._allowed, self._ee_bodies
+        robot, allowed, ee_of = self._robot_bodies, self._allowed, self._ee_of
         bad = False
         for k in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(k)
@@ -114,58 +117,72 @@ class ContactMonitor(Leaf):
             mine = a if a_robot else b
             if mine not in allowed:
                 bad = True
-            if mine not in ee:
+            touched = ee_of.get(mine)
+            if touched is None:
                 continue
             fx, fy, fz = info.contact_force().tolist()
             if mine == a:  # the force is on B: on A it is the opposite
                 fx, fy, fz = -fx, -fy, -fz
             px, py, pz = info.contact_point().tolist()
-            for i, body in enumerate(ee):
-                if body == mine:
-                    acc = sums.setdefault(i, [0.0] * 6)
-                    acc[0] += fx
-                    acc[1] += fy
-                    acc[2] += fz
-                    acc[3] += py * fz - pz * fy
-                    acc[4] += pz * fx - px * fz
-                    acc[5] += px * fy - py * fx
+            for i in touched:
+                acc = sums.setdefault(i, [0.0] * 6)
+                acc[0] += fx
+                acc[1] += fy
+                acc[2] += fz
+                acc[3] += py * fz - pz * fy
+                acc[4] += pz * fx - px * fz
+                acc[5] += px * fy - py * fx
         value.set_value((sums, bad))
 
     def _calc_wrenches(self, context: Context, output: BasicVector) -> None:
         # (poses only: the positions)
         self._plant.SetPositions(self._ctx, self._state.Eval(context)[: self._nq])
         n = len(self._frames)
-        F = np.zeros((n, 6))
-        # The sums are taken to the contact frame once per end effector.
+        # The sums are taken to the contact frame once per end effector, in floats (a
+        # 3x3 rotation and a shift cost less than numpy's per-call overhead):
+        # f_E = R_EW f_W, tau_E = R_EW (tau_O - p_WE x f_W).
         sums = self._contacts_entry.Eval(context)[0]
         poses = {i: self._frames[i].CalcPoseInWorld(self._ctx) for i in sums}
-        for i, acc in sums.items():
-            X = poses[i]
+        out = [0.0] * (6 * n)
+        for i, (fx, fy, fz, mx, my, mz) in sums.items():
+            (r00, r01, r02, px), (r10, r11, r12, py), (r20, r21, r22, pz) = (
+                poses[i].GetAsMatrix34().tolist()
+            )
+            mx -= py * fz - pz * fy
+            my -= pz * fx - px * fz
+            mz -= px * fy - py * fx
+            out[6 * i : 6 * i + 6] = (
+                r00 * fx + r10 * fy + r20 * fz,
+                r01 * fx + r11 * fy + r21 * fz,
+                r02 * fx + r12 * fy + r22 * fz,
+                r00 * mx + r10 * my + r20 * mz,
+                r01 * mx + r11 * my + r21 * mz,
+                r02 * mx + r12 * my + r22 * mz,
+            )
+        if not self._grasps:
+            output.SetFromVector(out)
+            return
+        F = np.array(out).reshape(n, 6)
+        reactions = self._reactions.Eval(context)
+        for i, joint, body, f_g, p_BCm in self._grasps:
+            # On the body: the arm's reaction (at and in the joint's child frame Jc)
+            # and gravity; the grasp supplies the rest of a static balance.
+            X_WJ = joint.frame_on_child().CalcPoseInWorld(self._ctx)
+            R_WJ = X_WJ.rotation().matrix()
+            Fj = reactions[int(joint.index())]
+            f_arm = R_WJ @ Fj.translational()
+            p_cm = body.EvalPoseInWorld(self._ctx) @ p_BCm
+            X = poses[i] if i in poses else self._frames[i].CalcPoseInWorld(self._ctx)
+            p_E = X.translation()
+            f = -(f_arm + f_g)
+            tau = -(
+                R_WJ @ Fj.rotational()
+                + cross(X_WJ.translation() - p_E, f_arm)
+                + cross(p_cm - p_E, f_g)
+            )
             R_EW = X.rotation().matrix().T
-            f_W = np.array(acc[0:3])
-            F[i, 0:3] = R_EW @ f_W
-            F[i, 3:6] = R_EW @ (np.array(acc[3:6]) - cross(X.translation(), f_W))
-        if self._grasps:
-            reactions = self._reactions.Eval(context)
-            for i, joint, body, f_g, p_BCm in self._grasps:
-                # On the body: the arm's reaction (at and in the joint's child frame Jc)
-                # and gravity; the grasp supplies the rest of a static balance.
-                X_WJ = joint.frame_on_child().CalcPoseInWorld(self._ctx)
-                R_WJ = X_WJ.rotation().matrix()
-                Fj = reactions[int(joint.index())]
-                f_arm = R_WJ @ Fj.translational()
-                p_cm = body.EvalPoseInWorld(self._ctx) @ p_BCm
-                X = poses[i] if i in poses else self._frames[i].CalcPoseInWorld(self._ctx)
-                p_E = X.translation()
-                f = -(f_arm + f_g)
-                tau = -(
-                    R_WJ @ Fj.rotational()
-                    + cross(X_WJ.translation() - p_E, f_arm)
-                    + cross(p_cm - p_E, f_g)
-                )
-                R_EW = X.rotation().matrix().T
-                F[i, 0:3] += R_EW @ f
-                F[i, 3:6] += R_EW @ tau
+            F[i, 0:3] += R_EW @ f
+            F[i, 3:6] += R_EW @ tau
         output.SetFromVector(F.reshape(-1))
 
     def _calc_illegal(self, context: Context, output: BasicVector) -> None:

@@ -93,27 +93,36 @@ class _ScaledNoise:
         return memo[2][row]
 
 
-def _bias_walk(seed: int, scale: float, k: int) -> list[float]:
-    """The gyro bias at sample ``k``: the random walk ``scale * sum_{j < k} n_j`` of the
+class _BiasWalk:
+    """The gyro bias at sample k: the random walk ``scale * sum_{j < k} n_j`` of the
     standard normal 3-vectors n_j of stream ``_BIAS``, summed in order. A pure function
-    of (seed, scale, k) like :func:`_normal`; the sums of the current block are cached
-    with the sum carried into it, so going forward costs one row lookup (going back in
-    time sums again from sample 0)."""
-    if k <= 0 or scale == 0.0:
-        return [0.0, 0.0, 0.0]
-    j = k - 1  # the last sample in the sum
-    blk, row = divmod(j, _BLOCK)
-    key = (seed, _BIAS, -1)
-    hit = _CACHE.get(key)
-    if hit is None or hit[0] > blk or hit[2] != scale:
-        hit = (-1, np.zeros((1, 3)), scale)
-    while hit[0] < blk:
-        b = hit[0] + 1
-        steps = scale * _normal_block(seed, _BIAS, 3, b)
-        sums = np.cumsum(np.vstack((hit[1][-1:], steps)), axis=0)[1:]
-        hit = (b, sums, scale)
-    _CACHE[key] = hit
-    return hit[1][row].tolist()
+    of (seed, scale, k) like the white noise; the sums of the current block are kept
+    (as lists) with the sum carried into it, so going forward costs one row lookup
+    (going back in time sums again from sample 0)."""
+
+    _ZERO = [0.0, 0.0, 0.0]
+
+    def __init__(self, seed: int, scale: float) -> None:
+        self._seed, self._scale = seed, scale
+        self._restart()
+
+    def _restart(self) -> None:
+        self._blk, self._sums = -1, np.zeros((1, 3))
+        self._rows: list[list[float]] = []
+
+    def at(self, k: int) -> list[float]:
+        if k <= 0 or self._scale == 0.0:
+            return self._ZERO
+        blk, row = divmod(k - 1, _BLOCK)  # k - 1: the last sample in the sum
+        if blk != self._blk:
+            if blk < self._blk:
+                self._restart()
+            while self._blk < blk:
+                self._blk += 1
+                steps = self._scale * _normal_block(self._seed, _BIAS, 3, self._blk)
+                self._sums = np.cumsum(np.vstack((self._sums[-1:], steps)), axis=0)[1:]
+            self._rows = self._sums.tolist()
+        return self._rows[row]
 
 
 def _qmul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
@@ -174,7 +183,7 @@ class Imu(Leaf):
         # White orientation noise (3, [rad]) and gyro noise (3, [rad/s]) per sample.
         c = math.radians(config.orientation_noise_deg)
         self._noise = _ScaledNoise(seed, _IMU, [c] * 3 + [config.gyro_noise] * 3)
-        self._walk = config.gyro_bias_walk * math.sqrt(period)
+        self._walk = _BiasWalk(seed, config.gyro_bias_walk * math.sqrt(period))
         self._state = self.DeclareVectorInputPort(
             "plant_state", plant.num_positions() + plant.num_velocities()
         )
@@ -222,7 +231,7 @@ class Imu(Leaf):
             2 * (a * d - w * b), 2 * (b * d + w * a), 1 - 2 * (a * a + b * b),
         )  # fmt: skip
         # The walk holds between samples: at t_k it has k steps, just after t_k k + 1.
-        bias = _bias_walk(self._seed, self._walk, math.ceil(t / self._dt - 1e-6))
+        bias = self._walk.at(math.ceil(t / self._dt - 1e-6))
         output.SetFromVector(
             [
                 mw * s,
