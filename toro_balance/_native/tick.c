@@ -715,7 +715,8 @@ static double body_inertia(int j, const double *inertia, const double *work, dou
  * p_FM = 0. Frame i is fixed in the child body of joint body[i] at X_CE[i] (12).
  * work: TREE_STRIDE per joint (the layout above; tb_tree_world and tb_mass_matrix read
  * it). Out R_BE (k x 9), p_BE, w_BE, v_BE (k x 3). */
-TB_HOT void tb_tree_kinematics(int nj, const int *parent, const int *qi, const int *vi,
+TB_HOT
+void tb_tree_kinematics(int nj, const int *parent, const int *qi, const int *vi,
                         const double *X_PF, const double *X_MC, const double *axis,
                         const double *q, const double *qd, int k, const int *body,
                         const double *X_CE, double *work, double *R_BE, double *p_BE,
@@ -838,7 +839,8 @@ void tb_com_from_mass_matrix(int nv, int vs, const double *M, const double *p_WB
  * (mass, its COM in the body frame (3), its rotational inertia about the body origin
  * in the body frame: xx, yy, zz, xy, xz, yz). reflected (nj): added on the diagonal
  * (actuators' reflected inertia). base = (quat_WB (w, x, y, z), p_WB). M: nv x nv. */
-TB_HOT void tb_mass_matrix(int nj, const int *parent, const int *qi, const int *vcol,
+TB_HOT
+void tb_mass_matrix(int nj, const int *parent, const int *qi, const int *vcol,
                     const double *work, const double *inertia,
                     const double *reflected, const double *base, int nv, int vs,
                     double *cwork, double *M) {
@@ -1185,7 +1187,8 @@ TB_HOT int tb_qp_solve_args(tb_qp_args *a) {
  * and the velocity and bias acceleration of its joint's origin (for the base, its
  * origin); backward, each body's m a_cm and I_cm alpha + w x I_cm w summed into the
  * subtrees, projected on the joint axes about the joint origins. */
-TB_HOT void tb_bias(int nj, const int *parent, const int *qi, const int *vcol, const double *work,
+TB_HOT
+void tb_bias(int nj, const int *parent, const int *qi, const int *vcol, const double *work,
              const double *inertia, const double *base, int nv, int vs, const double *v,
              int k, const int *body, const double *p_BE, double *bwork, double *b,
              double *A) {

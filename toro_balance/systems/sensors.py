@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -100,7 +101,7 @@ class _BiasWalk:
     (as lists) with the sum carried into it, so going forward costs one row lookup
     (going back in time sums again from sample 0)."""
 
-    _ZERO = [0.0, 0.0, 0.0]
+    _ZERO = (0.0, 0.0, 0.0)
 
     def __init__(self, seed: int, scale: float) -> None:
         self._seed, self._scale = seed, scale
@@ -110,7 +111,8 @@ class _BiasWalk:
         self._blk, self._sums = -1, np.zeros((1, 3))
         self._rows: list[list[float]] = []
 
-    def at(self, k: int) -> list[float]:
+    def at(self, k: int) -> Sequence[float]:
+        """The bias at sample k (do not modify it)."""
         if k <= 0 or self._scale == 0.0:
             return self._ZERO
         blk, row = divmod(k - 1, _BLOCK)  # k - 1: the last sample in the sum
