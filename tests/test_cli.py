@@ -57,6 +57,16 @@ def test_list_names_every_scenario():
             ["run", "stand", "--set", "estimator.load_range=[60, 10]"],
             "'estimator.load_range': must be [f0, f1] [N] with 0 <= f0 < f1",
         ),
+        # Output paths are checked before anything runs (a mistyped one costs no run).
+        (
+            ["run", "stand", "--summary", "/no_such_dir/s.json"],
+            "--summary: no directory '/no_such_dir'",
+        ),
+        (["run", "stand", "--log", str(ROOT)], "--log: '" + str(ROOT) + "' is a directory"),
+        (["run", "stand", "--plot", "/no_such_dir/f.png"], "--plot: no directory"),
+        (["run", "stand", "--html", "/no_such_dir/r.html"], "--html: no directory"),
+        (["bench", "--json", "/no_such_dir/b.json"], "--json: no directory '/no_such_dir'"),
+        (["sweep", "pushes", "--json", "/no_such_dir/p.json"], "--json: no directory"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(args, needle):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import platform
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -205,7 +206,11 @@ def main(json_path: str | None, quick: bool = False) -> int:
     result = bench(quick)
     text = json.dumps(result, indent=2)
     if json_path:
-        Path(json_path).write_text(text + "\n")
+        try:
+            Path(json_path).write_text(text + "\n")
+        except OSError as e:
+            sys.stderr.write(f"toro-balance: error: --json: could not write it: {e}\n")
+            return 2
     print(f"kernel: {result['kernel']}")
     for key, label in (("controller_tick_us", "kernel"), ("controller_tick_numpy_us", "numpy")):
         tick = result[key]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,24 @@ class _Parser(argparse.ArgumentParser):
 def _fail(msg: str) -> int:
     sys.stderr.write(f"toro-balance: error: {msg}\n")
     return 2
+
+
+def _unwritable(args: argparse.Namespace, flags: tuple[str, ...]) -> str | None:
+    """Why an output file named by one of ``flags`` could not be written, or None. Checked
+    before any simulation, so a mistyped path does not cost the run."""
+    for flag in flags:
+        value = getattr(args, flag.lstrip("-").replace("-", "_"), None)
+        if not value:
+            continue
+        path = Path(value)
+        parent = path.parent if str(path.parent) else Path(".")
+        if path.is_dir():
+            return f"{flag}: '{value}' is a directory"
+        if not parent.is_dir():
+            return f"{flag}: no directory '{parent}' for '{value}'"
+        if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+            return f"{flag}: '{value}' cannot be written"
+    return None
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
@@ -102,6 +121,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .diagram import build_diagram
     from .resources import scenario_path
 
+    why = _unwritable(args, ("--summary", "--log", "--plot", "--html"))
+    if why:
+        return _fail(why)
     try:
         path = scenario_path(args.scenario)
         overrides = list(args.set or [])
@@ -141,22 +163,25 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 130
     if progress is not None:
         sys.stderr.write("\n")
-    if args.html:
-        meshcat.StopRecording()
-        meshcat.PublishRecording()
-        Path(args.html).write_text(meshcat.StaticHtml())
-        print(f"replay written to {args.html}")
-    summary = summarize(result)
-    summary["scenario"] = Path(path).stem
-    print_summary(summary)
-    if args.summary:
-        Path(args.summary).write_text(json.dumps(summary, indent=2) + "\n")
-    if args.log:
-        save_log(result, args.log)
-    if args.plot:
-        from .plots import plot_result
+    try:  # (the paths were checked before the run; this is for a full disk and the like)
+        if args.html:
+            meshcat.StopRecording()
+            meshcat.PublishRecording()
+            Path(args.html).write_text(meshcat.StaticHtml())
+            print(f"replay written to {args.html}")
+        summary = summarize(result)
+        summary["scenario"] = Path(path).stem
+        print_summary(summary)
+        if args.summary:
+            Path(args.summary).write_text(json.dumps(summary, indent=2) + "\n")
+        if args.log:
+            save_log(result, args.log)
+        if args.plot:
+            from .plots import plot_result
 
-        plot_result(result, args.plot)
+            plot_result(result, args.plot)
+    except OSError as e:
+        return _fail(f"could not write an output file: {e}")
     return 1 if (args.require_up and summary["fell"]) else 0
 
 
@@ -208,6 +233,9 @@ def main(argv: list[str] | None = None) -> int:
     sweep.add_argument("--json", metavar="OUT.json")
     sweep.add_argument("--plot", metavar="POLAR.png")
     args = parser.parse_args(argv)
+    why = _unwritable(args, ("--json", "--plot")) if args.command in ("bench", "sweep") else None
+    if why:
+        return _fail(why)
     if args.command == "sweep":
         from .sweep import main as sweep_main
 

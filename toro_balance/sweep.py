@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -260,8 +261,12 @@ def main(args) -> int:
     print(f"ratio_min {result['ratio_min']:.2f}")
     if "monotonic" in result and not result["monotonic"]:
         print("note: survival is not monotonic in the impulse in some direction (see above)")
-    if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
-    if args.plot:
-        plot_sweep(result, args.plot)
+    try:  # (the paths were checked before the sweep; this is for a full disk and the like)
+        if args.json:
+            Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+        if args.plot:
+            plot_sweep(result, args.plot)
+    except OSError as e:
+        sys.stderr.write(f"toro-balance: error: could not write an output file: {e}\n")
+        return 2
     return 0
