@@ -553,3 +553,29 @@ def test_baseline_build_gives_the_same_bits_as_the_installed_one(tmp_path, monke
             x, y = np.delete(x, timed, axis=0), np.delete(y, timed, axis=0)
         assert x.shape == y.shape and x.shape[1] > 50, name  # 0.3 s at 5 ms
         assert np.array_equal(x, y, equal_nan=True), name
+
+
+@pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
+def test_a_toolchain_without_multiversioning_gets_the_baseline_build(tmp_path, monkeypatch):
+    # A compiler that rejects the AVX2 clones (no ifunc: musl, say) still gets a
+    # kernel, built without them; one that fails on everything reports why.
+    from toro_balance._native.build import compile_kernel
+
+    real = find_compiler()
+    picky = tmp_path / "picky-cc"
+    picky.write_text(
+        "#!/bin/sh\n"
+        'case "$*" in *-DTB_NO_CLONES*) exec ' + str(real) + ' "$@";; esac\n'
+        'echo "target_clones: ifunc is not supported" >&2; exit 1\n'
+    )
+    picky.chmod(0o755)
+    monkeypatch.setenv("CC", str(picky))
+    path, message = compile_kernel(tmp_path)
+    assert path is not None and path.exists(), message
+    assert "-DTB_NO_CLONES" in message
+    broken = tmp_path / "broken-cc"
+    broken.write_text('#!/bin/sh\necho "no such thing" >&2; exit 1\n')
+    broken.chmod(0o755)
+    monkeypatch.setenv("CC", str(broken))
+    path, message = compile_kernel(tmp_path / "out")
+    assert path is None and "no such thing" in message

@@ -61,6 +61,10 @@ def compile_kernel(out_dir: Path = HERE, extra: tuple[str, ...] = ()) -> tuple[P
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     except (OSError, subprocess.SubprocessError) as e:
         return None, f"{cc} could not run: {e}"
+    if done.returncode != 0 and "-DTB_NO_CLONES" not in extra:
+        # A toolchain without function multiversioning (no ifunc, e.g. musl): the
+        # baseline build alone, which gives the same results (tick.c, TB_HOT).
+        return compile_kernel(out_dir, (*extra, "-DTB_NO_CLONES"))
     if done.returncode != 0:
         return None, f"{' '.join(cmd)} failed: {done.stderr.strip()[:500]}"
     os.replace(tmp, out)  # atomic: a running process keeps its mapped copy
