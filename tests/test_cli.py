@@ -132,3 +132,14 @@ def test_stand_with_the_baseline_does_not_fall(tmp_path):
     # Standing still: the feet carry the robot's weight m g = 76.4 * 9.81 N (within 1 %).
     fz = s["contacts"]["r_foot"]["fz_final"] + s["contacts"]["l_foot"]["fz_final"]
     assert fz == pytest.approx(76.4 * 9.81, rel=0.01)
+
+
+def test_a_write_error_after_the_run_is_one_line():
+    # The path passes the checks before the run (/dev/full exists and is writable), but
+    # writing it fails (no space): one line, exit code 2.
+    p = _run("run", "stand", "--duration", "0.02", "--summary", "/dev/full")
+    assert p.returncode == 2, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert lines == [
+        "toro-balance: error: could not write an output file: [Errno 28] No space left on device"
+    ]

@@ -7,11 +7,8 @@ complete.
 
 from __future__ import annotations
 
-import json
 import platform
-import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -202,15 +199,9 @@ def _legged_tick_p50(num_legs: int, n_ticks: int) -> float:
     return float(np.percentile(np.asarray(ticks) * 1e6, 50))
 
 
-def main(json_path: str | None, quick: bool = False) -> int:
+def main(quick: bool = False) -> dict[str, Any]:
+    """Run every benchmark and print the figures; returns them (``--json`` writes them)."""
     result = bench(quick)
-    text = json.dumps(result, indent=2)
-    if json_path:
-        try:
-            Path(json_path).write_text(text + "\n")
-        except OSError as e:
-            sys.stderr.write(f"toro-balance: error: --json: could not write it: {e}\n")
-            return 2
     print(f"kernel: {result['kernel']}")
     for key, label in (("controller_tick_us", "kernel"), ("controller_tick_numpy_us", "numpy")):
         tick = result[key]
@@ -241,4 +232,4 @@ def main(json_path: str | None, quick: bool = False) -> int:
         "tick p50 vs balancing contacts: "
         + ", ".join(f"{k}: {v:.0f} us" for k, v in result["scaling"]["contacts"].items())
     )
-    return 0
+    return result

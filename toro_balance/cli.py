@@ -10,6 +10,7 @@ import argparse
 import json
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,22 @@ def _unwritable(args: argparse.Namespace, flags: tuple[str, ...]) -> str | None:
         if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
             return f"{flag}: '{value}' cannot be written"
     return None
+
+
+def _writing(write: Callable[[], int | None]) -> int:
+    """``write()``, which writes a command's output files once its work is done, and its
+    exit code (None: 0); an OSError there (a full disk, say: the paths were checked
+    before the work) is one line."""
+    try:
+        rc = write()
+    except OSError as e:
+        return _fail(f"could not write an output file: {e}")
+    return 0 if rc is None else rc
+
+
+def _write_json(path: str | None, data: dict[str, Any]) -> None:
+    if path:
+        Path(path).write_text(json.dumps(data, indent=2) + "\n")
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
@@ -115,13 +132,16 @@ def _progress(stream):
     return report
 
 
+_RUN_OUTPUTS = ("--summary", "--log", "--plot", "--html")
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .analysis import save_log, simulate, summarize
+    from .analysis import simulate
     from .config import load_scenario
     from .diagram import build_diagram
     from .resources import scenario_path
 
-    why = _unwritable(args, ("--summary", "--log", "--plot", "--html"))
+    why = _unwritable(args, _RUN_OUTPUTS)
     if why:
         return _fail(why)
     try:
@@ -163,25 +183,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 130
     if progress is not None:
         sys.stderr.write("\n")
-    try:  # (the paths were checked before the run; this is for a full disk and the like)
-        if args.html:
-            meshcat.StopRecording()
-            meshcat.PublishRecording()
-            Path(args.html).write_text(meshcat.StaticHtml())
-            print(f"replay written to {args.html}")
-        summary = summarize(result)
-        summary["scenario"] = Path(path).stem
-        print_summary(summary)
-        if args.summary:
-            Path(args.summary).write_text(json.dumps(summary, indent=2) + "\n")
-        if args.log:
-            save_log(result, args.log)
-        if args.plot:
-            from .plots import plot_result
+    return _writing(lambda: _finish_run(args, path, result, meshcat))
 
-            plot_result(result, args.plot)
-    except OSError as e:
-        return _fail(f"could not write an output file: {e}")
+
+def _finish_run(args: argparse.Namespace, path: Any, result: Any, meshcat: Any) -> int:
+    """The summary table and the output files of a finished run; its exit code."""
+    from .analysis import save_log, summarize
+
+    if args.html:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+        Path(args.html).write_text(meshcat.StaticHtml())
+        print(f"replay written to {args.html}")
+    summary = summarize(result)
+    summary["scenario"] = Path(path).stem
+    print_summary(summary)
+    _write_json(args.summary, summary)
+    if args.log:
+        save_log(result, args.log)
+    if args.plot:
+        from .plots import plot_result
+
+        plot_result(result, args.plot)
     return 1 if (args.require_up and summary["fell"]) else 0
 
 
@@ -250,11 +273,21 @@ def main(argv: list[str] | None = None) -> int:
             load_scenario(scenario_path(args.scenario), args.set or [])
         except (ConfigError, LookupError) as e:
             return _fail(str(e))
-        return sweep_main(args)
+        result = sweep_main(args)
+
+        def write_sweep() -> None:
+            from .sweep import plot_sweep
+
+            _write_json(args.json, result)
+            if args.plot:
+                plot_sweep(result, args.plot)
+
+        return _writing(write_sweep)
     if args.command == "bench":
         from .bench import main as bench_main
 
-        return bench_main(args.json, args.quick)
+        result = bench_main(args.quick)
+        return _writing(lambda: _write_json(args.json, result))
     if args.command == "list":
         return _cmd_list(args)
     if args.command == "run":

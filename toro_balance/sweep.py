@@ -20,10 +20,7 @@ Runs are independent simulations executed in parallel on Dask distributed: an em
 
 from __future__ import annotations
 
-import json
 import math
-import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -237,7 +234,9 @@ def plot_sweep(result: dict[str, Any], path: str) -> None:
     plt.close(fig)
 
 
-def main(args) -> int:
+def main(args) -> dict[str, Any]:
+    """Run the sweep that ``args`` asks for and print its figures; returns them (the
+    command line writes ``--json`` and ``--plot``)."""
     result = sweep_pushes(
         args.scenario,
         args.directions,
@@ -261,12 +260,4 @@ def main(args) -> int:
     print(f"ratio_min {result['ratio_min']:.2f}")
     if "monotonic" in result and not result["monotonic"]:
         print("note: survival is not monotonic in the impulse in some direction (see above)")
-    try:  # (the paths were checked before the sweep; this is for a full disk and the like)
-        if args.json:
-            Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
-        if args.plot:
-            plot_sweep(result, args.plot)
-    except OSError as e:
-        sys.stderr.write(f"toro-balance: error: could not write an output file: {e}\n")
-        return 2
-    return 0
+    return result
