@@ -35,7 +35,8 @@
  * -ffp-contract=off) and neither reassociates sums; the wider vectors only run the
  * independent iterations of a loop four at a time. (-DTB_NO_CLONES builds the
  * baseline alone: the tests compare the two.) */
-#if defined(__linux__) && defined(__x86_64__) && defined(__has_attribute) && !defined(TB_NO_CLONES)
+#if defined(__linux__) && defined(__x86_64__) && defined(__has_attribute) && \
+    !defined(TB_NO_CLONES)
 #if __has_attribute(target_clones) && __has_attribute(flatten)
 #define TB_HOT __attribute__((target_clones("avx2", "default"), flatten))
 #endif

@@ -33,7 +33,6 @@ _IMU, _ENC, _FT, _BIAS = 1, 2, 3, 4
 
 
 _BLOCK = 512  # samples drawn per generator call
-_CACHE: dict[tuple[int, int, int], tuple] = {}
 
 
 def _normal_block(seed: int, stream: int, size: int, blk: int) -> np.ndarray:
@@ -50,17 +49,10 @@ def _normal_block(seed: int, stream: int, size: int, blk: int) -> np.ndarray:
 def _normal(seed: int, stream: int, k: int, size: int) -> np.ndarray:
     """Standard normal samples for sample index ``k`` of (seed, stream), from
     :func:`_normal_block`, so the draw is a pure function of (seed, stream, size, k) and
-    does not depend on how often or in which order outputs are evaluated. The current
-    block of each stream is cached (a few kB), so a draw is one row lookup."""
+    does not depend on how often or in which order outputs are evaluated. (The
+    definition: the sensors keep their current block, :class:`_ScaledNoise`.)"""
     blk, row = divmod(max(k, 0), _BLOCK)
-    key = (seed, stream, size)
-    hit = _CACHE.get(key)
-    if hit is None or hit[0] != blk:
-        if len(_CACHE) > 64:  # many seeds in one process (sweeps): keep it bounded
-            _CACHE.clear()
-        hit = (blk, _normal_block(seed, stream, size, blk))
-        _CACHE[key] = hit
-    return hit[1][row]
+    return _normal_block(seed, stream, size, blk)[row]
 
 
 class _ScaledNoise:

@@ -26,7 +26,7 @@ from pydrake.systems.framework import Context, EventStatus
 from ..config import EndEffectorConfig
 from ..core.contact import convex_hull_2d
 from ..signals import ReferenceLayout
-from .leaf import Leaf
+from .leaf import SUCCEEDED, Leaf
 
 ROOT = "/toro_balance"
 FORCE_SCALE = 0.001  # [m/N]
@@ -124,7 +124,7 @@ class BalanceVisualizer(Leaf):
             loop = np.vstack((hull, hull[0:1]))
             verts = np.vstack((loop.T, np.full(len(loop), 0.003)))
             m.SetLine(f"{ROOT}/support_polygon", verts, 3.0, Rgba(1.0, 0.9, 0.1, 1.0))
-        return EventStatus.Succeeded()
+        return SUCCEEDED
 
 
 class MeshcatCommands(Leaf):
