@@ -143,3 +143,21 @@ def test_a_write_error_after_the_run_is_one_line():
     assert lines == [
         "toro-balance: error: could not write an output file: [Errno 28] No space left on device"
     ]
+
+
+def test_a_closed_pipe_ends_quietly():
+    # `toro-balance list | head -0`: no one reads the listing (a pipe whose read end is
+    # closed before the command writes).
+    import os
+    import subprocess
+
+    from conftest import CLI
+
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        p = subprocess.run([*CLI, "list"], stdout=w, stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(w)
+    assert p.returncode == 141, p.stderr
+    assert p.stderr.strip() == ""
