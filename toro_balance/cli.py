@@ -1,7 +1,8 @@
 """The ``toro-balance`` command line.
 
 Exit codes: 0 success, 1 the run itself failed (e.g. the robot fell with ``--require-up``),
-2 bad input (unknown scenario, unknown key, bad value, malformed YAML).
+2 bad input (unknown scenario, unknown key, bad value, malformed YAML, an output file
+that cannot be written), 141 the reader of the output went away (a closed pipe).
 """
 
 from __future__ import annotations
