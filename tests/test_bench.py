@@ -7,6 +7,8 @@ import json
 import pytest
 from conftest import run_cli
 
+from toro_balance import allocator
+
 
 @pytest.mark.slow
 def test_bench_quick_writes_complete_json(tmp_path):
@@ -41,6 +43,17 @@ def test_bench_quick_writes_complete_json(tmp_path):
         # reference with at most 0.5 N violation (design.md section 8).
         assert q["max_error_N"] < 1.0 and q["max_violation_N"] <= 0.5
     assert set(b["real_time_factor"]) == {"stand", "tracking"}
-    for name, runs in b["real_time_factor_runs"].items():
-        assert len(runs) >= 1 and b["real_time_factor"][name] in runs  # (the median of 1)
+    runs = b["real_time_factor_runs"]
+    assert set(runs) == {"stand", "tracking", "stand_joint_pd"}
+    for name in ("stand", "tracking"):
+        assert len(runs[name]) >= 1 and b["real_time_factor"][name] in runs[name]  # (median of 1)
+    base = b["baseline"]
+    assert base["stand_joint_pd_real_time_factor"] in runs["stand_joint_pd"]
+    assert base["stand_wall_over_baseline"] == pytest.approx(
+        runs["stand_joint_pd"][0] / runs["stand"][0]
+    )
+    # The command line ran under mimalloc where it is installed (allocator.py).
+    expected = "mimalloc" if allocator.library_path() is not None else "system"
+    assert b["machine"]["allocator"] == expected
+    assert b["memory"]["peak_rss_MB"] > 50  # (Drake and TORO's plant alone take more)
     assert set(b["scaling"]["contacts"]) == {"2", "4", "6", "8"}

@@ -7,14 +7,16 @@ complete.
 
 from __future__ import annotations
 
+import os
 import platform
+import resource
 import time
 from typing import Any
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from . import kernel
+from . import allocator, kernel
 from .config import load_scenario
 from .core.wrench_qp import max_violation
 from .diagram import build_diagram
@@ -116,6 +118,8 @@ def bench(quick: bool = False) -> dict[str, Any]:
             "platform": platform.platform(),
             "processor": platform.processor() or platform.machine(),
             "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+            **allocator.describe(),
         },
     }
     out["kernel"] = kernel.status()
@@ -162,8 +166,10 @@ def bench(quick: bool = False) -> dict[str, Any]:
 
     # 3. Closed-loop real-time factors: the median of three interleaved runs (one with
     # quick) of 5 s each from t = 0 (the machine's speed drifts within minutes here).
+    # stand_joint_pd (the plant holding TORO with its own joint PD: no Python in the
+    # control loop) is the yardstick of the machine's speed during these runs.
     dur = 1.0 if quick else 5.0
-    runs: dict[str, list[float]] = {"stand": [], "tracking": []}
+    runs: dict[str, list[float]] = {"stand": [], "tracking": [], "stand_joint_pd": []}
     for _ in range(1 if quick else 3):
         for name, factors in runs.items():
             scenario = load_scenario(scenario_path(name), [f"duration={dur}"])
@@ -173,8 +179,17 @@ def bench(quick: bool = False) -> dict[str, Any]:
             t0 = time.perf_counter()
             sim.AdvanceTo(dur)
             factors.append(dur / (time.perf_counter() - t0))
-    out["real_time_factor"] = {name: float(np.median(f)) for name, f in runs.items()}
+    med = {name: float(np.median(f)) for name, f in runs.items()}
+    out["real_time_factor"] = {"stand": med["stand"], "tracking": med["tracking"]}
     out["real_time_factor_runs"] = runs
+    out["baseline"] = {
+        "stand_joint_pd_real_time_factor": med["stand_joint_pd"],
+        # Wall time of stand over that of the baseline, run by run (machine-independent
+        # to first order: what the controller, its sensors and estimator add).
+        "stand_wall_over_baseline": float(
+            np.median([b / s for s, b in zip(runs["stand"], runs["stand_joint_pd"], strict=True)])
+        ),
+    }
 
     # 4. Tick against the number of balancing end effectors (synthetic robot).
     # Three interleaved rounds, the median of each count (single runs scattered by up to
@@ -185,6 +200,8 @@ def bench(quick: bool = False) -> dict[str, Any]:
     rounds = [[_legged_tick_p50(legs, n) for legs in counts] for _ in range(3)]
     for i, legs in enumerate(counts):
         out["scaling"]["contacts"][str(legs)] = float(np.median([r[i] for r in rounds]))
+    # Peak resident memory of the whole benchmark process (Linux reports KiB).
+    out["memory"] = {"peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
     return out
 
 
@@ -227,6 +244,17 @@ def main(quick: bool = False) -> dict[str, Any]:
             f"{k} {v:.2f}x ({' / '.join(f'{r:.2f}' for r in runs[k])})"
             for k, v in result["real_time_factor"].items()
         )
+    )
+    base = result["baseline"]
+    print(
+        f"baseline stand_joint_pd {base['stand_joint_pd_real_time_factor']:.2f}x; stand's wall "
+        f"time / the baseline's: {base['stand_wall_over_baseline']:.2f}"
+    )
+    m = result["machine"]
+    print(
+        f"allocator: {m['allocator']}"
+        + (f" {m['version']}" if m["version"] else "")
+        + f"; peak resident memory {result['memory']['peak_rss_MB']:.0f} MB"
     )
     print(
         "tick p50 vs balancing contacts: "

@@ -3,6 +3,9 @@
 Exit codes: 0 success, 1 the run itself failed (e.g. the robot fell with ``--require-up``),
 2 bad input (unknown scenario, unknown key, bad value, malformed YAML, an output file
 that cannot be written), 141 the reader of the output went away (a closed pipe).
+
+Run as a program, it first restarts itself with mimalloc preloaded where that is
+installed (``allocator.py``; ``TORO_BALANCE_ALLOCATOR=system`` keeps the system's).
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .config import ConfigError
+from .errors import ConfigError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -73,6 +76,40 @@ def _cmd_list(args: argparse.Namespace) -> int:
         except ConfigError as e:
             desc = f"(invalid: {e})"
         print(f"{name:20s} {desc}")
+    return 0
+
+
+def _cmd_info() -> int:
+    """What a bug report or a benchmark needs to say about this installation."""
+    import platform
+    from importlib import metadata
+
+    from . import allocator, kernel
+
+    def ver(dist: str) -> str:
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    alloc = allocator.describe()
+    rows = [
+        ("toro-balance", ver("toro-balance")),
+        ("python", f"{platform.python_version()} ({sys.executable})"),
+        ("drake", ver("drake")),
+        ("numpy", ver("numpy")),
+        ("daqp", ver("daqp")),
+        ("platform", platform.platform()),
+        ("kernel", kernel.status()),
+        (
+            "allocator",
+            f"{alloc['allocator']}"
+            + (f" {alloc['version']} ({alloc['library']})" if alloc["version"] else "")
+            + f"; {allocator.ENV}={alloc['choice']}",
+        ),
+    ]
+    for name, value in rows:
+        print(f"{name:13s} {value}")
     return 0
 
 
@@ -210,6 +247,13 @@ def _finish_run(args: argparse.Namespace, path: Any, result: Any, meshcat: Any) 
 
 
 def main(argv: list[str] | None = None) -> int:
+    if argv is None:  # the program itself (not a call from Python): under mimalloc
+        from . import allocator  # (standard library only; allocator.py says why)
+
+        try:
+            allocator.use_mimalloc()  # (restarts the process, or returns)
+        except allocator.AllocatorError as e:
+            return _fail(str(e))
     try:
         return _main(argv)
     except BrokenPipeError:
@@ -223,6 +267,7 @@ def _main(argv: list[str] | None) -> int:
     parser = _Parser(prog="toro-balance", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     sub.add_parser("list", help="scenarios with one-line descriptions")
+    sub.add_parser("info", help="versions, the compiled kernel and the allocator in use")
     run = sub.add_parser("run", help="simulate a scenario headless")
     run.add_argument("scenario", help="a name from `toro-balance list` or a YAML file")
     run.add_argument("--duration", type=float, help="simulated time [s]")
@@ -301,6 +346,8 @@ def _main(argv: list[str] | None) -> int:
         return _writing(lambda: _write_json(args.json, result))
     if args.command == "list":
         return _cmd_list(args)
+    if args.command == "info":
+        return _cmd_info()
     if args.command == "run":
         return _cmd_run(args)
     parser.print_help()

@@ -18,11 +18,9 @@ import yaml
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 
+from .errors import ConfigError
+
 END_EFFECTORS = ("r_foot", "l_foot", "r_hand", "l_hand")
-
-
-class ConfigError(ValueError):
-    """A user-facing configuration mistake; the message names the key."""
 
 
 def _vec(*x: float) -> Any:

@@ -1,0 +1,206 @@
+"""The command line's memory allocator: mimalloc, preloaded, where it is installed.
+
+Drake's contact solver allocates and frees about 2,600 heap blocks in every 1 ms step of
+the plant. Under glibc's allocator that is 11 % of all the instructions a closed-loop
+``stand`` runs; under mimalloc (the ``cmeel-mimalloc`` package, a dependency on Linux
+x86_64) the same simulation runs about 13 % faster, with the same results bit for bit
+(README, "Performance"). An allocator has to be in place before the process starts, so
+the command line (``toro-balance``, ``python -m toro_balance.demo``) starts itself once
+more with ``LD_PRELOAD`` naming the library, before it imports anything heavy. The
+restarted process puts ``LD_PRELOAD`` back as it was, so the programs it starts (a
+compiler, a browser) do not inherit the allocator; the sweep's local Dask workers,
+Python processes that simulate, are started under it (:func:`preload_for_children`).
+
+``TORO_BALANCE_ALLOCATOR`` chooses:
+
+- ``auto`` (default): mimalloc when its library is installed, else the system's
+  allocator, silently. An ``LD_PRELOAD`` that already names an allocator (a library
+  with ``malloc`` in its name) is left as it is: the user chose.
+- ``mimalloc``: mimalloc or a one-line error (exit code 2).
+- ``system``: the system's allocator.
+
+Your own scripts get it with ``LD_PRELOAD=$(python -m toro_balance.allocator) python
+script.py``; ``python -m toro_balance.allocator`` prints the library's path (exit code 1
+and nothing on stdout where it is not installed).
+
+Standard library only: this runs before the rest of the package is imported.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from collections.abc import Iterator
+from importlib import metadata
+
+ENV = "TORO_BALANCE_ALLOCATOR"
+CHOICES = ("auto", "mimalloc", "system")
+_DIST = "cmeel-mimalloc"
+# Set in the environment of the restarted process: it never restarts again, even where
+# the dynamic loader could not preload the library (it warns, and the process goes on).
+# Its value is LD_PRELOAD as it was before ("" for unset).
+_RESTARTED = "_TORO_BALANCE_ALLOCATOR_RESTARTED"
+
+
+class AllocatorError(RuntimeError):
+    """``TORO_BALANCE_ALLOCATOR`` asks for what cannot be had; the message says why."""
+
+
+def choice(environ: dict[str, str] | os._Environ[str] | None = None) -> str:
+    """The validated ``TORO_BALANCE_ALLOCATOR`` (``auto`` when unset or empty)."""
+    env = os.environ if environ is None else environ
+    value = env.get(ENV, "").strip().lower() or "auto"
+    if value not in CHOICES:
+        raise AllocatorError(f"{ENV}={env.get(ENV)!r}: must be one of {', '.join(CHOICES)}")
+    return value
+
+
+def library_path() -> str | None:
+    """The installed mimalloc shared library (``cmeel-mimalloc``), or None."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        dist = metadata.distribution(_DIST)
+    except metadata.PackageNotFoundError:
+        return None
+    for f in sorted(dist.files or [], key=str):
+        name = f.name
+        if name.startswith("libmimalloc.so.") and name.count(".") == 2:  # libmimalloc.so.N
+            path = str(dist.locate_file(f))
+            if os.path.isfile(path):
+                return os.path.realpath(path)
+    return None
+
+
+def version() -> str | None:
+    try:
+        return metadata.version(_DIST)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _mapped(path: str) -> bool:
+    """Whether ``path`` (a real path) is mapped into this process."""
+    try:
+        with open("/proc/self/maps", encoding="utf-8", errors="replace") as f:
+            return any(line.rstrip().endswith(path) for line in f)
+    except OSError:
+        return False
+
+
+def active() -> str:
+    """``"mimalloc"`` when the installed mimalloc is mapped into this process (it was
+    preloaded: it serves every allocation), else ``"system"``."""
+    path = library_path()
+    return "mimalloc" if path is not None and _mapped(path) else "system"
+
+
+def describe() -> dict[str, str | None]:
+    """For reports: the allocator in use, its version and library."""
+    name = active()
+    return {
+        "allocator": name,
+        "version": version() if name == "mimalloc" else None,
+        "library": library_path() if name == "mimalloc" else None,
+        "choice": os.environ.get(ENV, "") or "auto",
+    }
+
+
+def restart_command(
+    environ: dict[str, str] | os._Environ[str] | None = None, restarted: bool = False
+) -> tuple[list[str], dict[str, str]] | None:
+    """The argv and environment to restart this process with mimalloc preloaded, or None
+    when it goes on as it is: mimalloc already in place, not wanted, not installed, an
+    allocator preloaded by the user, or ``restarted`` (this is the restarted process).
+
+    Raises:
+        AllocatorError: ``TORO_BALANCE_ALLOCATOR`` is not one of :data:`CHOICES`, or is
+            ``mimalloc`` where it cannot be had.
+    """
+    env = dict(os.environ if environ is None else environ)
+    want = choice(env)
+    if want == "system":
+        return None
+    path = library_path()
+    if path is not None and _mapped(path):
+        return None
+    preload = env.get("LD_PRELOAD", "")
+    if want == "mimalloc":
+        if path is None:
+            raise AllocatorError(
+                f"{ENV}=mimalloc: the {_DIST} package is not installed (Linux only)"
+            )
+        if restarted:
+            raise AllocatorError(f"{ENV}=mimalloc: the dynamic loader did not preload {path}")
+        if "malloc" in preload:
+            raise AllocatorError(
+                f"{ENV}=mimalloc: LD_PRELOAD already names an allocator ({preload})"
+            )
+    if path is None or restarted or "malloc" in preload:
+        return None
+    argv = list(getattr(sys, "orig_argv", []))
+    if not sys.executable or not argv:
+        return None
+    env["LD_PRELOAD"] = f"{path}:{preload}" if preload else path
+    env[_RESTARTED] = preload
+    return argv, env
+
+
+def use_mimalloc() -> None:
+    """Restart this process under mimalloc when :func:`restart_command` says so (the
+    call does not return then); otherwise return. Call it first thing in a program's
+    entry point, never from a library: it replaces the process.
+
+    Raises:
+        AllocatorError: see :func:`restart_command`.
+    """
+    before = os.environ.pop(_RESTARTED, None)
+    restarted = before is not None
+    if restarted:  # LD_PRELOAD as it was: what this process starts does not inherit it
+        if before:
+            os.environ["LD_PRELOAD"] = before
+        else:
+            os.environ.pop("LD_PRELOAD", None)
+    cmd = restart_command(restarted=restarted)
+    if cmd is None:
+        return
+    argv, env = cmd
+    sys.stdout.flush()
+    sys.stderr.flush()
+    try:
+        os.execve(sys.executable, argv, env)
+    except OSError:
+        return  # (not restartable here: go on with the system's allocator)
+
+
+@contextlib.contextmanager
+def preload_for_children() -> Iterator[None]:
+    """Within the block, processes started from this one inherit mimalloc when it
+    serves this process (``LD_PRELOAD`` set for the block, then put back)."""
+    path = library_path()
+    if path is None or active() != "mimalloc":
+        yield
+        return
+    before = os.environ.get("LD_PRELOAD")
+    os.environ["LD_PRELOAD"] = f"{path}:{before}" if before else path
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("LD_PRELOAD", None)
+        else:
+            os.environ["LD_PRELOAD"] = before
+
+
+def main() -> int:
+    path = library_path()
+    if path is None:
+        sys.stderr.write(f"toro_balance.allocator: {_DIST} is not installed (Linux only)\n")
+        return 1
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
