@@ -21,7 +21,9 @@ Python processes that simulate, are started under it (:func:`preload_for_childre
 
 Your own scripts get it with ``LD_PRELOAD=$(python -m toro_balance.allocator) python
 script.py``; ``python -m toro_balance.allocator`` prints the library's path (exit code 1
-and nothing on stdout where it is not installed).
+and nothing on stdout where it is not installed). A tool that follows the process it
+started (a profiler, valgrind) sees the restart as an ``exec``: preload the library
+yourself that way (nothing restarts then), or set ``TORO_BALANCE_ALLOCATOR=system``.
 
 Standard library only: this runs before the rest of the package is imported.
 """
