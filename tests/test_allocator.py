@@ -111,11 +111,20 @@ def test_the_restarted_process_puts_ld_preload_back(fake_library, monkeypatch):
 
 
 def test_workers_can_be_started_under_it(fake_library, monkeypatch):
-    monkeypatch.setattr(allocator, "active", lambda: "mimalloc")
+    monkeypatch.setattr(allocator, "_mapped", lambda path: path == fake_library)
     monkeypatch.setenv("LD_PRELOAD", "/opt/libtrace.so")
     with allocator.preload_for_children():
         assert os.environ["LD_PRELOAD"] == f"{fake_library}:/opt/libtrace.so"
     assert os.environ["LD_PRELOAD"] == "/opt/libtrace.so"
-    monkeypatch.setattr(allocator, "active", lambda: "system")  # not here: nor there
+    monkeypatch.setattr(allocator, "_mapped", lambda path: False)  # not here: nor there
     with allocator.preload_for_children():
         assert os.environ["LD_PRELOAD"] == "/opt/libtrace.so"
+
+
+def test_the_allocator_in_use_is_read_off_the_process(monkeypatch):
+    maps = ["/usr/lib/x86_64-linux-gnu/libc.so.6", "/usr/bin/python3.11"]
+    monkeypatch.setattr(allocator, "_maps", lambda: maps)
+    assert allocator.active() == "system"
+    maps.append("/usr/lib/x86_64-linux-gnu/libjemalloc.so.2")  # one the user preloaded
+    assert allocator.active() == "jemalloc"
+    assert allocator.describe()["version"] is None  # (not this package's mimalloc)

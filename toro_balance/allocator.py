@@ -82,29 +82,47 @@ def version() -> str | None:
         return None
 
 
-def _mapped(path: str) -> bool:
-    """Whether ``path`` (a real path) is mapped into this process."""
+def _maps() -> list[str]:
+    """The paths of the files mapped into this process (Linux), [] where unknown."""
     try:
         with open("/proc/self/maps", encoding="utf-8", errors="replace") as f:
-            return any(line.rstrip().endswith(path) for line in f)
+            fields = [line.split(None, 5) for line in f]
     except OSError:
-        return False
+        return []
+    return [x[5].strip() for x in fields if len(x) == 6]  # (anonymous maps have no path)
+
+
+def _mapped(path: str) -> bool:
+    """Whether ``path`` (a real path) is mapped into this process."""
+    return path in _maps()
+
+
+# Allocators that serve a process when preloaded: a name in the file name -> reported.
+_KNOWN = ("mimalloc", "jemalloc", "tcmalloc")
 
 
 def active() -> str:
-    """``"mimalloc"`` when the installed mimalloc is mapped into this process (it was
-    preloaded: it serves every allocation), else ``"system"``."""
-    path = library_path()
-    return "mimalloc" if path is not None and _mapped(path) else "system"
+    """The allocator serving this process: ``"mimalloc"``, ``"jemalloc"`` or
+    ``"tcmalloc"`` when such a library is mapped (it was preloaded: it serves every
+    allocation), else ``"system"``."""
+    for path in _maps():
+        name = os.path.basename(path)
+        for known in _KNOWN:
+            if name.startswith(f"lib{known}"):
+                return known
+    return "system"
 
 
 def describe() -> dict[str, str | None]:
-    """For reports: the allocator in use, its version and library."""
+    """For reports: the allocator in use; the version and library of this package's
+    mimalloc when that is the one."""
     name = active()
+    ours = library_path()
+    own = ours is not None and _mapped(ours)
     return {
         "allocator": name,
-        "version": version() if name == "mimalloc" else None,
-        "library": library_path() if name == "mimalloc" else None,
+        "version": version() if own else None,
+        "library": ours if own else None,
         "choice": os.environ.get(ENV, "") or "auto",
     }
 
@@ -181,7 +199,7 @@ def preload_for_children() -> Iterator[None]:
     """Within the block, processes started from this one inherit mimalloc when it
     serves this process (``LD_PRELOAD`` set for the block, then put back)."""
     path = library_path()
-    if path is None or active() != "mimalloc":
+    if path is None or not _mapped(path):
         yield
         return
     before = os.environ.get("LD_PRELOAD")
