@@ -13,7 +13,7 @@ if __name__ == "__main__":  # first, before the heavy imports: run under mimallo
     # about 13 % faster, toro_balance/allocator.py), as toro-balance itself does
     from toro_balance.allocator import use_mimalloc
 
-    use_mimalloc()
+    use_mimalloc("compose_your_own.py")
 
 import argparse
 

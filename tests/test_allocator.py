@@ -87,13 +87,26 @@ def test_a_bad_choice_stops_the_program_with_one_line():
     assert p.stderr.strip().splitlines() == [
         f"toro-balance: error: {ENV}='fast': must be one of auto, mimalloc, system"
     ]
+    # The demo checks it first too, before its heavy imports and any simulation.
+    env = {**os.environ, ENV: "fast"}
+    p = subprocess.run(
+        [sys.executable, "-m", "toro_balance.demo", "--out", "unused"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == [
+        f"toro_balance.demo: error: {ENV}='fast': must be one of auto, mimalloc, system"
+    ]
 
 
 def test_calls_from_python_never_restart(monkeypatch, capsys):
     # cli.main(argv) from a script or a test runs in the caller's process as it is.
     from toro_balance import cli
 
-    monkeypatch.setattr(allocator, "use_mimalloc", lambda: pytest.fail("restarted"))
+    monkeypatch.setattr(allocator, "use_mimalloc", lambda *a: pytest.fail("restarted"))
     assert cli.main(["info"]) == 0
     assert "allocator" in capsys.readouterr().out
 

@@ -167,14 +167,21 @@ def restart_command(
     return argv, env
 
 
-def use_mimalloc() -> None:
+def use_mimalloc(prog: str = "toro-balance") -> None:
     """Restart this process under mimalloc when :func:`restart_command` says so (the
     call does not return then); otherwise return. Call it first thing in a program's
-    entry point, never from a library: it replaces the process.
-
-    Raises:
-        AllocatorError: see :func:`restart_command`.
+    entry point, never from a library: it replaces the process. Where
+    ``TORO_BALANCE_ALLOCATOR`` asks for what cannot be had (:class:`AllocatorError`)
+    the program stops with one line, ``PROG: error: ...``, and exit code 2.
     """
+    try:
+        _use_mimalloc()
+    except AllocatorError as e:
+        sys.stderr.write(f"{prog}: error: {e}\n")
+        raise SystemExit(2) from None
+
+
+def _use_mimalloc() -> None:
     before = os.environ.pop(_RESTARTED, None)
     restarted = before is not None
     if restarted:  # LD_PRELOAD as it was: what this process starts does not inherit it

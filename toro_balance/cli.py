@@ -248,12 +248,9 @@ def _finish_run(args: argparse.Namespace, path: Any, result: Any, meshcat: Any) 
 
 def main(argv: list[str] | None = None) -> int:
     if argv is None:  # the program itself (not a call from Python): under mimalloc
-        from . import allocator  # (standard library only; allocator.py says why)
+        from .allocator import use_mimalloc  # (standard library only: allocator.py)
 
-        try:
-            allocator.use_mimalloc()  # (restarts the process, or returns)
-        except allocator.AllocatorError as e:
-            return _fail(str(e))
+        use_mimalloc("toro-balance")  # (restarts the process, or returns)
     try:
         return _main(argv)
     except BrokenPipeError:
