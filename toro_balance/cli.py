@@ -261,7 +261,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
-    parser = _Parser(prog="toro-balance", description=__doc__.splitlines()[0])
+    parser = _Parser(
+        prog="toro-balance",
+        description="Passivity-based multi-contact balancing of the humanoid TORO on Drake "
+        "(Henze, Roa, Ott, IJRR 2016): scenarios, benchmarks, sweeps.",
+        epilog="exit codes: 0 done, 1 the run failed (--require-up and a fall), 2 bad input, "
+        "141 the output's reader went away. TORO_BALANCE_ALLOCATOR=auto|mimalloc|system "
+        "chooses the allocator (README, Command line). `toro-balance COMMAND --help` for a "
+        "command's options.",
+    )
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     sub.add_parser("list", help="scenarios with one-line descriptions")
     sub.add_parser("info", help="versions, the compiled kernel and the allocator in use")
