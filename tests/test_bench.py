@@ -56,4 +56,5 @@ def test_bench_quick_writes_complete_json(tmp_path):
     expected = "mimalloc" if allocator.library_path() is not None else "system"
     assert b["machine"]["allocator"] == expected
     assert b["memory"]["peak_rss_MB"] > 50  # (Drake and TORO's plant alone take more)
+    assert b["memory"]["stand_growth_MB_per_simulated_s"] >= 0.0  # (it keeps its logs)
     assert set(b["scaling"]["contacts"]) == {"2", "4", "6", "8"}

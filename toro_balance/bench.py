@@ -170,15 +170,19 @@ def bench(quick: bool = False) -> dict[str, Any]:
     # control loop) is the yardstick of the machine's speed during these runs.
     dur = 1.0 if quick else 5.0
     runs: dict[str, list[float]] = {"stand": [], "tracking": [], "stand_joint_pd": []}
+    growth: list[float] = []
     for _ in range(1 if quick else 3):
         for name, factors in runs.items():
             scenario = load_scenario(scenario_path(name), [f"duration={dur}"])
             station = build_diagram(scenario)
             sim = Simulator(station.diagram)
             sim.Initialize()
+            rss0 = _rss_MB()
             t0 = time.perf_counter()
             sim.AdvanceTo(dur)
             factors.append(dur / (time.perf_counter() - t0))
+            if name == "stand":
+                growth.append((_rss_MB() - rss0) / dur)
     med = {name: float(np.median(f)) for name, f in runs.items()}
     out["real_time_factor"] = {"stand": med["stand"], "tracking": med["tracking"]}
     out["real_time_factor_runs"] = runs
@@ -200,9 +204,22 @@ def bench(quick: bool = False) -> dict[str, Any]:
     rounds = [[_legged_tick_p50(legs, n) for legs in counts] for _ in range(3)]
     for i, legs in enumerate(counts):
         out["scaling"]["contacts"][str(legs)] = float(np.median([r[i] for r in rounds]))
-    # Peak resident memory of the whole benchmark process (Linux reports KiB).
-    out["memory"] = {"peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+    # Peak resident memory of the whole benchmark process (Linux reports KiB), and how
+    # fast a running stand grows (its logs, mostly: 200 Hz by default).
+    out["memory"] = {
+        "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "stand_growth_MB_per_simulated_s": float(np.median(growth)),
+    }
     return out
+
+
+def _rss_MB() -> float:
+    """The process's resident memory now (Linux), else its peak so far."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _legged_tick_p50(num_legs: int, n_ticks: int) -> float:
@@ -254,7 +271,9 @@ def main(quick: bool = False) -> dict[str, Any]:
     print(
         f"allocator: {m['allocator']}"
         + (f" {m['version']}" if m["version"] else "")
-        + f"; peak resident memory {result['memory']['peak_rss_MB']:.0f} MB"
+        + f"; peak resident memory {result['memory']['peak_rss_MB']:.0f} MB, a running "
+        f"stand grows {result['memory']['stand_growth_MB_per_simulated_s']:.2f} MB per "
+        "simulated second"
     )
     print(
         "tick p50 vs balancing contacts: "
