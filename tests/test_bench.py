@@ -56,5 +56,7 @@ def test_bench_quick_writes_complete_json(tmp_path):
     expected = "mimalloc" if allocator.library_path() is not None else "system"
     assert b["machine"]["allocator"] == expected
     assert b["memory"]["peak_rss_MB"] > 50  # (Drake and TORO's plant alone take more)
-    assert b["memory"]["stand_growth_MB_per_simulated_s"] >= 0.0  # (it keeps its logs)
+    # The logs of stand: nine loggers, 200 samples per simulated second of a few hundred
+    # numbers in all (8 bytes each), so between 0.1 and 1 MB per simulated second.
+    assert 0.1 < b["memory"]["stand_logs_MB_per_simulated_s"] < 1.0
     assert set(b["scaling"]["contacts"]) == {"2", "4", "6", "8"}

@@ -170,19 +170,18 @@ def bench(quick: bool = False) -> dict[str, Any]:
     # control loop) is the yardstick of the machine's speed during these runs.
     dur = 1.0 if quick else 5.0
     runs: dict[str, list[float]] = {"stand": [], "tracking": [], "stand_joint_pd": []}
-    growth: list[float] = []
+    log_rate = 0.0
     for _ in range(1 if quick else 3):
         for name, factors in runs.items():
             scenario = load_scenario(scenario_path(name), [f"duration={dur}"])
             station = build_diagram(scenario)
             sim = Simulator(station.diagram)
             sim.Initialize()
-            rss0 = _rss_MB()
             t0 = time.perf_counter()
             sim.AdvanceTo(dur)
             factors.append(dur / (time.perf_counter() - t0))
             if name == "stand":
-                growth.append((_rss_MB() - rss0) / dur)
+                log_rate = _log_MB(station, sim.get_context()) / dur
     med = {name: float(np.median(f)) for name, f in runs.items()}
     out["real_time_factor"] = {"stand": med["stand"], "tracking": med["tracking"]}
     out["real_time_factor_runs"] = runs
@@ -204,22 +203,22 @@ def bench(quick: bool = False) -> dict[str, Any]:
     rounds = [[_legged_tick_p50(legs, n) for legs in counts] for _ in range(3)]
     for i, legs in enumerate(counts):
         out["scaling"]["contacts"][str(legs)] = float(np.median([r[i] for r in rounds]))
-    # Peak resident memory of the whole benchmark process (Linux reports KiB), and how
-    # fast a running stand grows (its logs, mostly: 200 Hz by default).
+    # Peak resident memory of the whole benchmark process (Linux reports KiB), and what
+    # a running stand's logs add per simulated second (its loggers keep every sample).
     out["memory"] = {
         "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-        "stand_growth_MB_per_simulated_s": float(np.median(growth)),
+        "stand_logs_MB_per_simulated_s": log_rate,
     }
     return out
 
 
-def _rss_MB() -> float:
-    """The process's resident memory now (Linux), else its peak so far."""
-    try:
-        with open("/proc/self/statm") as f:
-            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
-    except (OSError, ValueError, IndexError):
-        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+def _log_MB(station: Any, root: Any) -> float:
+    """The samples and sample times the station's loggers hold [MB]."""
+    total = 0
+    for logger in station.loggers.values():
+        log = logger.FindLog(root)
+        total += log.num_samples() * (logger.get_input_port().size() + 1) * 8
+    return total / 2**20
 
 
 def _legged_tick_p50(num_legs: int, n_ticks: int) -> float:
@@ -271,8 +270,8 @@ def main(quick: bool = False) -> dict[str, Any]:
     print(
         f"allocator: {m['allocator']}"
         + (f" {m['version']}" if m["version"] else "")
-        + f"; peak resident memory {result['memory']['peak_rss_MB']:.0f} MB, a running "
-        f"stand grows {result['memory']['stand_growth_MB_per_simulated_s']:.2f} MB per "
+        + f"; peak resident memory {result['memory']['peak_rss_MB']:.0f} MB; a running "
+        f"stand's logs take {result['memory']['stand_logs_MB_per_simulated_s']:.2f} MB per "
         "simulated second"
     )
     print(
