@@ -34,7 +34,6 @@ import contextlib
 import os
 import sys
 from collections.abc import Iterator
-from importlib import metadata
 
 ENV = "TORO_BALANCE_ALLOCATOR"
 CHOICES = ("auto", "mimalloc", "system")
@@ -59,23 +58,29 @@ def choice(environ: dict[str, str] | os._Environ[str] | None = None) -> str:
 
 
 def library_path() -> str | None:
-    """The installed mimalloc shared library (``cmeel-mimalloc``), or None."""
+    """The installed mimalloc shared library (``cmeel-mimalloc`` puts it in
+    ``cmeel.prefix/lib`` of its site-packages), or None. Found by a look at the paths,
+    not through ``importlib.metadata``: its import alone took 40 ms, at every start of
+    the command line and again in the restarted process."""
     if not sys.platform.startswith("linux"):
         return None
-    try:
-        dist = metadata.distribution(_DIST)
-    except metadata.PackageNotFoundError:
-        return None
-    for f in sorted(dist.files or [], key=str):
-        name = f.name
-        if name.startswith("libmimalloc.so.") and name.count(".") == 2:  # libmimalloc.so.N
-            path = str(dist.locate_file(f))
-            if os.path.isfile(path):
-                return os.path.realpath(path)
+    for entry in sys.path:
+        lib = os.path.join(entry or ".", "cmeel.prefix", "lib")
+        try:
+            names = sorted(os.listdir(lib))
+        except OSError:
+            continue
+        for name in names:  # libmimalloc.so.N (not the unversioned link, nor .so.N.M)
+            if name.startswith("libmimalloc.so.") and name.count(".") == 2:
+                path = os.path.join(lib, name)
+                if os.path.isfile(path):
+                    return os.path.realpath(path)
     return None
 
 
 def version() -> str | None:
+    from importlib import metadata  # (only for reports: see library_path)
+
     try:
         return metadata.version(_DIST)
     except metadata.PackageNotFoundError:
@@ -105,7 +110,11 @@ def active() -> str:
     """The allocator serving this process: ``"mimalloc"``, ``"jemalloc"`` or
     ``"tcmalloc"`` when such a library is mapped (it was preloaded: it serves every
     allocation), else ``"system"``."""
-    for path in _maps():
+    return _serving(_maps())
+
+
+def _serving(maps: list[str]) -> str:
+    for path in maps:
         name = os.path.basename(path)
         for known in _KNOWN:
             if name.startswith(f"lib{known}"):
@@ -116,15 +125,20 @@ def active() -> str:
 def describe() -> dict[str, str | None]:
     """For reports: the allocator in use; the version and library of this package's
     mimalloc when that is the one."""
-    name = active()
+    maps = _maps()
     ours = library_path()
-    own = ours is not None and _mapped(ours)
+    own = ours is not None and ours in maps
     return {
-        "allocator": name,
+        "allocator": _serving(maps),
         "version": version() if own else None,
         "library": ours if own else None,
         "choice": os.environ.get(ENV, "") or "auto",
     }
+
+
+def _prepended(path: str, preload: str | None) -> str:
+    """LD_PRELOAD naming ``path`` first, then what ``preload`` named."""
+    return f"{path}:{preload}" if preload else path
 
 
 def restart_command(
@@ -162,7 +176,7 @@ def restart_command(
     argv = list(getattr(sys, "orig_argv", []))
     if not sys.executable or not argv:
         return None
-    env["LD_PRELOAD"] = f"{path}:{preload}" if preload else path
+    env["LD_PRELOAD"] = _prepended(path, preload)
     env[_RESTARTED] = preload
     return argv, env
 
@@ -210,7 +224,7 @@ def preload_for_children() -> Iterator[None]:
         yield
         return
     before = os.environ.get("LD_PRELOAD")
-    os.environ["LD_PRELOAD"] = f"{path}:{before}" if before else path
+    os.environ["LD_PRELOAD"] = _prepended(path, before)
     try:
         yield
     finally:
