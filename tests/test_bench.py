@@ -16,9 +16,17 @@ def test_bench_quick_writes_complete_json(tmp_path):
     p = run_cli("bench", "--quick", "--json", str(out), timeout=900)
     assert p.returncode == 0, p.stderr
     b = json.loads(out.read_text())
-    assert b["kernel"].startswith(("native:", "numpy:"))
-    parts = {"estimator", "plant_queries", "qp_assembly", "qp_solve", "torque_mapping", "other"}
-    for key in ("controller_tick_us", "controller_tick_numpy_us"):
+    assert b["compiled"].startswith("numba")
+    parts = {
+        "estimator",
+        "plant_queries",
+        "feedforward",
+        "qp_assembly",
+        "qp_solve",
+        "torque_mapping",
+        "other",
+    }
+    for key in ("controller_tick_us",):
         tick = b[key]
         assert {
             "p50",
@@ -29,14 +37,13 @@ def test_bench_quick_writes_complete_json(tmp_path):
             "estimator_update_p50",
         } <= (tick.keys())
         assert set(tick["breakdown"]) == parts
-        assert all(v > 0 for v in tick["breakdown"].values())
+        # stand holds its references: no feed-forward; every other stage runs each tick.
+        assert tick["breakdown"]["feedforward"] == 0
+        assert all(v > 0 for k, v in tick["breakdown"].items() if k != "feedforward")
         assert tick["estimator_update_p50"] > 0  # the recapture event is in the tick
         iso = b[key.replace("_us", "_isolated_us")]
         assert iso["total"] == pytest.approx(iso["estimator"] + iso["balancer"])
-    assert b["controller_tick_us"]["kernel"] == (
-        "native" if b["kernel"].startswith("native") else "numpy"
-    )
-    for backend in ("native", "daqp", "osqp", "clarabel"):
+    for backend in ("daqp", "osqp", "clarabel"):
         q = b["qp"][backend]
         assert {"p50_us", "p99_us", "max_error_N", "max_violation_N"} <= q.keys()
         # Accuracy is a property, not a time: every back end within 1 N of the
@@ -60,3 +67,6 @@ def test_bench_quick_writes_complete_json(tmp_path):
     # numbers in all (8 bytes each), so between 0.1 and 1 MB per simulated second.
     assert 0.1 < b["memory"]["stand_logs_MB_per_simulated_s"] < 1.0
     assert set(b["scaling"]["contacts"]) == {"2", "4", "6", "8"}
+    # Start-up with an empty compile cache (numba compiles core) and a filled one.
+    up = b["startup"]
+    assert up["first_run_s"] > up["cached_run_s"] > 0

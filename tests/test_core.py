@@ -289,7 +289,7 @@ def test_symmetric_stance_splits_the_weight_evenly(backend):
 def test_qp_meets_hard_constraints_within_tolerance(backend, rng):
     # Tolerances: the active-set solvers and Clarabel are exact to ~1e-6; OSQP's eps
     # 1e-6 gives <0.05 N.
-    tol = {"native": 1e-6, "daqp": 1e-6, "clarabel": 1e-5, "osqp": 0.05}[backend]
+    tol = {"daqp": 1e-6, "clarabel": 1e-5, "osqp": 0.05}[backend]
     solver = None
     for _ in range(10):
         p_WC = np.array(

@@ -187,12 +187,10 @@ def test_feedforward_applies_the_damped_pseudo_inverse_of_36(toro, rng):
 def test_a_table_welded_to_the_world_is_not_part_of_the_robot():
     """A user's plant may hold bodies welded to the world (AddBalancingController accepts
     it without a controller plant: no extra DoFs). Their mass is not the robot's: the
-    model's mass and CoM (read off the mass matrix, on the numpy and the kernel paths)
-    are TORO's alone, not the plant's total (126.4 kg with a 50 kg table)."""
+    model's mass and CoM (read off the mass matrix) are TORO's alone, not the plant's
+    total (126.4 kg with a 50 kg table)."""
     from pydrake.math import RigidTransform
     from pydrake.multibody.tree import SpatialInertia
-
-    from toro_balance import kernel
 
     plant = MultibodyPlant(0.001)
     robot = add_toro(plant)
@@ -208,49 +206,4 @@ def test_a_table_welded_to_the_world_is_not_part_of_the_robot():
     assert m.mass == pytest.approx(plant.CalcTotalMass(ctx, [robot]), rel=1e-12)
     x = plant.GetPositionsAndVelocities(ctx)
     expected = plant.CalcCenterOfMassPositionInWorld(ctx, [robot])
-    b = m.query_buffers()
-    m.query_into(x, b)
-    np.testing.assert_allclose(b["p_WC"], expected, atol=1e-12)
-    if kernel.available():
-        assert m.attach_tree_kinematics(b)
-        m.query_into(x, b)
-        np.testing.assert_allclose(b["p_WC"], expected, atol=1e-12)
-
-
-def test_a_joint_the_kernel_cannot_carry_keeps_drakes_mass_matrix(rng):
-    """A prismatic joint off the end effectors' paths (a sliding sensor mast on the
-    torso): the compiled tree still gives the end effectors' kinematics, and the mass
-    matrix comes from Drake; the quantities equal Drake's (1e-12 of their scale)."""
-    from pydrake.math import RigidTransform
-    from pydrake.multibody.tree import FixedOffsetFrame, PrismaticJoint, SpatialInertia
-
-    from toro_balance import kernel
-
-    if not kernel.available():
-        pytest.skip(kernel.status())
-    plant = MultibodyPlant(0.0)
-    robot = add_toro(plant)
-    mast = plant.AddRigidBody("mast", robot, SpatialInertia.SolidBoxWithMass(2.0, 0.1, 0.1, 0.3))
-    torso = plant.GetBodyByName("torso", robot)
-    plant.AddJoint(
-        PrismaticJoint(
-            "mast_slide",
-            plant.AddFrame(
-                FixedOffsetFrame("mast_mount", torso.body_frame(), RigidTransform([0, 0, 0.3]))
-            ),
-            mast.body_frame(),
-            [0.0, 0.0, 1.0],
-        )
-    )
-    plant.Finalize()
-    m = RobotModel(plant, list(TORO_END_EFFECTORS.values()), "pelvis")
-    b = m.query_buffers()
-    assert m.attach_tree_kinematics(b)
-    assert not m._tree.has_mass_matrix
-    x = _random_state(plant, rng)
-    m.query_into(x, b)
-    ref = m.query_buffers()
-    RobotModel(plant, list(TORO_END_EFFECTORS.values()), "pelvis").query_into(x, ref)
-    for name in ("M_D", "J_D", "p_WE", "R_WE", "p_WC"):
-        scale = max(1.0, float(np.abs(ref[name]).max()))
-        np.testing.assert_allclose(b[name], ref[name], atol=1e-12 * scale, err_msg=name)
+    np.testing.assert_allclose(m.update(x).p_WC, expected, atol=1e-12)

@@ -1,8 +1,11 @@
-"""``toro-balance bench``: controller tick, QP back ends, real-time factors, scaling.
+"""``toro-balance bench``: controller tick, QP back ends, real-time factors, scaling,
+start-up.
 
 Wall-clock figures on the machine it runs on; the README reports one run and how to
 reproduce it. Nothing here is asserted by the tests except that it runs and the JSON is
-complete.
+complete. The systems carry no timing code of their own (the balancer's
+``tick_time_s`` diagnostic aside): the bench times them from outside, by wrapping their
+methods while it builds and runs a diagram (:class:`_Probe`).
 """
 
 from __future__ import annotations
@@ -10,18 +13,104 @@ from __future__ import annotations
 import os
 import platform
 import resource
+import subprocess
+import sys
+import tempfile
 import time
+from collections import defaultdict
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from . import allocator, kernel
+from . import allocator, balancing, compiled
 from .config import load_scenario
 from .core.wrench_qp import max_violation
 from .diagram import build_diagram
 from .resources import scenario_path
+from .robot import RobotModel
 from .solvers import BACKENDS, WrenchQpSolver
+from .systems.balancer import MultiContactBalancer
+from .systems.estimator import BaseStateEstimator
+from .systems.sensors import AnkleForceTorque, Imu, JointEncoders
+
+# The tick's stages: (owner, attribute, stage). Sensors are evaluated inside the
+# estimator's output, which the balancer's update evaluates.
+_STAGES: tuple[tuple[Any, str, str], ...] = (
+    (Imu, "_calc", "sensors"),
+    (JointEncoders, "_calc", "sensors"),
+    (AnkleForceTorque, "_calc", "sensors"),
+    (BaseStateEstimator, "_calc", "estimator_output"),
+    (BaseStateEstimator, "_recapture", "estimator_update"),
+    (RobotModel, "update", "plant_queries"),
+    (RobotModel, "feedforward", "feedforward"),
+    (balancing, "balance_qp", "qp_assembly"),
+    (WrenchQpSolver, "solve", "qp_solve"),
+    (balancing, "balance_torques", "torque_mapping"),
+)
+
+
+class _Probe:
+    """Accumulated wall time per stage, from wrappers put around methods and functions
+    (``with probe.installed(): build and run``), and one record per balancer update:
+    (update time, {stage: time within it}). A wrapper costs ~0.3 us per call."""
+
+    def __init__(self, record_qps: bool = False) -> None:
+        self.total: dict[str, float] = defaultdict(float)
+        self.ticks: list[tuple[float, dict[str, float]]] = []
+        self.qps: list[Any] | None = [] if record_qps else None
+
+    def _timed(self, fn: Callable[..., Any], stage: str) -> Callable[..., Any]:
+        total, qps = self.total, self.qps
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            if qps is not None and stage == "qp_solve":
+                qps.append(args[1])
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                total[stage] += time.perf_counter() - t0
+
+        return timed
+
+    def _tick(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        total, ticks = self.total, self.ticks
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            before = dict(total)
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                ticks.append((time.perf_counter() - t0, before))
+
+        return timed
+
+    def steps(self) -> list[tuple[float, dict[str, float]]]:
+        """Per balancer update: (its wall time, each stage's time over its whole step,
+        from this update's start to the next one's). A step holds one update and one
+        recapture event of the estimator, which may run before or after the update; the
+        sensors run inside both. The last update (no next one) is left out."""
+        out = []
+        for (dt, before), (_, after) in zip(self.ticks, self.ticks[1:], strict=False):
+            out.append((dt, {k: v - before.get(k, 0.0) for k, v in after.items()}))
+        return out
+
+    @contextmanager
+    def installed(self) -> Iterator[_Probe]:
+        saved = [(owner, name, getattr(owner, name)) for owner, name, _ in _STAGES]
+        saved.append((MultiContactBalancer, "_update", MultiContactBalancer._update))
+        try:
+            for owner, name, stage in _STAGES:
+                setattr(owner, name, self._timed(getattr(owner, name), stage))
+            MultiContactBalancer._update = self._tick(MultiContactBalancer._update)
+            yield self
+        finally:
+            for owner, name, orig in saved:
+                setattr(owner, name, orig)
 
 
 def _pct(x: list[float]) -> dict[str, float]:
@@ -35,41 +124,44 @@ def _pct(x: list[float]) -> dict[str, float]:
 
 def _instrumented_run(
     name: str, duration: float, overrides: list[str] | None = None, record: bool = False
-):
+) -> tuple[Any, list[float], dict[str, list[float]], float, list[Any] | None]:
+    """Run a scenario with the probe installed: (station, controller ticks [s], per-tick
+    stages [s], wall time [s], the QPs solved when ``record``). A controller tick is the
+    balancer's update and the estimator's recapture event of the same step, without the
+    simulated sensors' time (a real robot's sensors cost the controller nothing)."""
     scenario = load_scenario(scenario_path(name), (overrides or []) + [f"duration={duration}"])
-    st = build_diagram(scenario)
-    alg = st.balancer.algorithm
-    if record:
-        alg.qp_recorder = []
-    st.balancer.tick_recorder = []
-    if st.estimator is not None:
-        st.estimator.update_recorder = []
-    sim = Simulator(st.diagram)
-    sim.Initialize()
-    t0 = time.perf_counter()
-    sim.AdvanceTo(duration)
-    wall = time.perf_counter() - t0
-    rec = st.balancer.tick_recorder[1:]  # skip the initialization tick
-    # The estimator's recapture event runs once per tick beside the balancer's update:
-    # its time is added to the tick (both at 1 kHz; aligned from the last tick).
-    events = st.estimator.update_recorder if st.estimator is not None else []
-    n = min(len(rec), len(events)) if events else len(rec)
-    rec = rec[len(rec) - n :]
-    extra = events[len(events) - n :] if events else [0.0] * n
-    ticks = [r[0] + e for r, e in zip(rec, extra, strict=True)]
-    stages = {k: [r[1][k] for r in rec] for k in rec[0][1]}
-    stages["estimator_update"] = list(extra)
-    stages["estimator"] = [s + e for s, e in zip(stages["estimator"], extra, strict=True)]
-    return st, ticks, stages, wall, alg.qp_recorder
+    probe = _Probe(record_qps=record)
+    with probe.installed():
+        st = build_diagram(scenario)
+        sim = Simulator(st.diagram)
+        sim.Initialize()
+        probe.ticks.clear()  # (the initialization tick)
+        t0 = time.perf_counter()
+        sim.AdvanceTo(duration)
+        wall = time.perf_counter() - t0
+    ticks, stages = [], defaultdict(list)
+    for dt, parts in probe.steps():
+        sensors = parts.get("sensors", 0.0)
+        ticks.append(dt - sensors + parts.get("estimator_update", 0.0))
+        for k in ("plant_queries", "feedforward", "qp_assembly", "qp_solve", "torque_mapping"):
+            stages[k].append(parts.get(k, 0.0))
+        stages["estimator"].append(
+            parts.get("estimator_output", 0.0) - sensors + parts.get("estimator_update", 0.0)
+        )
+        stages["sensors_excluded"].append(sensors)
+        stages["estimator_update"].append(parts.get("estimator_update", 0.0))
+    return st, ticks, dict(stages), wall, probe.qps
+
+
+_PARTS = ("estimator", "plant_queries", "feedforward", "qp_assembly", "qp_solve", "torque_mapping")
 
 
 def _tick_summary(ticks: list[float], stages: dict[str, list[float]]) -> dict[str, Any]:
     """p50/p99/max of the tick and the p50 of each stage; ``other`` is the rest of the
     tick (the balancer system's own bookkeeping and the planner's outputs)."""
     t = np.asarray(ticks)
-    parts = ("estimator", "plant_queries", "qp_assembly", "qp_solve", "torque_mapping")
-    rest = t - sum(np.asarray(stages[k]) for k in parts)
-    breakdown = {k: _pct(stages[k])["p50"] for k in parts}
+    rest = t - sum(np.asarray(stages[k]) for k in _PARTS)
+    breakdown = {k: _pct(stages[k])["p50"] for k in _PARTS}
     breakdown["other"] = _pct(list(rest))["p50"]
     return {
         **_pct(ticks),
@@ -95,10 +187,9 @@ def _isolated_tick_p50(st: Any, n: int) -> dict[str, float]:
     ectx = est.GetMyContextFromRoot(root)
     edisc = est.AllocateDiscreteVariables()
     out = BasicVector(est.GetOutputPort("estimated_state").size())
-    calc = est._calc if est.kernel == "numpy" else est._calc_native
     res = {}
     for name, fn in (
-        ("estimator", lambda: (est._recapture(ectx, edisc), calc(ectx, out))),
+        ("estimator", lambda: (est._recapture(ectx, edisc), est._calc(ectx, out))),
         ("balancer", lambda: bal._update(bctx, disc)),
     ):
         times = []
@@ -109,6 +200,20 @@ def _isolated_tick_p50(st: Any, n: int) -> dict[str, float]:
         res[name] = _pct(times[n // 10 :])["p50"]
     res["total"] = res["estimator"] + res["balancer"]
     return res
+
+
+def _startup() -> dict[str, float]:
+    """Wall time of ``toro-balance run stand --duration 0.01`` in a fresh process with an
+    empty compile cache (numba compiles ``core``) and again with that cache filled."""
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        cmd = [sys.executable, "-m", "toro_balance.cli", "run", "stand", "--duration", "0.01"]
+        for key in ("first_run_s", "cached_run_s"):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, env=env, check=True, capture_output=True, timeout=900)
+            out[key] = time.perf_counter() - t0
+    return out
 
 
 def bench(quick: bool = False) -> dict[str, Any]:
@@ -122,25 +227,20 @@ def bench(quick: bool = False) -> dict[str, Any]:
             **allocator.describe(),
         },
     }
-    out["kernel"] = kernel.status()
+    out["compiled"] = compiled.status()
     # 1. Controller tick (estimator + balancer incl. the QP, without the simulated
-    # sensors' time) while standing; with the compiled kernel (when built) and numpy.
+    # sensors' time) while standing.
     n_ticks = 500 if quick else 5000
     st, ticks, stages, wall, _ = _instrumented_run("stand", n_ticks / 1000.0)
     out["controller_tick_us"] = _tick_summary(ticks, stages)
-    out["controller_tick_us"]["kernel"] = st.balancer.algorithm.kernel
     out["controller_tick_isolated_us"] = _isolated_tick_p50(st, 300 if quick else 3000)
-    numpy_kernel = ["controller.balancer.kernel=numpy", "estimator.kernel=numpy"]
-    st_np, ticks_np, stages_np, _, _ = _instrumented_run("stand", n_ticks / 1000.0, numpy_kernel)
-    out["controller_tick_numpy_us"] = _tick_summary(ticks_np, stages_np)
-    out["controller_tick_numpy_isolated_us"] = _isolated_tick_p50(st_np, 300 if quick else 3000)
 
     # 2. The QP alone, on QPs recorded from box_lift and tracking.
     qps = []
     per = 150 if quick else 1100
     for name in ("box_lift", "tracking"):
         _, _, _, _, rec = _instrumented_run(name, per / 1000.0, record=True)
-        qps += rec
+        qps += rec or []
     ref = WrenchQpSolver("clarabel", qps[0].A.shape[1], qps[0].A.shape[0])
     refs = [ref.solve(q).x for q in qps]
     out["qp"] = {
@@ -209,6 +309,8 @@ def bench(quick: bool = False) -> dict[str, Any]:
         "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "stand_logs_MB_per_simulated_s": log_rate,
     }
+    # 5. Start-up: the first run after an install compiles core; later ones load it.
+    out["startup"] = _startup()
     return out
 
 
@@ -224,29 +326,29 @@ def _log_MB(station: Any, root: Any) -> float:
 def _legged_tick_p50(num_legs: int, n_ticks: int) -> float:
     from .synthetic import build_legged_diagram
 
-    diagram, _, ports = build_legged_diagram(num_legs)
-    sim = Simulator(diagram)
-    ports.balancer.tick_recorder = []
-    sim.AdvanceTo(n_ticks * 0.001)
-    ticks = [r[0] for r in ports.balancer.tick_recorder[5:]]
+    probe = _Probe()
+    with probe.installed():
+        diagram, _, _ = build_legged_diagram(num_legs)
+        sim = Simulator(diagram)
+        sim.AdvanceTo(n_ticks * 0.001)
+    ticks = [t for t, _ in probe.steps()[5:]]
     return float(np.percentile(np.asarray(ticks) * 1e6, 50))
 
 
 def main(quick: bool = False) -> dict[str, Any]:
     """Run every benchmark and print the figures; returns them (``--json`` writes them)."""
     result = bench(quick)
-    print(f"kernel: {result['kernel']}")
-    for key, label in (("controller_tick_us", "kernel"), ("controller_tick_numpy_us", "numpy")):
-        tick = result[key]
-        iso = result[key.replace("_us", "_isolated_us")]
-        print(
-            f"controller tick ({label}): p50 {tick['p50']:.0f} us, p99 {tick['p99']:.0f} us, "
-            f"max {tick['max']:.0f} us ({tick['ticks']} ticks); breakdown p50 "
-            + ", ".join(f"{k} {v:.0f} us" for k, v in tick["breakdown"].items())
-            + f" (estimator's recapture event {tick['estimator_update_p50']:.0f} us of it)"
-            + f"; sensors (excluded) {tick['sensors_excluded_p50']:.0f} us; "
-            f"isolated (no simulator between ticks) {iso['total']:.0f} us"
-        )
+    print(f"compiled: {result['compiled']}")
+    tick = result["controller_tick_us"]
+    iso = result["controller_tick_isolated_us"]
+    print(
+        f"controller tick: p50 {tick['p50']:.0f} us, p99 {tick['p99']:.0f} us, "
+        f"max {tick['max']:.0f} us ({tick['ticks']} ticks); breakdown p50 "
+        + ", ".join(f"{k} {v:.0f} us" for k, v in tick["breakdown"].items())
+        + f" (estimator's recapture event {tick['estimator_update_p50']:.0f} us of it)"
+        + f"; sensors (excluded) {tick['sensors_excluded_p50']:.0f} us; "
+        f"isolated (no simulator between ticks) {iso['total']:.0f} us"
+    )
     for b in BACKENDS:
         q = result["qp"][b]
         print(
@@ -277,5 +379,10 @@ def main(quick: bool = False) -> dict[str, Any]:
     print(
         "tick p50 vs balancing contacts: "
         + ", ".join(f"{k}: {v:.0f} us" for k, v in result["scaling"]["contacts"].items())
+    )
+    up = result["startup"]
+    print(
+        f"start-up of `toro-balance run stand --duration 0.01`: {up['first_run_s']:.1f} s with "
+        f"an empty compile cache, {up['cached_run_s']:.1f} s with it filled"
     )
     return result

@@ -84,7 +84,7 @@ def _cmd_info() -> int:
     import platform
     from importlib import metadata
 
-    from . import allocator, kernel
+    from . import allocator, compiled
 
     def ver(dist: str) -> str:
         try:
@@ -99,8 +99,9 @@ def _cmd_info() -> int:
         ("drake", ver("drake")),
         ("numpy", ver("numpy")),
         ("daqp", ver("daqp")),
+        ("numba", ver("numba")),
         ("platform", platform.platform()),
-        ("kernel", kernel.status()),
+        ("compiled", compiled.status()),
         (
             "allocator",
             f"{alloc['allocator']}"
@@ -272,7 +273,7 @@ def _main(argv: list[str] | None) -> int:
     )
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     sub.add_parser("list", help="scenarios with one-line descriptions")
-    sub.add_parser("info", help="versions, the compiled kernel and the allocator in use")
+    sub.add_parser("info", help="versions, the compiled core's cache and the allocator in use")
     run = sub.add_parser("run", help="simulate a scenario headless")
     run.add_argument("scenario", help="a name from `toro-balance list` or a YAML file")
     run.add_argument("--duration", type=float, help="simulated time [s]")

@@ -101,11 +101,7 @@ class BalancerConfig:
     # How C(q, v) v_d is evaluated for mu v_d: "polarization" (exact bilinear form from
     # two bias evaluations) or "bias_at_desired" (C(q, v_d) v_d, one evaluation).
     coriolis_feedforward: str = "polarization"
-    qp_solver: str = "native"  # "native" | "daqp" | "osqp" | "clarabel"
-    # The tick's arithmetic: "auto" runs the compiled kernel when it was built at
-    # install time (toro_balance.kernel.status() says), else numpy; "numpy" always the
-    # numpy reference; "native" requires the compiled kernel.
-    kernel: str = "auto"
+    qp_solver: str = "daqp"  # "daqp" | "osqp" | "clarabel"
     pinv_damping: float = 0.01  # rho of (36)
     # rho^2 I added to Lambda^-1 in (38); 0 is (38) exactly. The damping keeps the
     # projector well conditioned near a singular arm (with the nominal posture's hanging
@@ -200,9 +196,6 @@ class EstimatorConfig:
     # contacts (NaN) keep their alpha_i.
     load_weighting: bool = True
     load_range: list[float] = _vec(10.0, 60.0)
-    # "auto": the compiled estimation when built (toro_balance.kernel), else numpy;
-    # "numpy" or "native" force one (as BalancerConfig.kernel).
-    kernel: str = "auto"
 
 
 # ----------------------------------------------------------------------------- planner
@@ -643,7 +636,6 @@ def validate_estimator(e: EstimatorConfig, key: str = "estimator") -> None:
             raise ConfigError(f"'{key}.{sub}': {msg}")
 
     need(0.0 <= e.alpha_imu <= 1.0, "alpha_imu", "must be in [0, 1]")
-    need(e.kernel in ("auto", "native", "numpy"), "kernel", "must be auto, native or numpy")
     r = e.load_range
     need(
         len(r) == 2 and all(math.isfinite(x) for x in r) and 0.0 <= r[0] < r[1],
@@ -673,11 +665,10 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
             "must be " + ("> 0" if strict else ">= 0"),
         )
     need(
-        b.qp_solver in ("native", "daqp", "osqp", "clarabel"),
+        b.qp_solver in ("daqp", "osqp", "clarabel"),
         "qp_solver",
-        "must be native, daqp, osqp or clarabel",
+        f"'{b.qp_solver}' is not a QP back end; choose daqp, osqp or clarabel",
     )
-    need(b.kernel in ("auto", "native", "numpy"), "kernel", "must be auto, native or numpy")
     need(
         b.coriolis_feedforward in ("polarization", "bias_at_desired"),
         "coriolis_feedforward",

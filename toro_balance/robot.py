@@ -19,30 +19,22 @@ Quantities (all in world):
   polarization of Drake's bias term ``b(v) = C(q, v) v`` (the Christoffel form is
   symmetric, so ``C(q, v) w = (b(v + w) - b(v - w)) / 4``), or approximately as
   ``b(v_D_d) = C(q, v_D_d) v_D_d`` (``coriolis_feedforward``).
+
+Drake computes the multibody quantities (poses, Jacobians, mass matrix, bias terms) on
+the model's own context; ``core.balance.com_coordinates`` turns them into the paper's.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, JointIndex, ModelInstanceIndex
 
-from . import kernel
-from .core.spatial import rotated_grasp_matrix, skew
-from .kernel import DampedPinv
-
-
-@dataclass
-class TaskRows:
-    """The task Jacobian's CoM rows (3, nv), the end-effector Jacobians (Drake's layout)
-    and the mass matrix: what the feed-forward reads of a :class:`Kinematics`."""
-
-    J_com: np.ndarray
-    J_D: np.ndarray
-    M_D: np.ndarray
+from .core.balance import com_coordinates, com_from_mass_matrix
+from .core.spatial import skew
+from .core.torque import damped_pinv
 
 
 @dataclass
@@ -119,7 +111,7 @@ class RobotModel:
         qs = self.base.floating_positions_start()
         base_v = list(range(vs, vs + 6))
         base_q = list(range(qs, qs + 7))
-        self.joint_v = np.array([i for i in range(self.nv) if i not in base_v])
+        self.joint_v = np.array([i for i in range(self.nv) if i not in base_v], dtype=np.intp)
         self.joint_q = np.array([i for i in range(self.nq) if i not in base_q])
         if len(self.joint_v) != len(self.joint_q):
             raise ValueError("every joint besides the floating base must be 1-DoF")
@@ -155,81 +147,17 @@ class RobotModel:
         self._row_perm = np.concatenate(
             [[6 * i + 3, 6 * i + 4, 6 * i + 5, 6 * i, 6 * i + 1, 6 * i + 2] for i in range(k)]
         ).astype(int)
-        self._perm_ix = np.ix_(self.perm, self.perm)
-        self._T_q = np.zeros((6 + self.n, self.n))
-        self._T_q[6:] = np.eye(self.n)
         self._zero3 = np.zeros(3)
-        # The joints' velocity columns: a slice when contiguous (cheaper than fancy indexing).
-        jv = self.joint_v
-        contiguous = bool(np.all(np.diff(jv) == 1))
-        self._jv = slice(int(jv[0]), int(jv[-1]) + 1) if contiguous else jv
         self.mass = self.moving_mass()
-        # The feed-forward's damped pseudo-inverse (36); in the compiled kernel when
-        # use_kernel (the balancer sets it from BalancerConfig.kernel).
-        self.use_kernel = True
-        self._pinv: DampedPinv | None = None
-        self._hip_rows = False  # whether its Jacobian holds the constant hip rows
-        # The compiled joint-tree kinematics for the end effectors' poses and Jacobians,
-        # writing into one set of buffers (attach_tree_kinematics); Drake's otherwise.
-        self._tree: Any = None
-        self._tree_b: dict[str, np.ndarray] | None = None
-        self._tree_mass = False  # whether it computes the mass matrix too
-        self._ctx_at_x = False  # whether ctx holds the last query_into's state
-        # The state (bytes) at which the joint tree holds its kinematics (the feed-forward
-        # then takes its bias terms from the tree); None: at none.
-        self._tree_x: bytes | None = None
-        # query_into's kernel program on the tree with M, reading the state from _qx.
-        self._query_prog: kernel.Program | None = None
-        self._qx = np.zeros(self.nq + self.nv)
-        self._qs = qs
-
-    def attach_tree_kinematics(self, b: dict[str, np.ndarray]) -> bool:
-        """Let :meth:`query_into` compute the end-effector poses and Jacobians with the
-        compiled joint-tree kinematics (``kernel.TreeKinematics``; tested against
-        Drake's) when it fills these buffers (the kernel's workspace). False, and
-        Drake's queries stay, without the kernel or for a tree it does not cover."""
-        if not kernel.available():
-            return False
-        try:
-            tree = self.tree_kinematics(mass_matrix=True)
-        except ValueError:  # e.g. a joint the tree cannot carry off the frames' paths
-            try:
-                tree = self.tree_kinematics()
-            except ValueError:
-                return False
-        vs = self.base.floating_velocities_start_in_v()
-        tree.use_world_buffers(b["R_WE"], b["p_WE"], b["J_D"], vs)
-        tree.use_com_buffers(b["M_D"], b["p_WC"], vs)
-        self._tree_mass = tree.has_mass_matrix
-        if self._tree_mass:
-            tree.read_inertias(self.ctx)
-            tree.use_mass_buffers(b["M_D"], vs)
-            tree.use_bias_buffers(self.nv, vs)
-            self._task_bias = np.zeros(6 + 6 * self.num_ee)
-        self._tree, self._tree_b = tree, b
-        # query_into runs query_steps itself (one definition of the sequence).
-        steps = self.query_steps(self._qx, b)
-        self._query_prog = kernel.Program(steps) if steps is not None else None
-        return True
-
-    def tree_kinematics(self, mass_matrix: bool = False) -> kernel.TreeKinematics:
-        """The compiled joint-tree kinematics (``kernel.TreeKinematics``) of this model's
-        end-effector frames below its base, its ``q`` and ``qd`` in the paper's joint
-        order (``joint_q``, ``joint_v``). ValueError for a tree it does not cover."""
-        return kernel.TreeKinematics(
-            self.plant,
-            self.base,
-            self.frames,
-            {int(i): k for k, i in enumerate(self.joint_q)},
-            {int(i): k for k, i in enumerate(self.joint_v)},
-            mass_matrix=mass_matrix,
-        )
+        self._vs = vs
+        # The hip rows of the task Jacobian calT (w_c = w_WB: constant).
+        self._Jw = np.zeros((3, self.nv))
+        self._Jw[:, self.w_idx] = np.eye(3)
+        self._J_D = np.empty((6 * k, self.nv))
 
     def refresh_inertias(self) -> None:
-        """After the bodies' inertias changed in the model's context: the compiled mass
-        matrix reads them again, and the robot's mass is recomputed."""
-        if self._tree is not None and self._tree_mass:
-            self._tree.read_inertias(self.ctx)
+        """After the bodies' inertias changed in the model's context: the robot's mass is
+        recomputed."""
         self.mass = self.moving_mass()
 
     def moving_mass(self) -> float:
@@ -241,13 +169,8 @@ class RobotModel:
 
     def com_from_mass_matrix(self, M: np.ndarray, p_WB: np.ndarray) -> np.ndarray:
         """The CoM of the bodies moving with the base, from the mass matrix ``M`` and the
-        base position: with v's base block (w_WB, v_WB) in world, M's (v_WB, w_WB) block
-        is -m [p_WC - p_WB]x (the kernel's ``tb_com_from_mass_matrix``, in numpy)."""
-        vs = self.base.floating_velocities_start_in_v()
-        S = M[vs + 3 : vs + 6, vs : vs + 3]
-        m = np.trace(M[vs + 3 : vs + 6, vs + 3 : vs + 6]) / 3.0
-        r = 0.5 * np.array([S[1, 2] - S[2, 1], S[2, 0] - S[0, 2], S[0, 1] - S[1, 0]]) / m
-        return p_WB + r
+        base position (``core.balance.com_from_mass_matrix``)."""
+        return com_from_mass_matrix(M, np.asarray(p_WB, dtype=float), self._vs)
 
     @property
     def num_ee(self) -> int:
@@ -274,167 +197,47 @@ class RobotModel:
 
     def set_state(self, x: np.ndarray) -> None:
         self.plant.SetPositionsAndVelocities(self.ctx, x)
-        self._ctx_at_x = False  # (not necessarily the last query_into's state)
 
     def update(self, x: np.ndarray) -> Kinematics:
-        """Compute all paper quantities at the plant state ``x`` (a copy of q, v).
-
-        One pass of plant queries (pose, frame Jacobians, mass matrix), the rest batched
-        in numpy. The CoM Jacobian is read off the mass matrix: the generalized momentum
-        conjugate to the base's world-frame translational velocity is the total linear
-        momentum, so ``M_D[v_WB rows] = m J_com`` (a test checks it against Drake's
-        ``CalcJacobianCenterOfMassTranslationalVelocity``).
-        """
-        b = self.query_buffers()
-        p_WB = self.query_into(x, b)
-        v, p_WC, M_D, p_WE, J_D = b["v"], b["p_WC"], b["M_D"], b["p_WE"], b["J_D"]
-        mass = self.mass
-        J_com = M_D[self.v_idx] / mass
-        k = len(self.frames)
-        # Paper order: rows (v, w) per frame, columns nu = (v_WB, w_WB, qdot).
-        J_rows = J_D[self._row_perm]
-        Jn = J_rows[:, self.perm]
-        V_WE = (J_rows @ v).reshape(k, 6)
-        J_bc = J_com[:, self._jv]
-        # Of Tbar^-1 (10) (``Kinematics.Tbar_inv``) only the joint columns
-        # T_q = [-J_bc; 0; I] are needed for J (12) and M22 (11).
-        T_q = self._T_q
-        T_q[0:3] = -J_bc
-        J = Jn[:, 6:] - Jn[:, 0:3] @ J_bc
-        Mbar = M_D[self._perm_ix]
-        M22 = T_q.T @ Mbar @ T_q
-        return Kinematics(
-            mass=mass,
-            p_WB=p_WB,
-            R_WB=b["R_WB"],
-            w_WB=b["w_WB"],
-            p_WC=p_WC,
-            v_WC=J_com @ v,
-            p_WE=p_WE,
-            R_WE=b["R_WE"],
-            V_WE=V_WE,
-            G=rotated_grasp_matrix(p_WC, p_WE),
-            J=J,
-            J_bc=J_bc,
-            M22=M22,
-            q_joints=b["q_j"],
-            v_joints=b["v_j"],
-            J_D=J_D,
-            J_com=J_com,
-            M_D=M_D,
-        )
-
-    def query_buffers(self) -> dict[str, np.ndarray]:
-        """Fresh arrays for :meth:`query_into` (the compiled kernel's workspace has the
-        same names and shapes)."""
-        k, nv, n = len(self.frames), self.nv, self.n
-        shapes = {
-            "v": (nv,),
-            "R_WB": (3, 3),
-            "p_WC": (3,),
-            "M_D": (nv, nv),
-            "p_WE": (k, 3),
-            "R_WE": (k, 3, 3),
-            "J_D": (6 * k, nv),  # rows (w, v) per frame, Drake's order
-            "w_WB": (3,),
-            "q_j": (n,),
-            "v_j": (n,),
-        }
-        return {name: np.empty(shape) for name, shape in shapes.items()}
-
-    def query_into(self, x: np.ndarray, b: dict[str, np.ndarray]) -> np.ndarray:
-        """The plant queries at state ``x``, written into ``b`` (:meth:`query_buffers`, or
-        the compiled kernel's ``kernel.TickWorkspace`` buffers): M_D, J_D, v, p_WC, p_WE,
-        R_WE, R_WB, w_WB, q_j, v_j. Returns p_WB. :meth:`update` does the arithmetic on
-        them in numpy, the kernel's stage 1 in C. Into the buffers attached with
-        :meth:`attach_tree_kinematics` they come from the compiled joint tree, and the
-        model's context is then not set (``feedforward`` sets it when it needs Drake)."""
+        """All paper quantities at the plant state ``x`` (q, v): Drake's queries on the
+        model's context (which is left at ``x``), then ``core.balance.com_coordinates``."""
         plant, ctx, W = self.plant, self.ctx, self.W
-        tree = self._tree
-        if tree is not None and b is self._tree_b and self._query_prog is not None:
-            # The end effectors, M and the CoM from the joint tree: no Drake query, the
-            # context not set (feedforward sets it when it asks Drake).
-            self._qx[:] = x
-            self._query_prog.run()
-            self.queried_by_kernel(x)
-            return tree.p_WB.copy()
-        v = x[self.nq :]
-        b["v"][:] = v
-        if tree is not None and b is self._tree_b:
-            # The end effectors from the joint tree, M from Drake (the tree does not
-            # carry it), the CoM from M.
-            qs = self._qs
-            tree.q[:] = x[self.joint_q]
-            tree.qd[:] = v[self.joint_v]
-            tree.compute()
-            tree.base[:] = x[qs : qs + 7]
-            tree.world()  # into b["R_WE"], b["p_WE"], b["J_D"]
-            b["R_WB"][:] = tree.R_WB
-            plant.SetPositionsAndVelocities(ctx, x)
-            b["M_D"][:] = plant.CalcMassMatrix(ctx)
-            self._ctx_at_x = True
-            tree.com()  # into b["p_WC"], from M_D
-            self._tree_x = None
-            b["w_WB"][:] = v[self.w_idx]
-            b["q_j"][:] = tree.q
-            b["v_j"][:] = tree.qd
-            return tree.p_WB.copy()
         plant.SetPositionsAndVelocities(ctx, x)
-        self._ctx_at_x = True
         X_WB = self.base.EvalPoseInWorld(ctx).GetAsMatrix34()
-        b["R_WB"][:] = X_WB[:, 0:3]
-        M = b["M_D"]
-        M[:] = plant.CalcMassMatrix(ctx)
-        b["p_WC"][:] = self.com_from_mass_matrix(M, X_WB[:, 3])
-        J_D, zero = b["J_D"], self._zero3
+        M_D = plant.CalcMassMatrix(ctx)
         X = np.array([frame.CalcPoseInWorld(ctx).GetAsMatrix34() for frame in self.frames])
-        b["R_WE"][:] = X[:, :, 0:3]
-        b["p_WE"][:] = X[:, :, 3]
+        J_D, zero = self._J_D, self._zero3
         for i, frame in enumerate(self.frames):
             J_D[6 * i : 6 * i + 6] = plant.CalcJacobianSpatialVelocity(
                 ctx, JacobianWrtVariable.kV, frame, zero, W, W
             )
-        b["w_WB"][:] = v[self.w_idx]
-        b["q_j"][:] = x[self.joint_q]
-        b["v_j"][:] = v[self.joint_v]
-        return X_WB[:, 3].copy()
-
-    def query_steps(self, x: np.ndarray, b: dict[str, np.ndarray]) -> list[kernel.Step] | None:
-        """:meth:`query_into`'s compiled path as kernel program steps reading the state
-        from the buffer ``x`` (nq + nv); None when :meth:`query_into` would ask Drake (no
-        joint tree for ``b``, or one without the mass matrix). After running them, call
-        :meth:`queried_by_kernel`."""
-        tree = self._tree
-        if tree is None or b is not self._tree_b or not self._tree_mass:
-            return None
-        v, qs = x[self.nq :], self._qs
-        steps = [
-            kernel.copy_step(v, b["v"]),
-            kernel.gather_step(self.joint_q, x, tree.q),
-            kernel.gather_step(self.joint_v, v, tree.qd),
-            tree.compute_step(),
-            kernel.copy_step(x[qs : qs + 7], tree.base),
-            tree.world_step(),
-            kernel.copy_step(tree.R_WB.ravel(), b["R_WB"].ravel()),
-            tree.mass_step(),
-            tree.com_step(),
-            kernel.gather_step(self.w_idx, v, b["w_WB"]),
-            kernel.copy_step(tree.q, b["q_j"]),
-            kernel.copy_step(tree.qd, b["v_j"]),
-        ]
-        return steps
-
-    def queried_by_kernel(self, x: np.ndarray) -> None:
-        """The buffers were filled by :meth:`query_steps` at the state ``x`` (the model's
-        context was not set to it)."""
-        self._ctx_at_x = False
-        self._tree_x = x.tobytes()
-
-    def task_rows(self, b: dict[str, np.ndarray]) -> TaskRows:
-        """What :meth:`feedforward` reads of a :class:`Kinematics`, from the kernel's
-        buffers after stage 1 (views of J_D and M_D: use them before the next query)."""
-        M_D = b["M_D"]
-        return TaskRows(J_com=M_D[self.v_idx] / self.mass, J_D=b["J_D"], M_D=M_D)
+        J_D = J_D.copy()
+        v = x[self.nq :]
+        p_WB = X_WB[:, 3].copy()
+        p_WE = np.ascontiguousarray(X[:, :, 3])
+        J_com, p_WC, v_WC, V_WE, J, M22, G, J_bc = com_coordinates(
+            M_D, J_D, v, p_WB, p_WE, self.mass, self._vs, self.joint_v
+        )
+        return Kinematics(
+            mass=self.mass,
+            p_WB=p_WB,
+            R_WB=np.ascontiguousarray(X_WB[:, 0:3]),
+            w_WB=v[self.w_idx],
+            p_WC=p_WC,
+            v_WC=v_WC,
+            p_WE=p_WE,
+            R_WE=np.ascontiguousarray(X[:, :, 0:3]),
+            V_WE=V_WE,
+            G=G,
+            J=J,
+            J_bc=J_bc,
+            M22=M22,
+            q_joints=x[self.joint_q],
+            v_joints=v[self.joint_v],
+            J_D=J_D,
+            J_com=J_com,
+            M_D=M_D,
+        )
 
     # ------------------------------------------------------------------ extras for tests
     def mass_matrix_com_coordinates(self, x: np.ndarray) -> np.ndarray:
@@ -497,7 +300,7 @@ class RobotModel:
         vdot_task_d: np.ndarray,
         rho: float,
         coriolis: str = "polarization",
-        kin: Kinematics | TaskRows | None = None,
+        kin: Kinematics | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """(ff_1, ff_2): the CoM rows (6,) and end-effector rows (6 Psi,) of
         Lambda vdot_d + mu v_d, used in (25)/(29) and (33)/(35).
@@ -508,41 +311,18 @@ class RobotModel:
                 (xdot_c, w_c, v_1, ..., v_Psi) (6 + 6 Psi,), twists (linear, angular).
             rho: damping of the pseudo-inverse (36).
             coriolis: "polarization" or "bias_at_desired" (module docstring).
-            kin: the result of ``update(x)`` (or of ``query_into`` + ``task_rows``) at
-                this ``x``, to reuse its queries (the model's context is set to ``x``
-                here when the compiled path did not set it and the joint tree does not
-                hold x).
+            kin: the result of ``update(x)``, to reuse its queries (the model's context
+                must still be at ``x``); computed here when None.
         """
         plant, ctx = self.plant, self.ctx
-        if self._pinv is None or self._pinv.native != self.use_kernel:
-            self._pinv = DampedPinv(6 + 6 * self.num_ee, self.nv, native=self.use_kernel)
-            self._hip_rows = False
-        P = self._pinv
-        v = x[self.nq :].copy()
-        # The joint tree holds its kinematics at x: its bias terms, no Drake context.
-        on_tree = kin is not None and self._tree_x is not None and self._tree_x == x.tobytes()
         if kin is None:
-            plant.SetPositionsAndVelocities(ctx, x)
-            P.J[:] = self.task_jacobian()
-            self._hip_rows = False
-            M_D = None
-        else:  # the same rows from update()'s queries at this x
-            if not on_tree and not self._ctx_at_x:  # (the compiled path did not set it)
-                plant.SetPositionsAndVelocities(ctx, x)
-                self._ctx_at_x = True
-            P.J[0:3] = kin.J_com
-            if not self._hip_rows:  # w_c = w_WB: constant rows
-                P.J[3:6] = 0.0
-                P.J[3:6, self.w_idx] = np.eye(3)
-                self._hip_rows = True
-            P.J[6:] = kin.J_D[self._row_perm]
-            M_D = kin.M_D
-        P.factor(rho)  # calT^+ of (36), applied without forming it
-        vD_d = P.apply(v_task_d)
-        if on_tree:
-            assert M_D is not None
-            return self._feedforward_tree(P, v, vD_d, vdot_task_d, M_D, coriolis)
-        vdD_d = P.apply(vdot_task_d - self.task_bias(vD_d))
+            kin = self.update(x)
+        v = x[self.nq :].copy()
+        # calT: rows (xdot_c, w_c, v_1, w_1, ...) from update()'s queries at this x.
+        calT = np.vstack((kin.J_com, self._Jw, kin.J_D[self._row_perm]))
+        P = damped_pinv(calT, rho)  # calT^+ of (36)
+        vD_d = P @ v_task_d
+        vdD_d = P @ (vdot_task_d - self.task_bias(vD_d))
         if coriolis == "polarization":
             plant.SetVelocities(ctx, v + vD_d)
             b_plus = plant.CalcBiasTerm(ctx)
@@ -553,42 +333,7 @@ class RobotModel:
             plant.SetVelocities(ctx, vD_d)
             Cw = plant.CalcBiasTerm(ctx)
         plant.SetVelocities(ctx, v)
-        if M_D is None:
-            M_D = plant.CalcMassMatrix(ctx)
-        h = P.apply_t(M_D @ vdD_d + Cw)
-        return h[0:6], h[6:]
-
-    def _feedforward_tree(
-        self,
-        P: DampedPinv,
-        v: np.ndarray,
-        vD_d: np.ndarray,
-        vdot_task_d: np.ndarray,
-        M_D: np.ndarray,
-        coriolis: str,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`feedforward`'s rest with the bias terms of the compiled joint tree
-        (``kernel.TreeKinematics.bias``, tested against Drake's): the task bias of
-        :meth:`task_bias` and C(q, v) v at the velocities it needs."""
-        tree, tb = self._tree, self._task_bias
-        tree.bias_v[:] = vD_d
-        tree.bias(frames=True)
-        tb[0:3] = tree.bias_b[self.v_idx] / self.mass  # (w_c: no bias)
-        A = tb[6:].reshape(self.num_ee, 6)
-        A[:, 0:3] = tree.bias_A[:, 3:6]  # (v, w) per frame
-        A[:, 3:6] = tree.bias_A[:, 0:3]
-        vdD_d = P.apply(vdot_task_d - tb)
-        if coriolis == "polarization":
-            tree.bias_v[:] = v + vD_d
-            tree.bias(frames=False)
-            Cw = tree.bias_b.copy()
-            tree.bias_v[:] = v - vD_d
-            tree.bias(frames=False)
-            Cw -= tree.bias_b
-            Cw *= 0.25
-        else:
-            Cw = tree.bias_b.copy()  # at vD_d, from above
-        h = P.apply_t(M_D @ vdD_d + Cw)
+        h = P.T @ (kin.M_D @ vdD_d + Cw)
         return h[0:6], h[6:]
 
     def actuation_from_joint_torques(self, tau: np.ndarray) -> np.ndarray:

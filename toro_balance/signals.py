@@ -79,7 +79,7 @@ class DiagnosticsLayout:
     0 = solved, 1 = failed (last valid solution reused), 2 = skipped (safe mode);
     ``contacts_lost`` the number of balancing contacts declared lost (see
     ``BalancerConfig.contact_loss_distance``); ``tick_time_s`` the update's wall time
-    with the estimator it evaluates, without the simulated sensors (``SensorClock``).
+    with the estimator and the simulated sensors it evaluates.
     """
 
     NAMES = (
@@ -105,20 +105,3 @@ class DiagnosticsLayout:
 
 
 DIAG = DiagnosticsLayout()
-
-
-class SensorClock:
-    """Wall time spent in the simulated sensors' outputs (``total`` [s]).
-
-    The sensors are evaluated lazily inside the controller's tick (the estimator pulls
-    their outputs); the balancer subtracts their time from ``tick_time_s``, since the
-    real robot's sensors cost the controller nothing. Each sensor's output callback
-    adds its own duration to ``total`` (inline, not through a decorator: one Python
-    call less per sensor and tick).
-    """
-
-    def __init__(self) -> None:
-        self.total = 0.0
-
-
-SENSOR_CLOCK = SensorClock()

@@ -1,4 +1,5 @@
-"""Rectangle contact model of section 4.1 as linear rows C F <= d (numpy only).
+"""Rectangle contact model of section 4.1 as linear rows C F <= d (numpy only; the
+per-tick functions compiled with numba).
 
 In the local end-effector frame T~_i (z normal to the surface, pointing away from the
 environment into the robot; x, y along the rectangle's axes of symmetry) the contact
@@ -27,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ._jit import jit
 from .spatial import block_rotation
 
 FloatArray = NDArray[np.float64]
@@ -117,17 +119,44 @@ def relax(
     force from 0 to f_min, so the bound that can be active moves slowly through the
     whole blend (a continuous assignment change never jumps the commanded wrench).
 
-    Broadcasts: ``d`` may be (..., 17) with ``f_min`` and the activations of shape (...).
+    ``d`` is (17,) for one contact or (k, 17) for k, with ``f_min`` and the activations
+    scalars or (k,) arrays (:func:`relax_rows` does the work).
     """
-    out = np.array(d, dtype=np.float64, copy=True)
+    rows = np.atleast_2d(np.asarray(d, dtype=np.float64))
+    k = rows.shape[0]
 
-    def slack(c: FloatArray | float) -> FloatArray:
-        return np.maximum(0.0, 1.0 - 2.0 * np.asarray(c, dtype=np.float64))
+    def per_contact(a: FloatArray | float) -> FloatArray:
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), (k,)))
 
-    out[..., 0] = -np.asarray(f_min) * np.maximum(0.0, 2.0 * np.asarray(normal) - 1.0)
-    out[..., 0] += force_slack * slack(normal)
-    out[..., 1:5] += force_slack * slack(tangential)[..., None]
-    out[..., 5:] += torque_slack * slack(rotational)[..., None]
+    out = relax_rows(
+        np.ascontiguousarray(rows),
+        per_contact(f_min),
+        per_contact(normal),
+        per_contact(tangential),
+        per_contact(rotational),
+        float(force_slack),
+        float(torque_slack),
+    )
+    return out.reshape(np.shape(d))
+
+
+@jit
+def relax_rows(
+    d: FloatArray,
+    f_min: FloatArray,
+    normal: FloatArray,
+    tangential: FloatArray,
+    rotational: FloatArray,
+    force_slack: float,
+    torque_slack: float,
+) -> FloatArray:
+    """:func:`relax` for k contacts: ``d`` (k, 17), the rest (k,)."""
+    out = d.copy()
+    for i in range(d.shape[0]):
+        out[i, 0] = -f_min[i] * max(0.0, 2.0 * normal[i] - 1.0)
+        out[i, 0] += force_slack * max(0.0, 1.0 - 2.0 * normal[i])
+        out[i, 1:5] += force_slack * max(0.0, 1.0 - 2.0 * tangential[i])
+        out[i, 5:] += torque_slack * max(0.0, 1.0 - 2.0 * rotational[i])
     return out
 
 

@@ -1,10 +1,11 @@
 """Base-state estimation from leg kinematics and the IMU (section 4.2, Fig. 7).
 
-Numpy only. Inputs are, per end effector i, its captured world pose (R_WEi, p_WEi) and
-its pose and velocity relative to the base from the joint kinematics (R_BEi, p_BEi in
-the base frame; w_BEi, v_BEi the relative angular / linear velocity in the base frame);
-and the IMU's base orientation R_WB_imu and angular velocity w_WB_imu (world).
-Computed in the paper's order: R_b, w_b, x_b, xdot_b (each needs the previous ones).
+Numpy only, compiled with numba. Inputs are, per end effector i, its captured world
+pose (R_WEi, p_WEi) and its pose and velocity relative to the base from the joint
+kinematics (R_BEi, p_BEi in the base frame; w_BEi, v_BEi the relative angular / linear
+velocity in the base frame); and the IMU's base orientation R_WB_imu and angular
+velocity w_WB_imu (world). Computed in the paper's order: R_b, w_b, x_b, xdot_b (each
+needs the previous ones).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ._jit import jit
 from .rotation import (
     matrices_to_quats,
     matrix_to_quat,
@@ -37,16 +39,52 @@ class BaseEstimate:
 def estimate_base(
     alpha: FloatArray,
     alpha_imu: float,
-    R_WE: list[FloatArray],
-    p_WE: list[FloatArray],
-    R_BE: list[FloatArray],
-    p_BE: list[FloatArray],
-    w_BE: list[FloatArray],
-    v_BE: list[FloatArray],
+    R_WE: FloatArray,
+    p_WE: FloatArray,
+    R_BE: FloatArray,
+    p_BE: FloatArray,
+    w_BE: FloatArray,
+    v_BE: FloatArray,
     R_WB_imu: FloatArray,
     w_WB_imu: FloatArray,
 ) -> BaseEstimate:
-    """The four steps of section 4.2.
+    """:func:`estimate_base_arrays` as a :class:`BaseEstimate`; the per-contact
+    arguments may be lists of arrays."""
+
+    def arr(a: FloatArray, shape: tuple[int, ...]) -> FloatArray:
+        return np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(shape))
+
+    a = np.asarray(alpha, dtype=np.float64)
+    k = a.size
+    R, w, p, v = estimate_base_arrays(
+        arr(a, (k,)),
+        float(alpha_imu),
+        arr(R_WE, (k, 3, 3)),
+        arr(p_WE, (k, 3)),
+        arr(R_BE, (k, 3, 3)),
+        arr(p_BE, (k, 3)),
+        arr(w_BE, (k, 3)),
+        arr(v_BE, (k, 3)),
+        arr(R_WB_imu, (3, 3)),
+        arr(w_WB_imu, (3,)),
+    )
+    return BaseEstimate(R_WB=R, w_WB=w, p_WB=p, v_WB=v)
+
+
+@jit
+def estimate_base_arrays(
+    alpha: FloatArray,
+    alpha_imu: float,
+    R_WE: FloatArray,
+    p_WE: FloatArray,
+    R_BE: FloatArray,
+    p_BE: FloatArray,
+    w_BE: FloatArray,
+    v_BE: FloatArray,
+    R_WB_imu: FloatArray,
+    w_WB_imu: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The four steps of section 4.2; returns (R_WB, w_WB, p_WB, v_WB), in world.
 
     1. R_b: each end effector in rigid contact gives R_WEi R_BEi^T; these are averaged
        with weights alpha_i by (47). Kinematic and IMU orientations are split into
@@ -60,27 +98,38 @@ def estimate_base(
     Args:
         alpha: (Psi,) contact weights alpha_i >= 0 (normalized here); need sum > 0.
         alpha_imu: weight of the IMU in [0, 1].
+        R_WE, p_WE: (Psi, 3, 3), (Psi, 3) captured contact poses.
+        R_BE, p_BE, w_BE, v_BE: (Psi, 3, 3), (Psi, 3) x 3: the contacts relative to the
+            base from the joint kinematics, in the base frame.
+        R_WB_imu, w_WB_imu: (3, 3), (3,) the IMU's base orientation and angular velocity.
     """
-    alpha = np.asarray(alpha, dtype=np.float64)
-    total = float(alpha.sum())
-    if total <= 0.0:
+    total = alpha.sum()
+    if not total > 0.0:
         raise ValueError("estimate_base: at least one contact weight must be positive")
     used = np.flatnonzero(alpha > 0.0)
     a = alpha[used] / total
-    R_kin_i = np.asarray(R_WE)[used] @ np.swapaxes(np.asarray(R_BE)[used], 1, 2)
+    R_kin_i = np.empty((used.size, 3, 3))
+    for j, i in enumerate(used):
+        R_kin_i[j] = R_WE[i] @ R_BE[i].T
     R_kin = quat_to_matrix(quaternion_average(matrices_to_quats(R_kin_i), a))
     R_ver_kin, R_hor_kin = split_vertical_horizontal(R_kin)
     _, R_hor_imu = split_vertical_horizontal(R_WB_imu)
-    q_hor = quaternion_average(
-        np.array([matrix_to_quat(R_hor_imu), matrix_to_quat(R_hor_kin)]),
-        np.array([alpha_imu, 1.0 - alpha_imu]),
-    )
+    hor = np.empty((2, 4))
+    hor[0] = matrix_to_quat(R_hor_imu)
+    hor[1] = matrix_to_quat(R_hor_kin)
+    q_hor = quaternion_average(hor, np.array([alpha_imu, 1.0 - alpha_imu]))
     R_b = quat_to_matrix(q_hor) @ R_ver_kin
 
     # Steps 2-4 are linear in the per-contact terms: average them first.
-    w_kin = -(R_b @ (a @ np.asarray(w_BE)[used]))
-    w_b = alpha_imu * np.asarray(w_WB_imu, dtype=np.float64) + (1.0 - alpha_imu) * w_kin
-    p_b = a @ np.asarray(p_WE)[used] - R_b @ (a @ np.asarray(p_BE)[used])
-    r = R_b @ (a @ np.asarray(p_BE)[used])
-    v_b = -cross(w_b, r) - R_b @ (a @ np.asarray(v_BE)[used])
-    return BaseEstimate(R_WB=R_b, w_WB=w_b, p_WB=p_b, v_WB=v_b)
+    w_avg, p_avg, pB_avg, v_avg = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
+    for j, i in enumerate(used):
+        w_avg += a[j] * w_BE[i]
+        p_avg += a[j] * p_WE[i]
+        pB_avg += a[j] * p_BE[i]
+        v_avg += a[j] * v_BE[i]
+    w_kin = -(R_b @ w_avg)
+    w_b = alpha_imu * w_WB_imu + (1.0 - alpha_imu) * w_kin
+    r = R_b @ pB_avg
+    p_b = p_avg - r
+    v_b = -cross(w_b, r) - R_b @ v_avg
+    return R_b, w_b, p_b, v_b

@@ -1,4 +1,4 @@
-"""Cartesian impedances of (19) and (20) (numpy only).
+"""Cartesian impedances of (19) and (20) (numpy only, compiled with numba).
 
 Sign convention of the paper: F^imp is the wrench that the environment is expected to
 apply for the current deviation (K dx + D dxdot, ...); the controller generates its
@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .rotation import spring_torques
+from ._jit import jit
+from .rotation import spring_torque_diag
 
 FloatArray = NDArray[np.float64]
 
@@ -47,7 +48,7 @@ def impedance_wrench(
     """
 
     def row(a: FloatArray) -> FloatArray:
-        return np.asarray(a, dtype=np.float64)[None]
+        return np.ascontiguousarray(np.asarray(a, dtype=np.float64)[None])
 
     out: FloatArray = impedance_wrenches(
         row(p),
@@ -62,11 +63,12 @@ def impedance_wrench(
         row(D),
         row(Sigma),
         row(B),
-        translation_in_world=not gains_in_desired_frame,
+        not gains_in_desired_frame,
     )
     return np.asarray(out[0], dtype=np.float64)
 
 
+@jit
 def impedance_wrenches(
     p: FloatArray,
     p_des: FloatArray,
@@ -80,27 +82,25 @@ def impedance_wrenches(
     D: FloatArray,
     Sigma: FloatArray,
     B: FloatArray,
-    translation_in_world: bool = False,
+    translation_in_world: bool,
 ) -> FloatArray:
     """:func:`impedance_wrench` for k frames at once: every argument gets a leading
     axis k ((k, 3) vectors and gains, (k, 3, 3) rotations). Returns (k, 6) wrenches in
     world. Deviations follow (17): dR = R_d^T R; the spring torque tau_r (46) is
     expressed in the desired frame and rotated to world.
     """
-    RdT = np.swapaxes(R_des, 1, 2)
-    tau_r = spring_torques(Sigma, RdT @ R)
-    out = np.empty((p.shape[0], 6))
-    if translation_in_world:
-        out[:, 0:3] = K * (p - p_des) + D * (v - v_des)
-        loc_w = (RdT @ (w - w_des)[:, :, None])[:, :, 0]
-        out[:, 3:6] = (R_des @ (B * loc_w - tau_r)[:, :, None])[:, :, 0]
-        return out
-    # Deviations (dx, dv, dw) as the columns of (k, 3, 3), rotated into the desired frames.
-    loc = RdT @ np.stack((p - p_des, v - v_des, w - w_des), axis=2)
-    out_loc = np.empty((p.shape[0], 3, 2))
-    out_loc[:, :, 0] = K * loc[:, :, 0] + D * loc[:, :, 1]
-    out_loc[:, :, 1] = B * loc[:, :, 2] - tau_r
-    W = R_des @ out_loc
-    out[:, 0:3] = W[:, :, 0]
-    out[:, 3:6] = W[:, :, 1]
+    k = p.shape[0]
+    out = np.empty((k, 6))
+    for i in range(k):
+        Rd = R_des[i]
+        RdT = Rd.T
+        tau_r = spring_torque_diag(Sigma[i], RdT @ R[i])
+        dw = RdT @ (w[i] - w_des[i])
+        if translation_in_world:
+            out[i, 0:3] = K[i] * (p[i] - p_des[i]) + D[i] * (v[i] - v_des[i])
+        else:
+            dx = RdT @ (p[i] - p_des[i])
+            dv = RdT @ (v[i] - v_des[i])
+            out[i, 0:3] = Rd @ (K[i] * dx + D[i] * dv)
+        out[i, 3:6] = Rd @ (B[i] * dw - tau_r)
     return out

@@ -1,8 +1,8 @@
-"""Spatial algebra in the paper's conventions (numpy only).
+"""Spatial algebra in the paper's conventions (numpy only, compiled with numba).
 
 Wrenches are F = (f, tau) and twists (xdot, omega), as in the paper; Drake's
 SpatialForce / SpatialVelocity are (tau, f) / (omega, v). :func:`swap_halves` is the
-one conversion between the two (used by ``robot.py``).
+one conversion between the two.
 """
 
 from __future__ import annotations
@@ -10,19 +10,29 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ._jit import jit
+
 FloatArray = NDArray[np.float64]
 
 
+@jit
 def skew(v: FloatArray) -> FloatArray:
     """Cross-product matrix r^ of (5): skew(r) @ x == cross(r, x)."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]], dtype=np.float64)
+    S = np.zeros((3, 3))
+    S[0, 1], S[0, 2] = -v[2], v[1]
+    S[1, 0], S[1, 2] = v[2], -v[0]
+    S[2, 0], S[2, 1] = -v[1], v[0]
+    return S
 
 
+@jit
 def cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """a x b for 3-vectors (numpy's cross is slow for single vectors)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
+    """a x b for 3-vectors."""
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
 
 
 def swap_halves(x: FloatArray) -> FloatArray:
@@ -34,6 +44,7 @@ def swap_halves(x: FloatArray) -> FloatArray:
     return np.concatenate((x[3:6], x[0:3]), axis=0)
 
 
+@jit
 def grasp_block(r_ci: FloatArray) -> FloatArray:
     """Rotated contact map G~_i of (6): [[I, 0], [r_ci^, I]] (6 x 6).
 
@@ -45,6 +56,7 @@ def grasp_block(r_ci: FloatArray) -> FloatArray:
     return G
 
 
+@jit
 def rotated_grasp_matrix(p_WC: FloatArray, p_WE: FloatArray) -> FloatArray:
     """Rotated grasp matrix G~ of (7) for end effectors at rows of ``p_WE`` (Psi, 3):
     the blocks :func:`grasp_block` side by side.
@@ -52,30 +64,25 @@ def rotated_grasp_matrix(p_WC: FloatArray, p_WE: FloatArray) -> FloatArray:
     Returns:
         (6, 6 Psi) matrix with sum_i G~_i F_i = total wrench about the CoM ``p_WC``.
     """
-    n = p_WE.shape[0]
-    r = (p_WE - p_WC).T  # (3, Psi)
-    G = np.zeros((6, 6, n))  # G[:, :, i] is block i
-    G[_I6, _I6] = 1.0
-    G[3, 1] = -r[2]
-    G[3, 2] = r[1]
-    G[4, 0] = r[2]
-    G[4, 2] = -r[0]
-    G[5, 0] = -r[1]
-    G[5, 1] = r[0]
-    return G.transpose(0, 2, 1).reshape(6, 6 * n)
+    k = p_WE.shape[0]
+    G = np.empty((6, 6 * k))
+    for i in range(k):
+        G[:, 6 * i : 6 * i + 6] = grasp_block(p_WE[i] - p_WC)
+    return G
 
 
-_I6 = np.arange(6)
-
-
+@jit
 def shift_wrench(F: FloatArray, p_from_to: FloatArray) -> FloatArray:
     """Re-take a wrench (f, tau) about a point displaced by ``p_from_to`` [m].
 
     The torque about the new point Q of a wrench given about P is tau - (p_PQ x f).
     """
-    return np.concatenate((F[0:3], F[3:6] - cross(p_from_to, F[0:3])))
+    out = F.copy()
+    out[3:6] -= cross(p_from_to, F[0:3])
+    return out
 
 
+@jit
 def block_rotation(R: FloatArray) -> FloatArray:
     """blockdiag(R, R) (6 x 6): rotates both halves of a wrench or twist."""
     B = np.zeros((6, 6))

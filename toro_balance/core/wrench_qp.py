@@ -21,12 +21,14 @@ joint torque limits (33) on tau = J^T (ff - F) + tau_offset.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .contact import ROWS_PER_CONTACT, contact_rows_local, relax
+from ._jit import jit
+from .contact import ROWS_PER_CONTACT, contact_rows_local, relax_rows
 
 FloatArray = NDArray[np.float64]
 
@@ -103,6 +105,7 @@ class QpData:
         return self.g + self.H @ self.x_shift, self.lb - Ax, self.ub - Ax
 
 
+@jit
 def task_weights(
     w: FloatArray, Q_bal: FloatArray, Q_int: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
@@ -117,19 +120,169 @@ def task_weights(
     return w * total, (1.0 - w) * total
 
 
+@jit
 def contact_activation(w: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(normal, tangential, rotational) activation of the contact rows from the
-    assignment w = (fx, fy, fz, tx, ty, tz) in [0, 1]^6 (or (Psi, 6): one per row)."""
-    w = np.asarray(w, dtype=np.float64)
-    return w[..., 2], np.minimum(w[..., 0], w[..., 1]), np.min(w[..., 3:6], axis=-1)
+    assignment w (Psi, 6) = (fx, fy, fz, tx, ty, tz) per end effector, in [0, 1]."""
+    k = w.shape[0]
+    normal, tangential, rotational = np.empty(k), np.empty(k), np.empty(k)
+    for i in range(k):
+        normal[i] = w[i, 2]
+        tangential[i] = min(w[i, 0], w[i, 1])
+        rotational[i] = min(w[i, 3], min(w[i, 4], w[i, 5]))
+    return normal, tangential, rotational
+
+
+@jit
+def qp_weights(
+    w: FloatArray,
+    free: NDArray[np.bool_],
+    Q_bal: FloatArray,
+    Q_int: FloatArray,
+    free_weight: float,
+    d: FloatArray,
+    f_min: FloatArray,
+    force_slack: float,
+    torque_slack: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(qb, qi) of (27)/(28) per local DoF (Psi, 6) and the contact rows' bounds (17 Psi,)
+    for the assignment ``w`` (Psi, 6), with the end effectors marked ``free`` (Psi,)
+    weighted by ``free_weight`` in (28).
+
+    A free end effector as it is blended towards balancing (it touches a contact): its
+    (28) weight moves log-linearly back to Q_int with its largest balancing weight s,
+    so neither the pin nor its release jumps.
+    """
+    Q = Q_int.copy()
+    for i in range(w.shape[0]):
+        if free[i]:
+            s = w[i].max()
+            Q[i] = np.exp((1.0 - s) * np.log(free_weight) + s * np.log(Q_int[i]))
+    qb, qi = task_weights(w, Q_bal, Q)
+    normal, tangential, rotational = contact_activation(w)
+    ub = relax_rows(d, f_min, normal, tangential, rotational, force_slack, torque_slack)
+    return qb, qi, ub.ravel()
+
+
+@jit
+def assemble_qp(
+    G: FloatArray,
+    W_c: FloatArray,
+    Q_c: FloatArray,
+    R_WE: FloatArray,
+    qb: FloatArray,
+    qi: FloatArray,
+    ub_c: FloatArray,
+    C: FloatArray,
+    F_bal_target: FloatArray,
+    F_int_target: FloatArray,
+    J: FloatArray,
+    ff: FloatArray,
+    tau_offset: FloatArray,
+    tau_max: FloatArray,
+    torque_rows: NDArray[np.intp],
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """H, g, A, lb, ub of (26)-(33) (module docstring).
+
+    Args:
+        G: (6, 6 Psi) rotated grasp matrix (7).
+        W_c: (6,) desired total wrench at the CoM, the right-hand side of (25).
+        Q_c: (6,) diagonal of Q_c.
+        R_WE: (Psi, 3, 3) rotations of the local contact frames.
+        qb, qi: (Psi, 6) weights of (27) and (28) in the local frames (:func:`qp_weights`).
+        ub_c: (17 Psi,) upper bounds of the contact rows (:func:`qp_weights`).
+        C: (Psi, 17, 6) contact rows in the local frames (:func:`contact_rows_local`).
+        F_bal_target, F_int_target: (Psi, 6) world targets of (27) (F^d_bal) and (28)
+            (F^ctrl).
+        J: (6 Psi, n) Jacobian in CoM coordinates for the torque rows (33).
+        ff: (6 Psi,) Lambda_2 vdot_d + mu_2 v_d of (33)/(35).
+        tau_offset: (n,) torque added after the mapping (null-space term).
+        tau_max: (n,) torque limits [N m].
+        torque_rows: the joints that get a row of (33) (finite positive limit).
+    """
+    k = R_WE.shape[0]
+    nx = 6 * k
+    GQ = G.T * Q_c
+    H = GQ @ G
+    g = -(GQ @ W_c)
+    for i in range(k):
+        R = R_WE[i]
+        for h in range(2):  # force, torque
+            s = 6 * i + 3 * h
+            q = qb[i, 3 * h : 3 * h + 3] + qi[i, 3 * h : 3 * h + 3]
+            H[s : s + 3, s : s + 3] += (R * q) @ R.T  # R diag(q) R^T
+            loc = qb[i, 3 * h : 3 * h + 3] * (R.T @ F_bal_target[i, 3 * h : 3 * h + 3])
+            loc += qi[i, 3 * h : 3 * h + 3] * (R.T @ F_int_target[i, 3 * h : 3 * h + 3])
+            g[s : s + 3] -= R @ loc
+    n_contact = ROWS_PER_CONTACT * k
+    n_rows = n_contact + torque_rows.size
+    A = np.zeros((n_rows, nx))
+    lb = np.full(n_rows, -np.inf)
+    ub = np.empty(n_rows)
+    ub[:n_contact] = ub_c
+    for i in range(k):
+        # Contact rows C F~ <= d with F~ = blockdiag(R^T, R^T) F_W.
+        r = ROWS_PER_CONTACT * i
+        Rt = np.ascontiguousarray(R_WE[i].T)
+        A[r : r + ROWS_PER_CONTACT, 6 * i : 6 * i + 3] = np.ascontiguousarray(C[i, :, 0:3]) @ Rt
+        A[r : r + ROWS_PER_CONTACT, 6 * i + 3 : 6 * i + 6] = np.ascontiguousarray(C[i, :, 3:6]) @ Rt
+    if torque_rows.size:
+        base = J.T @ ff + tau_offset  # tau = base - J^T F
+        for r, j in enumerate(torque_rows):
+            A[n_contact + r] = -J[:, j]
+            lb[n_contact + r] = -tau_max[j] - base[j]
+            ub[n_contact + r] = tau_max[j] - base[j]
+    H = 0.5 * (H + H.T)
+    return H, g, A, lb, ub
+
+
+@jit
+def shift_point(G: FloatArray, W_c: FloatArray, pinned: FloatArray) -> FloatArray:
+    """:attr:`QpData.x_shift`: the min-norm solution of G~ x = W_c over the unpinned
+    variables with the pinned ones at their values (``pinned``: NaN where not pinned;
+    over all variables without pins, or if every end effector is pinned). Any one end
+    effector's 6 columns of G~ (7) are invertible, so the unpinned ones always have full
+    rank 6."""
+    free_cols = np.flatnonzero(np.isnan(pinned))
+    if free_cols.size == 0 or free_cols.size == pinned.size:
+        return G.T @ np.linalg.solve(G @ G.T, W_c)
+    pin_cols = np.flatnonzero(~np.isnan(pinned))
+    Gr = np.ascontiguousarray(G[:, free_cols])
+    Gp = np.ascontiguousarray(G[:, pin_cols])
+    x = pinned.copy()
+    x[free_cols] = Gr.T @ np.linalg.solve(Gr @ Gr.T, W_c - Gp @ pinned[pin_cols])
+    return x
+
+
+@jit
+def pinned_values(w: FloatArray, free: NDArray[np.bool_], F_int_target: FloatArray) -> FloatArray:
+    """:attr:`QpData.pinned`: the world target F_int^ctrl (Psi, 6) of every free end
+    effector whose assignment is wholly interaction (w = 0), NaN elsewhere (6 Psi,)."""
+    k = w.shape[0]
+    out = np.full(6 * k, np.nan)
+    for i in range(k):
+        if free[i] and not (w[i] > 0.0).any():
+            out[6 * i : 6 * i + 6] = F_int_target[i]
+    return out
+
+
+@jit
+def shifted_qp(
+    H: FloatArray, g: FloatArray, A: FloatArray, lb: FloatArray, ub: FloatArray, x_shift: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(g', lb', ub') of the QP in y = x - x_shift, infinite bounds as +-1e30 (the form
+    dense solvers take)."""
+    Ax = A @ x_shift
+    lo = np.maximum(lb - Ax, -1e30)
+    hi = np.minimum(ub - Ax, 1e30)
+    return g + H @ x_shift, lo, hi
 
 
 class WrenchQpBuilder:
-    """Assembles the QP (26)-(33) for a fixed set of contact specs, every tick.
+    """Assembles the QP (26)-(33) for a fixed set of contact specs.
 
-    Everything that does not change between ticks (the local contact rows, the weights
-    and their log-linear blends, index maps into H and A) is built once; a tick only
-    rotates the blocks into the current contact frames, batched over the end effectors.
+    The local contact rows are built once; the weights and bounds of an assignment are
+    kept while it holds (:meth:`weights`).
     """
 
     def __init__(
@@ -140,64 +293,41 @@ class WrenchQpBuilder:
         free_weight: float = 1e8,
     ) -> None:
         self.specs = specs
-        self.free_weight = free_weight
+        self.free_weight = float(free_weight)
         k = len(specs)
         self.k = k
-        self.force_slack = force_slack
-        self.torque_slack = torque_slack
+        self.force_slack = float(force_slack)
+        self.torque_slack = float(torque_slack)
         rows = [sp.rows() for sp in specs]
-        self.C = np.stack([r[0] for r in rows])  # (k, 17, 6)
-        self.d = np.stack([r[1] for r in rows])  # (k, 17)
-        self.f_min = np.array([sp.f_min for sp in specs])
-        self.Q_bal = np.stack([sp.Q_bal for sp in specs])
-        self.Q_int = np.stack([sp.Q_int for sp in specs])
-        # Fancy indices of the diagonal 3x3 blocks of H and the contact blocks of A.
-        base = 6 * np.arange(k)[:, None, None]
-        i3 = np.arange(3)
-        self._Ht = (base + i3[None, :, None], base + i3[None, None, :])
-        self._Hr = (base + 3 + i3[None, :, None], base + 3 + i3[None, None, :])
-        r17 = (
-            ROWS_PER_CONTACT * np.arange(k)[:, None, None]
-            + np.arange(ROWS_PER_CONTACT)[None, :, None]
-        )
-        self._At = (r17, base + i3[None, None, :])
-        self._Ar = (r17, base + 3 + i3[None, None, :])
+        self.C = np.ascontiguousarray(np.stack([r[0] for r in rows]))  # (k, 17, 6)
+        self.d = np.ascontiguousarray(np.stack([r[1] for r in rows]))  # (k, 17)
+        self.f_min = np.array([sp.f_min for sp in specs], dtype=np.float64)
+        self.Q_bal = np.ascontiguousarray(np.stack([sp.Q_bal for sp in specs]), dtype=np.float64)
+        self.Q_int = np.ascontiguousarray(np.stack([sp.Q_int for sp in specs]), dtype=np.float64)
+        self._no_free = np.zeros(k, dtype=bool)
         self._w_key: bytes | None = None
-        self._tau_key: bytes | None = None
-        self._keep = np.zeros(0, dtype=bool)
-        self._n_keep = 0
         self._w_cache: tuple[FloatArray, FloatArray, FloatArray] | None = None
-
-    def _keep_rows(self, tau_max: FloatArray) -> FloatArray:
-        """Joints with a finite positive limit get a row of (33) (cached per limits)."""
-        key = tau_max.tobytes()
-        if key != self._tau_key:
-            self._tau_key = key
-            self._keep = np.isfinite(tau_max) & (tau_max > 0)
-            self._n_keep = int(self._keep.sum())
-        return self._keep
 
     def weights(
         self, w: FloatArray, free: NDArray[np.bool_] | None = None
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(qb, qi, contact row bounds) for assignment ``w`` (Psi, 6) and the end
-        effectors marked ``free`` (Psi,) (their Q_int becomes ``free_weight``); cached
-        while both hold (the same tuple object is returned)."""
-        key = w.tobytes() if free is None else w.tobytes() + free.tobytes()
+        """:func:`qp_weights` for assignment ``w`` (Psi, 6) and the end effectors marked
+        ``free`` (Psi,); cached while both hold (the same tuple object is returned)."""
+        free = self._no_free if free is None else free
+        key = w.tobytes() + free.tobytes()
         if key != self._w_key or self._w_cache is None:
-            Q_int = self.Q_int
-            if free is not None and free.any():
-                # A free end effector as it is blended towards balancing (it touches a
-                # contact): its (28) weight moves log-linearly back to Q_int with its
-                # largest balancing weight s, so neither the pin nor its release jumps.
-                s = w[free].max(axis=1, keepdims=True)
-                Q_int = Q_int.copy()
-                Q_int[free] = np.exp((1.0 - s) * np.log(self.free_weight) + s * np.log(Q_int[free]))
-            qb, qi = task_weights(w, self.Q_bal, Q_int)
-            ub = relax(
-                self.d, self.f_min, *contact_activation(w), self.force_slack, self.torque_slack
+            self._w_key = key
+            self._w_cache = qp_weights(
+                np.ascontiguousarray(w, dtype=np.float64),
+                np.ascontiguousarray(free, dtype=np.bool_),
+                self.Q_bal,
+                self.Q_int,
+                self.free_weight,
+                self.d,
+                self.f_min,
+                self.force_slack,
+                self.torque_slack,
             )
-            self._w_key, self._w_cache = key, (qb, qi, ub.ravel())
         return self._w_cache
 
     def build(
@@ -215,81 +345,60 @@ class WrenchQpBuilder:
         tau_max: FloatArray | None = None,
         free: NDArray[np.bool_] | None = None,
     ) -> QpData:
-        """H, g, A, lb, ub of (26)-(33); arguments as in :func:`build_qp`."""
-        k, nx = self.k, 6 * self.k
-        R = np.asarray(R_WE, dtype=np.float64).reshape(k, 3, 3)
-        RT = np.swapaxes(R, 1, 2)
-        qb, qi, ub_c = self.weights(np.asarray(weights, dtype=np.float64).reshape(k, 6), free)
-        GQ = G.T * Q_c
-        H = GQ @ G
-        g = -(GQ @ W_c)
-        # Rb diag(q) Rb^T per half; and Wb F_bal + Wi F_int = Rb (qb Rb^T F_bal + ...).
-        q = qb + qi
-        H[self._Ht] += (R * q[:, None, 0:3]) @ RT
-        H[self._Hr] += (R * q[:, None, 3:6]) @ RT
-        # Targets as (k, 3, 2): columns (force, torque); R^T rotates them to local.
-        Fb = np.asarray(F_bal_target, dtype=np.float64).reshape(k, 2, 3).transpose(0, 2, 1)
-        Fi = np.asarray(F_int_target, dtype=np.float64).reshape(k, 2, 3).transpose(0, 2, 1)
-        loc = qb.reshape(k, 2, 3).transpose(0, 2, 1) * (RT @ Fb)
-        loc += qi.reshape(k, 2, 3).transpose(0, 2, 1) * (RT @ Fi)
-        g -= (R @ loc).transpose(0, 2, 1).ravel()
-        n_contact = ROWS_PER_CONTACT * k
-        keep = None
+        """:class:`QpData` of (26)-(33); arguments as in :func:`build_qp`."""
+        k = self.k
+
+        def arr(a: FloatArray | list[FloatArray], shape: tuple[int, ...]) -> FloatArray:
+            return np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(shape))
+
+        w = arr(weights, (k, 6))
+        free_b = self._no_free if free is None else np.asarray(free, dtype=np.bool_)
+        qb, qi, ub_c = self.weights(w, free_b)
+        F_int = arr(F_int_target, (k, 6))
         if J is not None and tau_max is not None:
-            keep = self._keep_rows(tau_max)
-        n_rows = n_contact + (self._n_keep if keep is not None else 0)
-        A = np.zeros((n_rows, nx))
-        # Contact rows C F~ <= d with F~ = blockdiag(R^T, R^T) F_W.
-        A[self._At] = self.C[:, :, 0:3] @ RT
-        A[self._Ar] = self.C[:, :, 3:6] @ RT
-        lb = np.full(n_rows, -np.inf)
-        ub = np.empty(n_rows)
-        ub[:n_contact] = ub_c
+            tau_max = np.asarray(tau_max, dtype=np.float64)
+            J = arr(J, np.shape(J))
+            rows = np.flatnonzero(np.isfinite(tau_max) & (tau_max > 0))
+            ffv = np.zeros(6 * k) if ff is None else arr(ff, (6 * k,))
+            off = np.zeros(J.shape[1]) if tau_offset is None else arr(tau_offset, (J.shape[1],))
+        else:
+            J, ffv, off = np.zeros((6 * k, 0)), np.zeros(6 * k), np.zeros(0)
+            tau_max, rows = np.zeros(0), np.zeros(0, dtype=np.intp)
+        G = arr(G, (6, 6 * k))
+        W_c = arr(W_c, (6,))
+        H, g, A, lb, ub = assemble_qp(
+            G,
+            W_c,
+            arr(Q_c, (6,)),
+            arr(R_WE, (k, 3, 3)),
+            qb,
+            qi,
+            ub_c,
+            self.C,
+            arr(F_bal_target, (k, 6)),
+            F_int,
+            J,
+            ffv,
+            off,
+            np.ascontiguousarray(tau_max),
+            rows.astype(np.intp),
+        )
+        n_contact = ROWS_PER_CONTACT * k
         blocks = {"contact": slice(0, n_contact)}
-        if keep is not None:
-            assert J is not None and tau_max is not None
-            ffv = np.zeros(nx) if ff is None else ff
-            off = np.zeros(J.shape[1]) if tau_offset is None else tau_offset
-            base = J.T @ ffv + off  # tau = base - J^T F
-            A[n_contact:] = -J.T[keep]
-            lb[n_contact:] = -tau_max[keep] - base[keep]
-            ub[n_contact:] = tau_max[keep] - base[keep]
-            blocks["torque"] = slice(n_contact, n_rows)
-        H = 0.5 * (H + H.T)
-        pinned = pinned_values(np.asarray(weights).reshape(k, 6), free, F_int_target)
+        if rows.size:
+            blocks["torque"] = slice(n_contact, n_contact + rows.size)
+        pinned = pinned_values(w, free_b, F_int)
         x_shift = shift_point(G, W_c, pinned)
-        return QpData(H=H, g=g, A=A, lb=lb, ub=ub, blocks=blocks, x_shift=x_shift, pinned=pinned)
-
-
-def shift_point(G: FloatArray, W_c: FloatArray, pinned: FloatArray | None) -> FloatArray:
-    """:attr:`QpData.x_shift`: the min-norm solution of G~ x = W_c, over the unpinned
-    variables with the pinned ones at their values (over all of them without pins, or
-    if every end effector is pinned). Any one end effector's 6 columns of G~ (7) are
-    invertible, so the unpinned ones always have full rank 6."""
-    if pinned is not None:
-        p = np.isfinite(pinned)
-        if (~p).any():
-            Gr = G[:, ~p]
-            x = pinned.copy()
-            x[~p] = Gr.T @ np.linalg.solve(Gr @ Gr.T, W_c - G[:, p] @ pinned[p])
-            return x
-    return G.T @ np.linalg.solve(G @ G.T, W_c)
-
-
-def pinned_values(
-    w: FloatArray, free: NDArray[np.bool_] | None, F_int_target: FloatArray
-) -> FloatArray | None:
-    """:attr:`QpData.pinned`: the world target F_int^ctrl of every free end effector
-    whose assignment is wholly interaction (w = 0), NaN elsewhere; None if there is none."""
-    if free is None:
-        return None
-    whole = free & ~(w > 0.0).any(axis=1)
-    if not whole.any():
-        return None
-    out = np.full(w.size, np.nan)
-    idx = (6 * np.flatnonzero(whole)[:, None] + np.arange(6)).ravel()
-    out[idx] = np.asarray(F_int_target, dtype=np.float64).ravel()[idx]
-    return out
+        return QpData(
+            H=H,
+            g=g,
+            A=A,
+            lb=lb,
+            ub=ub,
+            blocks=blocks,
+            x_shift=x_shift,
+            pinned=pinned if np.isfinite(pinned).any() else None,
+        )
 
 
 def build_qp(
@@ -345,22 +454,27 @@ def build_qp(
     )
 
 
+@jit
 def residuals(
     G: FloatArray,
     W_c: FloatArray,
     F: FloatArray,
-    R_WE: list[FloatArray] | FloatArray,
+    R_WE: FloatArray,
     weights: FloatArray,
     F_int_target: FloatArray,
 ) -> tuple[float, float]:
     """(|delta_c|, |delta_int|): the CoM residual (29), and the interaction residual (28)
-    over the local DoFs assigned to interaction (each scaled by its weight 1 - w)."""
-    k = len(R_WE)
-    RT = np.swapaxes(np.asarray(R_WE, dtype=np.float64), 1, 2)
-    e = RT @ (F - np.ravel(F_int_target)).reshape(k, 2, 3).transpose(0, 2, 1)  # (k, 3, 2)
-    e = e.transpose(0, 2, 1).reshape(k, 6)
-    di = float(np.sqrt(np.sum(((1.0 - weights) * e) ** 2)))
-    return float(np.linalg.norm(G @ F - W_c)), di
+    over the local DoFs assigned to interaction (each scaled by its weight 1 - w);
+    ``R_WE`` (Psi, 3, 3), ``weights`` and ``F_int_target`` (Psi, 6)."""
+    di2 = 0.0
+    for i in range(R_WE.shape[0]):
+        RT = R_WE[i].T
+        for h in range(2):
+            e = RT @ (F[6 * i + 3 * h : 6 * i + 3 * h + 3] - F_int_target[i, 3 * h : 3 * h + 3])
+            e *= 1.0 - weights[i, 3 * h : 3 * h + 3]
+            di2 += e @ e
+    r = G @ F - W_c
+    return math.sqrt(r @ r), math.sqrt(di2)
 
 
 def max_violation(qp: QpData, x: FloatArray) -> float:

@@ -22,7 +22,7 @@ from ..balancing import BalancerAlgorithm, TickOutput
 from ..config import BalancerConfig, ConfigError, PlannerConfig, validate_balancer
 from ..core.contact import closest_point_in_polygon, newly_lost, support_polygon
 from ..robot import RobotModel
-from ..signals import DIAG, SENSOR_CLOCK, ReferenceLayout
+from ..signals import DIAG, ReferenceLayout
 from .leaf import SUCCEEDED, Leaf
 
 # Diagnostics indices, looked up once.
@@ -133,9 +133,6 @@ class MultiContactBalancer(Leaf):
         # (no feedthrough): the estimator sets their weights alpha_i to 0 (section 4.2:
         # "if one end effector is not in contact ... alpha_i = 0").
         self.DeclareStateOutputPort("contact_lost", self._lost)
-        # Benchmark hook (``toro-balance bench``): when a list, each tick appends
-        # (tick time [s], stage timings) to it.
-        self.tick_recorder: list | None = None
         self.DeclarePeriodicDiscreteUpdateEvent(config.control_period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
 
@@ -163,13 +160,9 @@ class MultiContactBalancer(Leaf):
         position by more than ``contact_loss_distance``; never the last support
         (:func:`core.contact.newly_lost`). None when no frame is that far."""
         limit = self._cfg.contact_loss_distance
-        # The common case: every contact in place (the sum of the squared drifts bounds
-        # each one; the compiled kernel sums it).
-        if out.drift2 is not None and out.drift2 <= limit * limit:
-            return None
         d = out.p_WE.ravel() - ref[self._ee_p_rows]
-        if out.drift2 is None and d @ d <= limit * limit:  # (the same sum, in numpy)
-            return None
+        if d @ d <= limit * limit:  # the common case: every contact in place (the sum
+            return None  # of the squared drifts bounds each one)
         d = d.reshape(-1, 3)
         drift2 = np.einsum("ij,ij->i", d, d)
         drift = np.sqrt(drift2)
@@ -224,9 +217,7 @@ class MultiContactBalancer(Leaf):
             else self._none_lost
         )
 
-        s0 = SENSOR_CLOCK.total
         x = self._state_in.Eval(context)  # evaluates the estimator (and the sensors)
-        t_est = time.perf_counter()
         ref = self._ref_in.Eval(context)
         w_raw = self._task_in.Eval(context)
         # A held assignment is finite (it was checked when it arrived).
@@ -328,16 +319,9 @@ class MultiContactBalancer(Leaf):
         mem[12 * n_ee : 12 * n_ee + 3] = (streak, 1.0, t_fault)
         mem[12 * n_ee + 3 : L0] = u_valid
         mem[L0 : L0 + 3] = (1.0 if hold else 0.0, hold_x, hold_y)
-        # tick_time_s: this update (up to writing its state back) with the estimator it
-        # evaluates, without the time the simulated sensors took inside it (their
-        # hardware costs the controller nothing).
-        sensors = SENSOR_CLOCK.total - s0
-        diag[_TICK] = time.perf_counter() - t0 - sensors
-        if self.tick_recorder is not None:
-            stages = dict(self._alg.timing)
-            stages["estimator"] = t_est - t0 - sensors
-            stages["sensors_excluded"] = sensors
-            self.tick_recorder.append((diag[_TICK], stages))
+        # tick_time_s: this update (up to writing its state back) with the estimator and
+        # the simulated sensors it evaluates.
+        diag[_TICK] = time.perf_counter() - t0
         discrete.get_mutable_vector(self._u).SetFromVector(u)
         discrete.get_mutable_vector(self._F).SetFromVector(out.F_local)
         return SUCCEEDED

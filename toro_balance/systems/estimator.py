@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -17,12 +16,10 @@ from pydrake.systems.framework import (
     ValueProducer,
 )
 
-from .. import kernel as native
-from ..config import ConfigError, EstimatorConfig, validate_estimator
-from ..core.estimation import estimate_base
-from ..core.rotation import matrix_to_quat, quat_to_matrix
+from ..config import EstimatorConfig, validate_estimator
+from ..core.estimation import BaseEstimate, estimate_base_arrays
+from ..core.rotation import matrix_to_quat, quat_to_matrix, quats_to_matrices
 from ..robot import RobotModel
-from ..signals import SENSOR_CLOCK
 from .leaf import SUCCEEDED, Leaf
 
 
@@ -104,10 +101,6 @@ class BaseStateEstimator(Leaf):
         init[7 * n_ee :] = 1.0
         self._poses = self.DeclareDiscreteState(init)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._recapture)
-        # Benchmark hook (``toro-balance bench``): when a list, each recapture event
-        # appends its duration [s] (part of the estimator's cost per tick), without the
-        # time of the simulated sensors it evaluates.
-        self.update_recorder: list | None = None
         nq, nv = plant.num_positions(), plant.num_velocities()
         self._x0 = np.zeros(nq + nv)
         self._poses_key: bytes | None = None
@@ -119,63 +112,20 @@ class BaseStateEstimator(Leaf):
         # Where the encoders' q and qdot go in x (slices when contiguous: cheaper).
         self._xq = _as_slice(self._model.joint_q)
         self._xv = _as_slice(self._model.nq + self._model.joint_v)
-        # The compiled estimation (``kernel``) when built and allowed by config.kernel.
-        self._ews: native.EstimatorWorkspace | None = None
-        self._ews_key: bytes | None = None  # the captured poses in its buffers
-        # ... and its joint-tree kinematics (the relative poses and velocities in one
-        # call; Drake's for a tree it does not cover).
-        self._tree: native.TreeKinematics | None = None
-        if config.kernel != "numpy" and native.available():
-            self._ews = ews = native.EstimatorWorkspace(n_ee, config.alpha_imu, self._R_BI)
-            try:
-                self._tree = self._model.tree_kinematics()
-                self._tree.use_buffers(ews.R_BE, ews.p_BE, ews.w_BE, ews.v_BE)
-            except ValueError:
-                self._tree = None
-        elif config.kernel == "native":
-            raise ConfigError(f"estimator: 'kernel': 'native' was asked for, but {native.status()}")
-        # With the joint tree, the whole output in one kernel program: the encoders'
-        # joints through the tree, alpha_i times the captured flags, the estimate, and
-        # the state vector assembled.
-        self._prog: native.Program | None = None
-        if self._tree is not None and self._ews is not None:
-            self._js = np.zeros(2 * n)
-            self._w_raw = np.zeros(n_ee)
-            self._valid = np.zeros(n_ee)
-            self._xbuf = self._x0.copy()
-            q, qd, o = self._js[:n], self._js[n:], self._ews.out
-            self._prog = native.Program(
-                [
-                    self._tree.compute_step(q, qd),
-                    native.mul_step(self._w_raw, self._valid, self._ews.alpha),
-                    self._ews.step(),
-                    native.scatter_step(self._model.joint_q, q, self._xbuf),
-                    native.scatter_step(self._model.nq + self._model.joint_v, qd, self._xbuf),
-                    native.copy_step(o[0:7], self._xbuf[self._qs : self._qs + 7]),
-                    native.copy_step(o[7:13], self._xbuf[self._vs : self._vs + 6]),
-                ]
-            )
-        self.DeclareVectorOutputPort(
-            "estimated_state", nq + nv, self._calc if self._ews is None else self._calc_native
-        )
+        self.DeclareVectorOutputPort("estimated_state", nq + nv, self._calc)
 
-    @property
-    def kernel(self) -> str:
-        """ "native" (compiled estimation) or "numpy"."""
-        return "numpy" if self._ews is None else "native"
-
-    def _relative(self, q: np.ndarray, qd: np.ndarray, out: tuple | None = None):
-        """End-effector poses and velocities relative to the base, in the base frame:
-        (x, R_BE (k, 3, 3), p_BE, w_BE, v_BE (k, 3)), written into ``out`` (four such
-        arrays) when given. ``x`` is the state with the encoders' joints, an identity
-        base pose and zero base velocity (the output's template)."""
+    def _relative(self, q: np.ndarray, qd: np.ndarray):
+        """End-effector poses and velocities relative to the base, in the base frame,
+        from Drake's kinematics: (x, R_BE (k, 3, 3), p_BE, w_BE, v_BE (k, 3)). ``x`` is the
+        state with the encoders' joints, an identity base pose and zero base velocity
+        (the output's template)."""
         x = self._x0.copy()
         x[self._xq] = q
         x[self._xv] = qd
         ctx = self._ctx
         self._plant.SetPositionsAndVelocities(ctx, x)
         k = self._n_ee
-        R, p, w, v = out if out is not None else (np.empty((k, 3, 3)), *np.empty((3, k, 3)))
+        R, p, w, v = np.empty((k, 3, 3)), np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3))
         frames = self._model.frames
         # Stacked, then split in four assignments (not sixteen small ones).
         X = np.array([f.CalcPoseInWorld(ctx).GetAsMatrix34() for f in frames])
@@ -193,8 +143,9 @@ class BaseStateEstimator(Leaf):
         if key != self._poses_key:
             k = self._n_ee
             self._poses_key = key
-            self._R_WE = np.array([quat_to_matrix(poses[7 * i : 7 * i + 4]) for i in range(k)])
-            self._p_WE = poses[0 : 7 * k].reshape(k, 7)[:, 4:7].copy()
+            rows = poses[0 : 7 * k].reshape(k, 7)
+            self._R_WE = quats_to_matrices(np.ascontiguousarray(rows[:, 0:4]))
+            self._p_WE = np.ascontiguousarray(rows[:, 4:7])
         return self._R_WE, self._p_WE
 
     def _alpha(self, context: Context) -> np.ndarray:
@@ -242,13 +193,24 @@ class BaseStateEstimator(Leaf):
         R_WI = quat_to_matrix(imu[0:4])
         R_WB_imu = R_WI @ self._R_BI.T
         w_WB_imu = R_WI @ imu[4:7]
-        if a.sum() <= 0.0:
+        if not a.sum() > 0.0:
             # No contact to lean on: orientation and angular velocity from the IMU, the
             # position held where the kinematics last put it is unknown -> keep origin.
             est = None
         else:
-            est = estimate_base(
-                a, self._cfg.alpha_imu, R_WE, p_WE, R_BE, p_BE, w_BE, v_BE, R_WB_imu, w_WB_imu
+            est = BaseEstimate(
+                *estimate_base_arrays(
+                    a,
+                    self._cfg.alpha_imu,
+                    R_WE,
+                    p_WE,
+                    R_BE,
+                    p_BE,
+                    w_BE,
+                    v_BE,
+                    R_WB_imu,
+                    w_WB_imu,
+                )  # fmt: skip
             )
         return x, est, R_BE, p_BE, R_WB_imu, w_WB_imu
 
@@ -266,52 +228,7 @@ class BaseStateEstimator(Leaf):
         x[vs + 3 : vs + 6] = v
         output.SetFromVector(x)
 
-    def _calc_native(self, context: Context, output: BasicVector) -> None:
-        """:meth:`_calc` with the estimation in the compiled kernel."""
-        ews, n = self._ews, self._model.n
-        assert ews is not None
-        n_ee = self._n_ee
-        poses = context.get_discrete_state(self._poses).get_value()
-        R_WE, p_WE = self._captured(poses)
-        if self._ews_key is not self._poses_key:  # copied into the kernel's buffers once
-            ews.R_WE[:] = R_WE
-            ews.p_WE[:] = p_WE
-            self._ews_key = self._poses_key
-        prog = self._prog
-        if prog is not None:
-            self._js[:] = self._joint_in.Eval(context)
-            self._w_raw[:] = self._weights(context)
-            self._valid[:] = poses[7 * n_ee :]
-            ews.imu[:] = self._imu_in.Eval(context)
-            if prog.run() == prog.size:
-                output.SetFromVector(self._xbuf)
-            else:  # no contact to lean on (or a degenerate average): numpy
-                self._calc(context, output)
-            return
-        # Without the joint tree (a tree it does not cover): Drake's kinematics.
-        js = self._joint_in.Eval(context)
-        x = self._relative(js[:n], js[n:], (ews.R_BE, ews.p_BE, ews.w_BE, ews.v_BE))[0]
-        ews.alpha[:] = self._weights(context)
-        ews.alpha *= poses[7 * n_ee :]
-        ews.imu[:] = self._imu_in.Eval(context)
-        if not ews.estimate():  # no contact to lean on (or a degenerate average): numpy
-            self._calc(context, output)
-            return
-        qs, vs, o = self._qs, self._vs, ews.out
-        x[qs : qs + 7] = o[0:7]
-        x[vs : vs + 6] = o[7:13]
-        output.SetFromVector(x)
-
     def _recapture(self, context: Context, discrete: DiscreteValues) -> EventStatus:
-        if self.update_recorder is None:
-            return self._recapture_poses(context, discrete)
-        t0, s0 = time.perf_counter(), SENSOR_CLOCK.total
-        try:
-            return self._recapture_poses(context, discrete)
-        finally:  # without the simulated sensors it evaluates (as the balancer's tick)
-            self.update_recorder.append(time.perf_counter() - t0 - (SENSOR_CLOCK.total - s0))
-
-    def _recapture_poses(self, context: Context, discrete: DiscreteValues) -> EventStatus:
         current = context.get_discrete_state(self._poses).get_value()
         weights = self._weights(context)
         # The flags are 0 or 1: compared as lists (the common case: they match).

@@ -9,7 +9,6 @@ from t = 0, summed from the same kind of draws.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -26,7 +25,6 @@ from pydrake.systems.framework import (
 from pydrake.systems.primitives import MatrixGain
 
 from ..config import EncoderConfig, FtConfig, ImuConfig
-from ..signals import SENSOR_CLOCK
 from .leaf import Leaf
 
 _IMU, _ENC, _FT, _BIAS = 1, 2, 3, 4
@@ -195,7 +193,6 @@ class Imu(Leaf):
         self.DeclareVectorOutputPort("imu", 7, self._calc)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
-        t0 = time.perf_counter()  # (SENSOR_CLOCK)
         t = context.get_time()
         k = int(round(t / self._dt))
         x = self._state.Eval(context)
@@ -237,7 +234,6 @@ class Imu(Leaf):
                 r[2] * wx + r[5] * wy + r[8] * wz + n[5] + bias[2],
             ]
         )
-        SENSOR_CLOCK.total += time.perf_counter() - t0
 
 
 class JointEncoders(Leaf):
@@ -282,11 +278,9 @@ class JointEncoders(Leaf):
         self.DeclareVectorOutputPort("joint_state", 2 * self._n, self._calc)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
-        t0 = time.perf_counter()  # (SENSOR_CLOCK)
         x = self._state.Eval(context)
         k = int(round(context.get_time() / self._dt))
         output.SetFromVector(x[self._rows] + self._noise.row(k))
-        SENSOR_CLOCK.total += time.perf_counter() - t0
 
 
 class AnkleForceTorque(Leaf):
@@ -322,7 +316,6 @@ class AnkleForceTorque(Leaf):
         self.DeclareVectorOutputPort("wrenches", 6 * len(welds), self._calc)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
-        t0 = time.perf_counter()  # (SENSOR_CLOCK)
         reactions = self._in.Eval(context)
         k = int(round(context.get_time() / self._dt))
         noise = self._noise.row_list(k)
@@ -335,7 +328,6 @@ class AnkleForceTorque(Leaf):
             n0, n1, n2, n3, n4, n5 = noise[6 * j : 6 * j + 6]
             out += (n0 - f0, n1 - f1, n2 - f2, n3 - m0, n4 - m1, n5 - m2)
         output.SetFromVector(out)
-        SENSOR_CLOCK.total += time.perf_counter() - t0
 
 
 class ContactLoads(Diagram):

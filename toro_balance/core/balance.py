@@ -1,0 +1,271 @@
+"""One tick of the balancer's arithmetic (sections 3 and 4.1), composed of the
+equations' functions in the other ``core`` modules. Numpy only, compiled with numba.
+
+The inputs are Drake's multibody quantities at the estimated state (mass matrix, frame
+Jacobians and poses, in Drake's orderings; ``shared/notes/drake-mapping.md``), the
+reference vector (``signals.ReferenceLayout``) and the blended task assignment:
+
+1. :func:`com_coordinates`: the CoM coordinates (10)-(12): J_com, x_c, xdot_c, the end
+   effectors' twists, J and M22, the rotated grasp matrix G~ (7);
+2. :func:`balance_qp`: the CoM/hip impedance (19) and the end-effector impedances (20),
+   the desired CoM wrench W_c of (25), the null-space torque (37)-(39) and the QP
+   (26)-(33);
+3. :func:`balance_torques`: the torque mapping (35) + (37), clamped to the limits, the
+   residuals of (28)/(29) and the wrenches in the local contact frames.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._jit import jit
+from .impedance import impedance_wrenches
+from .rotation import quat_to_matrix, quats_to_matrices
+from .spatial import rotated_grasp_matrix
+from .torque import null_space_pd, null_space_torque, torque_mapping
+from .wrench_qp import assemble_qp, pinned_values, residuals, shift_point
+
+FloatArray = NDArray[np.float64]
+IndexArray = NDArray[np.intp]
+
+# The reference vector's layout (signals.ReferenceLayout; a test checks they agree).
+REF_EE0 = 19
+REF_EE_SIZE = 25
+
+
+@jit
+def com_from_mass_matrix(M_D: FloatArray, p_WB: FloatArray, vs: int) -> FloatArray:
+    """The CoM of the bodies moving with the base, from Drake's mass matrix ``M_D`` and
+    the base position: with v's base block (w_WB, v_WB) at ``vs`` in world, M's
+    (v_WB, w_WB) block is -m [p_WC - p_WB]x and its (v_WB, v_WB) block m I."""
+    S = M_D[vs + 3 : vs + 6, vs : vs + 3]
+    m = (M_D[vs + 3, vs + 3] + M_D[vs + 4, vs + 4] + M_D[vs + 5, vs + 5]) / 3.0
+    r = np.empty(3)
+    r[0] = 0.5 * (S[1, 2] - S[2, 1]) / m
+    r[1] = 0.5 * (S[2, 0] - S[0, 2]) / m
+    r[2] = 0.5 * (S[0, 1] - S[1, 0]) / m
+    return p_WB + r
+
+
+@jit
+def com_coordinates(
+    M_D: FloatArray,
+    J_D: FloatArray,
+    v: FloatArray,
+    p_WB: FloatArray,
+    p_WE: FloatArray,
+    mass: float,
+    vs: int,
+    joint_v: IndexArray,
+) -> tuple[
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray
+]:
+    """The paper's quantities in CoM coordinates from Drake's, at one state.
+
+    Args:
+        M_D: (nv, nv) mass matrix, Drake's velocity order.
+        J_D: (6 Psi, nv) the contact frames' spatial velocity Jacobians (rows (w, v) per
+            frame, in world).
+        v: (nv,) generalized velocities (base block (w_WB, v_WB) at ``vs``, in world).
+        p_WB, p_WE: (3,), (Psi, 3) the base's and the contact frames' positions.
+        mass: the robot's mass [kg].
+        joint_v: (n,) the joints' indices in v, in the paper's joint order.
+
+    Returns:
+        (J_com (3, nv), p_WC, v_WC, V_WE (Psi, 6) twists (xdot, w), J (6 Psi, n) of (12),
+        M22 (n, n) of (11), G (6, 6 Psi) of (7), J_bc (3, n)).
+
+    The CoM Jacobian is read off the mass matrix: the momentum conjugate to the base's
+    world-frame translational velocity is the total linear momentum, so
+    M_D[v_WB rows] = m J_com (a test checks it against Drake's CoM Jacobian).
+    J (12) is S Jbar P^T Tbar^-1 and M22 (11) the joint block of Tbar^-T Mbar Tbar^-1,
+    with Tbar^-1's joint columns T_q = [-J_bc; 0; I] in the paper's order
+    nu = (v_WB, w_WB, qdot): J = J_q - J_v J_bc per frame, and
+    M22 = M_qq - J_bc^T M_vq - M_qv J_bc + J_bc^T M_vv J_bc.
+    """
+    k = p_WE.shape[0]
+    J_com = M_D[vs + 3 : vs + 6] / mass
+    p_WC = com_from_mass_matrix(M_D, p_WB, vs)
+    v_WC = J_com @ v
+    J_bc = np.ascontiguousarray(J_com[:, joint_v])
+    # Per frame, the paper's rows (v, w) are Drake's rows (3:6, 0:3).
+    V_D = J_D @ v
+    V_WE = np.empty((k, 6))
+    J = np.empty((6 * k, joint_v.size))
+    for i in range(k):
+        for h, src in ((0, 3), (1, 0)):
+            V_WE[i, 3 * h : 3 * h + 3] = V_D[6 * i + src : 6 * i + src + 3]
+            rows = J_D[6 * i + src : 6 * i + src + 3]
+            J[6 * i + 3 * h : 6 * i + 3 * h + 3] = (
+                np.ascontiguousarray(rows[:, joint_v])
+                - np.ascontiguousarray(rows[:, vs + 3 : vs + 6]) @ J_bc
+            )
+    # M22 = T_q^T Mbar T_q with the blocks of Mbar (v: base translation, q: joints).
+    M_v = M_D[vs + 3 : vs + 6]
+    M_vq = np.ascontiguousarray(M_v[:, joint_v])
+    M_vv = np.ascontiguousarray(M_v[:, vs + 3 : vs + 6])
+    M_qq = np.ascontiguousarray(M_D[joint_v][:, joint_v])
+    JtM = J_bc.T @ M_vq
+    M22 = M_qq - JtM - JtM.T + J_bc.T @ (M_vv @ J_bc)
+    G = rotated_grasp_matrix(p_WC, p_WE)
+    return J_com, p_WC, v_WC, V_WE, J, M22, G, J_bc
+
+
+@jit
+def balance_qp(
+    p_WC: FloatArray,
+    v_WC: FloatArray,
+    R_WB: FloatArray,
+    w_WB: FloatArray,
+    p_WE: FloatArray,
+    R_WE: FloatArray,
+    V_WE: FloatArray,
+    G: FloatArray,
+    J: FloatArray,
+    M22: FloatArray,
+    q_j: FloatArray,
+    v_j: FloatArray,
+    ref: FloatArray,
+    w: FloatArray,
+    qb: FloatArray,
+    qi: FloatArray,
+    ub_c: FloatArray,
+    free: NDArray[np.bool_],
+    com_gains: FloatArray,
+    ee_gains: FloatArray,
+    Q_c: FloatArray,
+    mg: FloatArray,
+    q0: FloatArray,
+    K_null: FloatArray,
+    D_null: FloatArray,
+    null_space_damping: float,
+    C: FloatArray,
+    tau_max_rows: FloatArray,
+    torque_rows: IndexArray,
+    ff1: FloatArray,
+    ff2: FloatArray,
+) -> tuple[
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+]:
+    """The desired CoM wrench, the null-space torque and the QP of one tick.
+
+    Args:
+        p_WC ... v_j: the state in the paper's terms (:func:`com_coordinates`; q_j, v_j
+            the joints' positions and velocities in the paper's order).
+        ref: the reference vector (``signals.ReferenceLayout``).
+        w: (Psi, 6) the blended task assignment; qb, qi, ub_c its QP weights and contact
+            bounds (``wrench_qp.qp_weights``); free: (Psi,) end effectors whose (28) the
+            QP keeps (free or lost).
+        com_gains: (4, 3) rows K_c, D_c, Sigma_c, B_c of (19); ee_gains: (Psi, 4, 3) the
+            same of (20) per end effector.
+        Q_c: (6,) CoM task weight of (29); mg: (m g0, 0) of (25).
+        q0, K_null, D_null: nominal posture and diagonal gains of (39);
+            null_space_damping: rho of (38).
+        C: (Psi, 17, 6) local contact rows; tau_max_rows, torque_rows: the limits and the
+            joints with a row of (33).
+        ff1, ff2: (6,), (6 Psi,) the feed-forward Lambda vdot_d + mu v_d of (25)/(35).
+
+    Returns:
+        (W_c (6,), targets (Psi, 6) = F^d + F^imp of (20), tau_null (n,) of (37), and the
+        QP (H, g, A, lb, ub, x_shift, pinned) of ``wrench_qp``).
+    """
+    k = p_WE.shape[0]
+    ee = np.ascontiguousarray(ref[REF_EE0:]).reshape(k, REF_EE_SIZE)
+    # (19): CoM translation in world axes, hip rotation about the desired hip frame.
+    R_c_des = quat_to_matrix(ref[9:13])
+    F_c_imp = impedance_wrenches(
+        p_WC.reshape(1, 3),
+        ref[0:3].copy().reshape(1, 3),
+        v_WC.reshape(1, 3),
+        ref[3:6].copy().reshape(1, 3),
+        R_WB.reshape(1, 3, 3),
+        R_c_des.reshape(1, 3, 3),
+        w_WB.copy().reshape(1, 3),
+        ref[13:16].copy().reshape(1, 3),
+        com_gains[0:1],
+        com_gains[1:2],
+        com_gains[2:3],
+        com_gains[3:4],
+        True,
+    )[0]
+    # (20) for every end effector (section 4.1), plus the desired wrench F^d.
+    V = np.ascontiguousarray(V_WE)
+    targets = np.ascontiguousarray(ee[:, 19:25]) + impedance_wrenches(
+        p_WE,
+        np.ascontiguousarray(ee[:, 0:3]),
+        np.ascontiguousarray(V[:, 0:3]),
+        np.ascontiguousarray(ee[:, 7:10]),
+        R_WE,
+        quats_to_matrices(np.ascontiguousarray(ee[:, 3:7])),
+        np.ascontiguousarray(V[:, 3:6]),
+        np.ascontiguousarray(ee[:, 10:13]),
+        np.ascontiguousarray(ee_gains[:, 0]),
+        np.ascontiguousarray(ee_gains[:, 1]),
+        np.ascontiguousarray(ee_gains[:, 2]),
+        np.ascontiguousarray(ee_gains[:, 3]),
+        False,
+    )
+    # (25): the wrench the contacts must apply at the CoM.
+    W_c = ff1 + G @ ff2 + mg - F_c_imp
+    # (37)-(39): null-space posture control about the nominal posture.
+    tau_null = null_space_torque(
+        J, M22, null_space_pd(q_j, q0, v_j, K_null, D_null), null_space_damping
+    )
+    H, g, A, lb, ub = assemble_qp(
+        G, W_c, Q_c, R_WE, qb, qi, ub_c, C, targets, targets, J, ff2, tau_null,
+        tau_max_rows, torque_rows,
+    )  # fmt: skip
+    pinned = pinned_values(w, free, targets)
+    x_shift = shift_point(G, W_c, pinned)
+    return W_c, targets, tau_null, H, g, A, lb, ub, x_shift, pinned
+
+
+@jit
+def balance_torques(
+    J: FloatArray,
+    ff2: FloatArray,
+    F: FloatArray,
+    tau_null: FloatArray,
+    servo: NDArray[np.bool_],
+    tau_max: FloatArray,
+    G: FloatArray,
+    W_c: FloatArray,
+    R_WE: FloatArray,
+    w: FloatArray,
+    targets: FloatArray,
+) -> tuple[FloatArray, FloatArray, int, float, float, FloatArray]:
+    """Joint torques of (35) + (37) for the contact wrenches ``F`` (6 Psi,) in world.
+
+    Returns:
+        (tau_cmd (n,) before the clamp, tau (n,) clamped to +-tau_max, the number of
+        joints clamped, |delta_c| of (29), |delta_int| of (28), F in the local contact
+        frames (6 Psi,)). Joints in ``servo`` get no torque (their own position servo
+        holds them).
+    """
+    tau_cmd = torque_mapping(J, ff2, F) + tau_null
+    saturated = 0
+    tau = np.empty_like(tau_cmd)
+    for j in range(tau.size):
+        if servo[j]:
+            tau_cmd[j] = 0.0
+        tau[j] = min(max(tau_cmd[j], -tau_max[j]), tau_max[j])
+        if abs(tau[j] - tau_cmd[j]) > 1e-9:
+            saturated += 1
+    dc, di = residuals(G, W_c, F, R_WE, w, targets)
+    k = R_WE.shape[0]
+    F_local = np.empty(6 * k)
+    for i in range(k):
+        RT = R_WE[i].T
+        F_local[6 * i : 6 * i + 3] = RT @ F[6 * i : 6 * i + 3]
+        F_local[6 * i + 3 : 6 * i + 6] = RT @ F[6 * i + 3 : 6 * i + 6]
+    return tau_cmd, tau, saturated, dc, di, F_local
