@@ -57,6 +57,12 @@ def test_list_names_every_scenario():
             ["run", "stand", "--set", "estimator.load_range=[60, 10]"],
             "'estimator.load_range': must be [f0, f1] [N] with 0 <= f0 < f1",
         ),
+        # A QP back end that does not exist (an old scenario's native) is refused.
+        (
+            ["run", "stand", "--set", "controller.balancer.qp_solver=native"],
+            "'controller.balancer.qp_solver': 'native' is not a QP back end; "
+            "choose daqp, osqp or clarabel",
+        ),
         # Output paths are checked before anything runs (a mistyped one costs no run).
         (
             ["run", "stand", "--summary", "/no_such_dir/s.json"],

@@ -123,6 +123,9 @@ class BalancerAlgorithm:
         self.free = np.array([e.free for e in ees], dtype=bool)
         self._mg = np.concatenate((model.mass * G0, np.zeros(3)))
         self._zero_ff = (np.zeros(6), np.zeros(6 * model.num_ee))
+        self._zero_F = np.zeros(6 * model.num_ee)
+        nc = ROWS_PER_CONTACT * model.num_ee
+        self._blocks = {"contact": slice(0, nc), "torque": slice(nc, n_rows)}
         # Where the desired task velocities and accelerations sit in the reference.
         r = self.layout.unpack(np.arange(self.layout.size, dtype=float))
         self._v_rows, self._a_rows = (
@@ -132,6 +135,23 @@ class BalancerAlgorithm:
                 ("com_a", "hip_wd", "ee_a", "ee_wd"),
             )
         )
+
+        self._compile()
+
+    def _compile(self) -> None:
+        """Compile (or load from numba's cache) the tick's functions for this model's
+        array types now, at build time, rather than in the first control tick: one tick
+        at the model's default state with a slowly moving CoM reference (which runs the
+        feed-forward), after which the QP back end and the weights' cache start afresh."""
+        m = self.model
+        x = m.plant.GetPositionsAndVelocities(m.ctx)
+        ref = self.layout.zeros()
+        r = self.layout.unpack(ref)
+        r["com_p"][:] = m.update(x).p_WC
+        r["com_v"][0] = 1e-3
+        self.tick(x, ref, np.ones((m.num_ee, 6)), None, None)
+        self.solver = WrenchQpSolver(self.cfg.qp_solver, self.solver.num_vars, self.solver.num_rows)
+        self.qp_builder._w_key = None
 
     @staticmethod
     def inputs_finite(x: np.ndarray, ref: np.ndarray) -> bool:
@@ -161,44 +181,41 @@ class BalancerAlgorithm:
         effectors, the QP keeps their wrench at the impedance's (weight free_weight).
         """
         m, cfg = self.model, self.cfg
-        k = m.update(x)
+        M_D, J_D, p_WB, R_WB, p_WE, R_WE = m.query(x)
         n_ee = m.num_ee
         ff1, ff2 = self._zero_ff
         if cfg.feedforward:
             v_d, a_d = ref[self._v_rows], ref[self._a_rows]
             if v_d.any() or a_d.any():  # (regulation: Lambda 0 + mu 0 = 0)
                 ff1, ff2 = m.feedforward(
-                    x, v_d, a_d, cfg.pinv_damping, cfg.coriolis_feedforward, kin=k
+                    x, v_d, a_d, cfg.pinv_damping, cfg.coriolis_feedforward, (M_D, J_D)
                 )
         w = np.ascontiguousarray(weights, dtype=np.float64).reshape(n_ee, 6)
         free = self._free(lost)
         qb, qi, ub_c = self.qp_builder.weights(w, free)
-        W_c, targets, tau_null, H, g, A, lb, ub, x_shift, pinned = balance_qp(
-            k.p_WC, k.v_WC, k.R_WB, k.w_WB, k.p_WE, k.R_WE, k.V_WE, k.G, k.J, k.M22,
-            k.q_joints, k.v_joints, ref, w, qb, qi, ub_c, free, self.com_gains,
-            self.ee_gains, self.Q_c, self._mg, self.q0, self.K_null, self.D_null,
-            float(cfg.null_space_damping), self.qp_builder.C, self.tau_max_rows,
-            self.torque_rows, ff1, ff2,
+        (p_WC, J, G, W_c, targets, tau_null, H, g, A, lb, ub, x_shift, pinned, g_s, lo,
+         hi) = balance_qp(
+            M_D, J_D, x, p_WB, R_WB, p_WE, R_WE, m.mass, m._vs, m.joint_q, m.joint_v, ref, w,
+            qb, qi, ub_c, free, self.com_gains, self.ee_gains, self.Q_c, self._mg, self.q0,
+            self.K_null, self.D_null, float(cfg.null_space_damping), self.qp_builder.C,
+            self.tau_max_rows, self.torque_rows, ff1, ff2,
         )  # fmt: skip
-        nc = ROWS_PER_CONTACT * n_ee
         qp = QpData(
             H=H,
             g=g,
             A=A,
             lb=lb,
             ub=ub,
-            blocks={"contact": slice(0, nc), "torque": slice(nc, A.shape[0])},
+            blocks=self._blocks,
             x_shift=x_shift,
             pinned=pinned if not np.isnan(pinned).all() else None,
+            dense=(g_s, lo, hi),
         )
         sol = self.solver.solve(qp, F_warm)
-        if sol.success:
-            F = sol.x
-        else:
-            F = F_fallback if F_fallback is not None else np.zeros(6 * n_ee)
-        tau_cmd, tau, saturated, dc, di, F_local = balance_torques(
-            k.J, ff2, F, tau_null, self.servo, self.tau_max, k.G, W_c, k.R_WE, w, targets
-        )
+        F, tau_cmd, tau, saturated, dc, di, F_local = balance_torques(
+            sol.y, x_shift, sol.success, self._zero_F if F_fallback is None else F_fallback,
+            J, ff2, tau_null, self.servo, self.tau_max, G, W_c, R_WE, w, targets,
+        )  # fmt: skip
         return TickOutput(
             u=m.actuation_from_joint_torques(tau),
             F_world=F,
@@ -210,8 +227,8 @@ class BalancerAlgorithm:
             delta_c=dc,
             delta_int=di,
             saturated=saturated,
-            p_WC=k.p_WC,
-            p_WE=k.p_WE,
-            R_WE=k.R_WE,
+            p_WC=p_WC,
+            p_WE=p_WE,
+            R_WE=R_WE,
             tau_cmd=tau_cmd,
         )

@@ -44,7 +44,7 @@ _STAGES: tuple[tuple[Any, str, str], ...] = (
     (AnkleForceTorque, "_calc", "sensors"),
     (BaseStateEstimator, "_calc", "estimator_output"),
     (BaseStateEstimator, "_recapture", "estimator_update"),
-    (RobotModel, "update", "plant_queries"),
+    (RobotModel, "query", "plant_queries"),
     (RobotModel, "feedforward", "feedforward"),
     (balancing, "balance_qp", "qp_assembly"),
     (WrenchQpSolver, "solve", "qp_solve"),

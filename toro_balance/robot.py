@@ -112,7 +112,7 @@ class RobotModel:
         base_v = list(range(vs, vs + 6))
         base_q = list(range(qs, qs + 7))
         self.joint_v = np.array([i for i in range(self.nv) if i not in base_v], dtype=np.intp)
-        self.joint_q = np.array([i for i in range(self.nq) if i not in base_q])
+        self.joint_q = np.array([i for i in range(self.nq) if i not in base_q], dtype=np.intp)
         if len(self.joint_v) != len(self.joint_q):
             raise ValueError("every joint besides the floating base must be 1-DoF")
         self.n = len(self.joint_v)
@@ -153,7 +153,6 @@ class RobotModel:
         # The hip rows of the task Jacobian calT (w_c = w_WB: constant).
         self._Jw = np.zeros((3, self.nv))
         self._Jw[:, self.w_idx] = np.eye(3)
-        self._J_D = np.empty((6 * k, self.nv))
 
     def refresh_inertias(self) -> None:
         """After the bodies' inertias changed in the model's context: the robot's mass is
@@ -198,35 +197,50 @@ class RobotModel:
     def set_state(self, x: np.ndarray) -> None:
         self.plant.SetPositionsAndVelocities(self.ctx, x)
 
-    def update(self, x: np.ndarray) -> Kinematics:
-        """All paper quantities at the plant state ``x`` (q, v): Drake's queries on the
-        model's context (which is left at ``x``), then ``core.balance.com_coordinates``."""
+    def query(
+        self, x: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Drake's multibody quantities at the plant state ``x`` (q, v), on the model's
+        context (which is left at ``x``): (M_D (nv, nv), J_D (6 Psi, nv) the contact
+        frames' spatial velocity Jacobians in world (rows (w, v) per frame), p_WB, R_WB,
+        p_WE (Psi, 3), R_WE (Psi, 3, 3))."""
         plant, ctx, W = self.plant, self.ctx, self.W
         plant.SetPositionsAndVelocities(ctx, x)
         X_WB = self.base.EvalPoseInWorld(ctx).GetAsMatrix34()
         M_D = plant.CalcMassMatrix(ctx)
         X = np.array([frame.CalcPoseInWorld(ctx).GetAsMatrix34() for frame in self.frames])
-        J_D, zero = self._J_D, self._zero3
+        J_D = np.empty((6 * len(self.frames), self.nv))
+        zero = self._zero3
         for i, frame in enumerate(self.frames):
             J_D[6 * i : 6 * i + 6] = plant.CalcJacobianSpatialVelocity(
                 ctx, JacobianWrtVariable.kV, frame, zero, W, W
             )
-        J_D = J_D.copy()
+        return (
+            M_D,
+            J_D,
+            X_WB[:, 3].copy(),
+            np.ascontiguousarray(X_WB[:, 0:3]),
+            np.ascontiguousarray(X[:, :, 3]),
+            np.ascontiguousarray(X[:, :, 0:3]),
+        )
+
+    def update(self, x: np.ndarray) -> Kinematics:
+        """All paper quantities at the plant state ``x`` (q, v): :meth:`query`, then
+        ``core.balance.com_coordinates``."""
+        M_D, J_D, p_WB, R_WB, p_WE, R_WE = self.query(x)
         v = x[self.nq :]
-        p_WB = X_WB[:, 3].copy()
-        p_WE = np.ascontiguousarray(X[:, :, 3])
         J_com, p_WC, v_WC, V_WE, J, M22, G, J_bc = com_coordinates(
             M_D, J_D, v, p_WB, p_WE, self.mass, self._vs, self.joint_v
         )
         return Kinematics(
             mass=self.mass,
             p_WB=p_WB,
-            R_WB=np.ascontiguousarray(X_WB[:, 0:3]),
+            R_WB=R_WB,
             w_WB=v[self.w_idx],
             p_WC=p_WC,
             v_WC=v_WC,
             p_WE=p_WE,
-            R_WE=np.ascontiguousarray(X[:, :, 0:3]),
+            R_WE=R_WE,
             V_WE=V_WE,
             G=G,
             J=J,
@@ -300,7 +314,7 @@ class RobotModel:
         vdot_task_d: np.ndarray,
         rho: float,
         coriolis: str = "polarization",
-        kin: Kinematics | None = None,
+        queried: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """(ff_1, ff_2): the CoM rows (6,) and end-effector rows (6 Psi,) of
         Lambda vdot_d + mu v_d, used in (25)/(29) and (33)/(35).
@@ -311,15 +325,14 @@ class RobotModel:
                 (xdot_c, w_c, v_1, ..., v_Psi) (6 + 6 Psi,), twists (linear, angular).
             rho: damping of the pseudo-inverse (36).
             coriolis: "polarization" or "bias_at_desired" (module docstring).
-            kin: the result of ``update(x)``, to reuse its queries (the model's context
-                must still be at ``x``); computed here when None.
+            queried: (M_D, J_D) of :meth:`query` at this ``x``, to reuse them (the model's
+                context must still be at ``x``); queried here when None.
         """
         plant, ctx = self.plant, self.ctx
-        if kin is None:
-            kin = self.update(x)
+        M_D, J_D = self.query(x)[0:2] if queried is None else queried
         v = x[self.nq :].copy()
-        # calT: rows (xdot_c, w_c, v_1, w_1, ...) from update()'s queries at this x.
-        calT = np.vstack((kin.J_com, self._Jw, kin.J_D[self._row_perm]))
+        # calT: rows (xdot_c, w_c, v_1, w_1, ...); J_com is M_D's v_WB rows over m.
+        calT = np.vstack((M_D[self.v_idx] / self.mass, self._Jw, J_D[self._row_perm]))
         P = damped_pinv(calT, rho)  # calT^+ of (36)
         vD_d = P @ v_task_d
         vdD_d = P @ (vdot_task_d - self.task_bias(vD_d))
@@ -333,7 +346,7 @@ class RobotModel:
             plant.SetVelocities(ctx, vD_d)
             Cw = plant.CalcBiasTerm(ctx)
         plant.SetVelocities(ctx, v)
-        h = P.T @ (kin.M_D @ vdD_d + Cw)
+        h = P.T @ (M_D @ vdD_d + Cw)
         return h[0:6], h[6:]
 
     def actuation_from_joint_torques(self, tau: np.ndarray) -> np.ndarray:

@@ -30,7 +30,8 @@ BACKENDS = ("daqp", "osqp", "clarabel")
 
 @dataclass
 class QpSolution:
-    x: np.ndarray
+    x: np.ndarray  # the solution [N, N m]
+    y: np.ndarray  # the same in the QP's shifted variables, x - QpData.x_shift
     success: bool
     iterations: int
     solve_time_s: float  # as the solver reports it
@@ -56,12 +57,6 @@ class WrenchQpSolver:
         self.num_vars = num_vars
         self.num_rows = num_rows
         if backend == "daqp":
-            # The arrays DAQP's workspace is set up with, overwritten in place each tick.
-            self._H = np.zeros((num_vars, num_vars))
-            self._g = np.zeros(num_vars)
-            self._A = np.zeros((num_rows, num_vars))
-            self._lo = np.zeros(num_rows)
-            self._hi = np.zeros(num_rows)
             self._sense = np.zeros(num_rows, dtype=np.int32)
             self._model: daqp.Model | None = None
             return
@@ -113,42 +108,43 @@ class WrenchQpSolver:
         self._con.evaluator().UpdateCoefficients(d.A, lb, ub)
         guess = np.zeros(self.num_vars) if x0 is None else x0 - shift
         result = self._solver.Solve(self._prog, guess, self._options)
-        x = np.asarray(result.get_x_val(), dtype=float) + shift
+        y = np.asarray(result.get_x_val(), dtype=float)
+        x = y + shift
         ok = result.is_success() and bool(np.all(np.isfinite(x)))
         details = result.get_solver_details()
         iters = int(details.iter) if self.backend == "osqp" else int(details.iterations)
         return QpSolution(
-            x, ok, iters, float(details.solve_time), str(result.get_solution_result())
+            x, y, ok, iters, float(details.solve_time), str(result.get_solution_result())
         )
 
     def _solve_daqp(self, qp: QpData, shift: np.ndarray) -> QpSolution:
         """DAQP on the QP in the shifted variables y = x - x_shift (bounds finite, +-1e30
         for none); x = y + x_shift. The workspace keeps the last active set as the warm
-        start; after a failure the next solve starts cold."""
-        g_s, lo, hi = shifted_qp(qp.H, qp.g, qp.A, qp.lb, qp.ub, shift)
-        self._H[:] = qp.H
-        self._g[:] = g_s
-        self._A[:] = qp.A
-        self._lo[:] = lo
-        self._hi[:] = hi
+        start; after a failure the next solve starts cold. (DAQP copies the arrays it is
+        given into its workspace.)"""
+        g_s, lo, hi = (
+            qp.dense if qp.dense is not None else shifted_qp(qp.H, qp.g, qp.A, qp.lb, qp.ub, shift)
+        )
         model = self._model
         if model is None:
             model = daqp.Model()
-            flag, _ = model.setup(self._H, self._g, self._A, self._hi, self._lo, self._sense)
+            flag, _ = model.setup(qp.H, g_s, qp.A, hi, lo, self._sense)
             if flag < 0:
-                return QpSolution(shift.copy(), False, 0, 0.0, f"daqp setup exitflag {flag}")
+                zero = np.zeros(self.num_vars)
+                return QpSolution(shift.copy(), zero, False, 0, 0.0, f"daqp setup exitflag {flag}")
             self._model = model
         else:
-            model.update(H=self._H, f=self._g, A=self._A, bupper=self._hi, blower=self._lo)
+            model.update(H=qp.H, f=g_s, A=qp.A, bupper=hi, blower=lo)
         y, _, exitflag, info = model.solve()
-        x = np.asarray(y, dtype=float) + shift
+        x = y + shift
         ok = exitflag >= 1 and math.isfinite(x.sum())  # (a sum beyond 1e308 fails too)
         if not ok:
             self._model = None
         return QpSolution(
             x,
+            y,
             ok,
-            int(info.get("iterations", 0)),
-            float(info.get("solve_time", 0.0)) + float(info.get("setup_time", 0.0)),
+            info["iterations"],
+            info["solve_time"] + info["setup_time"],
             f"daqp exitflag {exitflag}",
         )

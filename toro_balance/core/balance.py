@@ -7,9 +7,9 @@ reference vector (``signals.ReferenceLayout``) and the blended task assignment:
 
 1. :func:`com_coordinates`: the CoM coordinates (10)-(12): J_com, x_c, xdot_c, the end
    effectors' twists, J and M22, the rotated grasp matrix G~ (7);
-2. :func:`balance_qp`: the CoM/hip impedance (19) and the end-effector impedances (20),
-   the desired CoM wrench W_c of (25), the null-space torque (37)-(39) and the QP
-   (26)-(33);
+2. :func:`balance_qp`: with those, the CoM/hip impedance (19) and the end-effector
+   impedances (20), the desired CoM wrench W_c of (25), the null-space torque (37)-(39)
+   and the QP (26)-(33);
 3. :func:`balance_torques`: the torque mapping (35) + (37), clamped to the limits, the
    residuals of (28)/(29) and the wrenches in the local contact frames.
 """
@@ -22,9 +22,9 @@ from numpy.typing import NDArray
 from ._jit import jit
 from .impedance import impedance_wrenches
 from .rotation import quat_to_matrix, quats_to_matrices
-from .spatial import rotated_grasp_matrix
+from .spatial import mat_mat, mat_t_vec, rotated_grasp_matrix
 from .torque import null_space_pd, null_space_torque, torque_mapping
-from .wrench_qp import assemble_qp, pinned_values, residuals, shift_point
+from .wrench_qp import assemble_qp, pinned_values, residuals, shift_point, shifted_qp
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
@@ -97,9 +97,8 @@ def com_coordinates(
         for h, src in ((0, 3), (1, 0)):
             V_WE[i, 3 * h : 3 * h + 3] = V_D[6 * i + src : 6 * i + src + 3]
             rows = J_D[6 * i + src : 6 * i + src + 3]
-            J[6 * i + 3 * h : 6 * i + 3 * h + 3] = (
-                np.ascontiguousarray(rows[:, joint_v])
-                - np.ascontiguousarray(rows[:, vs + 3 : vs + 6]) @ J_bc
+            J[6 * i + 3 * h : 6 * i + 3 * h + 3] = rows[:, joint_v] - mat_mat(
+                rows[:, vs + 3 : vs + 6], J_bc
             )
     # M22 = T_q^T Mbar T_q with the blocks of Mbar (v: base translation, q: joints).
     M_v = M_D[vs + 3 : vs + 6]
@@ -107,25 +106,24 @@ def com_coordinates(
     M_vv = np.ascontiguousarray(M_v[:, vs + 3 : vs + 6])
     M_qq = np.ascontiguousarray(M_D[joint_v][:, joint_v])
     JtM = J_bc.T @ M_vq
-    M22 = M_qq - JtM - JtM.T + J_bc.T @ (M_vv @ J_bc)
+    M22 = M_qq - JtM - JtM.T + J_bc.T @ mat_mat(M_vv, J_bc)
     G = rotated_grasp_matrix(p_WC, p_WE)
     return J_com, p_WC, v_WC, V_WE, J, M22, G, J_bc
 
 
 @jit
 def balance_qp(
-    p_WC: FloatArray,
-    v_WC: FloatArray,
+    M_D: FloatArray,
+    J_D: FloatArray,
+    x: FloatArray,
+    p_WB: FloatArray,
     R_WB: FloatArray,
-    w_WB: FloatArray,
     p_WE: FloatArray,
     R_WE: FloatArray,
-    V_WE: FloatArray,
-    G: FloatArray,
-    J: FloatArray,
-    M22: FloatArray,
-    q_j: FloatArray,
-    v_j: FloatArray,
+    mass: float,
+    vs: int,
+    joint_q: IndexArray,
+    joint_v: IndexArray,
     ref: FloatArray,
     w: FloatArray,
     qb: FloatArray,
@@ -156,12 +154,20 @@ def balance_qp(
     FloatArray,
     FloatArray,
     FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
 ]:
     """The desired CoM wrench, the null-space torque and the QP of one tick.
 
     Args:
-        p_WC ... v_j: the state in the paper's terms (:func:`com_coordinates`; q_j, v_j
-            the joints' positions and velocities in the paper's order).
+        M_D, J_D, p_WB, R_WB, p_WE, R_WE: Drake's mass matrix, the contact frames'
+            Jacobians (rows (w, v) per frame) and the base's and frames' poses at the
+            state ``x`` = (q, v) (:func:`com_coordinates`); mass, vs as there; joint_q,
+            joint_v: the joints' indices in q and v, in the paper's joint order.
         ref: the reference vector (``signals.ReferenceLayout``).
         w: (Psi, 6) the blended task assignment; qb, qi, ub_c its QP weights and contact
             bounds (``wrench_qp.qp_weights``); free: (Psi,) end effectors whose (28) the
@@ -176,21 +182,25 @@ def balance_qp(
         ff1, ff2: (6,), (6 Psi,) the feed-forward Lambda vdot_d + mu v_d of (25)/(35).
 
     Returns:
-        (W_c (6,), targets (Psi, 6) = F^d + F^imp of (20), tau_null (n,) of (37), and the
-        QP (H, g, A, lb, ub, x_shift, pinned) of ``wrench_qp``).
+        (p_WC, J (12), G (7), W_c (6,) of (25), targets (Psi, 6) = F^d + F^imp of (20),
+        tau_null (n,) of (37), the QP H, g, A, lb, ub, x_shift, pinned of ``wrench_qp``,
+        and its shifted form g_s, lo, hi (``wrench_qp.shifted_qp``)).
     """
     k = p_WE.shape[0]
+    v = x[x.size - M_D.shape[0] :]
+    J_com, p_WC, v_WC, V_WE, J, M22, G, J_bc = com_coordinates(
+        M_D, J_D, v, p_WB, p_WE, mass, vs, joint_v
+    )
     ee = np.ascontiguousarray(ref[REF_EE0:]).reshape(k, REF_EE_SIZE)
     # (19): CoM translation in world axes, hip rotation about the desired hip frame.
-    R_c_des = quat_to_matrix(ref[9:13])
     F_c_imp = impedance_wrenches(
         p_WC.reshape(1, 3),
         ref[0:3].copy().reshape(1, 3),
         v_WC.reshape(1, 3),
         ref[3:6].copy().reshape(1, 3),
         R_WB.reshape(1, 3, 3),
-        R_c_des.reshape(1, 3, 3),
-        w_WB.copy().reshape(1, 3),
+        quat_to_matrix(ref[9:13]).reshape(1, 3, 3),
+        v[vs : vs + 3].copy().reshape(1, 3),
         ref[13:16].copy().reshape(1, 3),
         com_gains[0:1],
         com_gains[1:2],
@@ -199,15 +209,14 @@ def balance_qp(
         True,
     )[0]
     # (20) for every end effector (section 4.1), plus the desired wrench F^d.
-    V = np.ascontiguousarray(V_WE)
     targets = np.ascontiguousarray(ee[:, 19:25]) + impedance_wrenches(
         p_WE,
         np.ascontiguousarray(ee[:, 0:3]),
-        np.ascontiguousarray(V[:, 0:3]),
+        np.ascontiguousarray(V_WE[:, 0:3]),
         np.ascontiguousarray(ee[:, 7:10]),
         R_WE,
         quats_to_matrices(np.ascontiguousarray(ee[:, 3:7])),
-        np.ascontiguousarray(V[:, 3:6]),
+        np.ascontiguousarray(V_WE[:, 3:6]),
         np.ascontiguousarray(ee[:, 10:13]),
         np.ascontiguousarray(ee_gains[:, 0]),
         np.ascontiguousarray(ee_gains[:, 1]),
@@ -219,7 +228,7 @@ def balance_qp(
     W_c = ff1 + G @ ff2 + mg - F_c_imp
     # (37)-(39): null-space posture control about the nominal posture.
     tau_null = null_space_torque(
-        J, M22, null_space_pd(q_j, q0, v_j, K_null, D_null), null_space_damping
+        J, M22, null_space_pd(x[joint_q], q0, v[joint_v], K_null, D_null), null_space_damping
     )
     H, g, A, lb, ub = assemble_qp(
         G, W_c, Q_c, R_WE, qb, qi, ub_c, C, targets, targets, J, ff2, tau_null,
@@ -227,14 +236,18 @@ def balance_qp(
     )  # fmt: skip
     pinned = pinned_values(w, free, targets)
     x_shift = shift_point(G, W_c, pinned)
-    return W_c, targets, tau_null, H, g, A, lb, ub, x_shift, pinned
+    g_s, lo, hi = shifted_qp(H, g, A, lb, ub, x_shift)
+    return p_WC, J, G, W_c, targets, tau_null, H, g, A, lb, ub, x_shift, pinned, g_s, lo, hi
 
 
 @jit
 def balance_torques(
+    y: FloatArray,
+    x_shift: FloatArray,
+    solved: bool,
+    F_fallback: FloatArray,
     J: FloatArray,
     ff2: FloatArray,
-    F: FloatArray,
     tau_null: FloatArray,
     servo: NDArray[np.bool_],
     tau_max: FloatArray,
@@ -243,15 +256,24 @@ def balance_torques(
     R_WE: FloatArray,
     w: FloatArray,
     targets: FloatArray,
-) -> tuple[FloatArray, FloatArray, int, float, float, FloatArray]:
-    """Joint torques of (35) + (37) for the contact wrenches ``F`` (6 Psi,) in world.
+) -> tuple[FloatArray, FloatArray, FloatArray, int, float, float, FloatArray]:
+    """Joint torques of (35) + (37) for the contact wrenches of the QP's solution.
+
+    Args:
+        y, x_shift: the QP's solution in shifted variables and the shift (F = y +
+            x_shift, in world); ``solved``: whether the QP succeeded; else F_fallback
+            (the last valid solution) is used.
+        J, ff2, tau_null: (12), the feed-forward of (35) and the null-space torque (37).
+        servo: joints that get no torque (their own position servo holds them);
+            tau_max: the limits [N m].
+        G, W_c, R_WE, w, targets: for the residuals of (28)/(29).
 
     Returns:
-        (tau_cmd (n,) before the clamp, tau (n,) clamped to +-tau_max, the number of
-        joints clamped, |delta_c| of (29), |delta_int| of (28), F in the local contact
-        frames (6 Psi,)). Joints in ``servo`` get no torque (their own position servo
-        holds them).
+        (F (6 Psi,) in world, tau_cmd (n,) before the clamp, tau (n,) clamped to
+        +-tau_max, the number of joints clamped, |delta_c| of (29), |delta_int| of (28),
+        F in the local contact frames (6 Psi,)).
     """
+    F = y + x_shift if solved else F_fallback.copy()
     tau_cmd = torque_mapping(J, ff2, F) + tau_null
     saturated = 0
     tau = np.empty_like(tau_cmd)
@@ -265,7 +287,6 @@ def balance_torques(
     k = R_WE.shape[0]
     F_local = np.empty(6 * k)
     for i in range(k):
-        RT = R_WE[i].T
-        F_local[6 * i : 6 * i + 3] = RT @ F[6 * i : 6 * i + 3]
-        F_local[6 * i + 3 : 6 * i + 6] = RT @ F[6 * i + 3 : 6 * i + 6]
-    return tau_cmd, tau, saturated, dc, di, F_local
+        F_local[6 * i : 6 * i + 3] = mat_t_vec(R_WE[i], F[6 * i : 6 * i + 3])
+        F_local[6 * i + 3 : 6 * i + 6] = mat_t_vec(R_WE[i], F[6 * i + 3 : 6 * i + 6])
+    return F, tau_cmd, tau, saturated, dc, di, F_local

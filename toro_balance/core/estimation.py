@@ -23,7 +23,7 @@ from .rotation import (
     quaternion_average,
     split_vertical_horizontal,
 )
-from .spatial import cross
+from .spatial import cross, mat_mat, mat_vec
 
 FloatArray = NDArray[np.float64]
 
@@ -110,7 +110,7 @@ def estimate_base_arrays(
     a = alpha[used] / total
     R_kin_i = np.empty((used.size, 3, 3))
     for j, i in enumerate(used):
-        R_kin_i[j] = R_WE[i] @ R_BE[i].T
+        R_kin_i[j] = mat_mat(R_WE[i], R_BE[i].T)
     R_kin = quat_to_matrix(quaternion_average(matrices_to_quats(R_kin_i), a))
     R_ver_kin, R_hor_kin = split_vertical_horizontal(R_kin)
     _, R_hor_imu = split_vertical_horizontal(R_WB_imu)
@@ -118,7 +118,7 @@ def estimate_base_arrays(
     hor[0] = matrix_to_quat(R_hor_imu)
     hor[1] = matrix_to_quat(R_hor_kin)
     q_hor = quaternion_average(hor, np.array([alpha_imu, 1.0 - alpha_imu]))
-    R_b = quat_to_matrix(q_hor) @ R_ver_kin
+    R_b = mat_mat(quat_to_matrix(q_hor), R_ver_kin)
 
     # Steps 2-4 are linear in the per-contact terms: average them first.
     w_avg, p_avg, pB_avg, v_avg = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
@@ -127,9 +127,64 @@ def estimate_base_arrays(
         p_avg += a[j] * p_WE[i]
         pB_avg += a[j] * p_BE[i]
         v_avg += a[j] * v_BE[i]
-    w_kin = -(R_b @ w_avg)
+    w_kin = -mat_vec(R_b, w_avg)
     w_b = alpha_imu * w_WB_imu + (1.0 - alpha_imu) * w_kin
-    r = R_b @ pB_avg
+    r = mat_vec(R_b, pB_avg)
     p_b = p_avg - r
-    v_b = -cross(w_b, r) - R_b @ v_avg
+    v_b = -cross(w_b, r) - mat_vec(R_b, v_avg)
     return R_b, w_b, p_b, v_b
+
+
+@jit
+def estimated_state(
+    x: FloatArray,
+    qs: int,
+    vs: int,
+    alpha: FloatArray,
+    alpha_imu: float,
+    R_WE: FloatArray,
+    p_WE: FloatArray,
+    X_BE: FloatArray,
+    V_BE: FloatArray,
+    imu: FloatArray,
+    R_BI: FloatArray,
+) -> FloatArray:
+    """The plant state ``x`` (joints filled, q and v) with the floating base of
+    :func:`estimate_base_arrays` written in at ``qs`` (quaternion, position) and ``vs``
+    (angular, linear velocity in world); a copy.
+
+    Args:
+        alpha: (Psi,) the contact weights (times their captured flags).
+        R_WE, p_WE: the captured contact poses.
+        X_BE: (Psi, 3, 4) the contacts' poses relative to the base (rotation | position),
+            V_BE: (Psi, 6) their spatial velocities relative to the base (w, v), both in
+            the base frame (the joint kinematics).
+        imu: (7,) the IMU's orientation quaternion (w, x, y, z) in world and its angular
+            velocity in its own frame I; R_BI: the IMU's orientation in the base.
+    With no contact to lean on (every alpha_i 0) the orientation and angular velocity
+    are the IMU's and the position and velocity zero.
+    """
+    R_WI = quat_to_matrix(imu[0:4])
+    R_WB_imu = mat_mat(R_WI, R_BI.T)
+    w_WB_imu = mat_vec(R_WI, imu[4:7])
+    out = x.copy()
+    if alpha.sum() > 0.0:
+        R, w, p, v = estimate_base_arrays(
+            alpha,
+            alpha_imu,
+            R_WE,
+            p_WE,
+            np.ascontiguousarray(X_BE[:, :, 0:3]),
+            np.ascontiguousarray(X_BE[:, :, 3]),
+            np.ascontiguousarray(V_BE[:, 0:3]),
+            np.ascontiguousarray(V_BE[:, 3:6]),
+            R_WB_imu,
+            w_WB_imu,
+        )
+    else:
+        R, w, p, v = R_WB_imu, w_WB_imu, np.zeros(3), np.zeros(3)
+    out[qs : qs + 4] = matrix_to_quat(R)
+    out[qs + 4 : qs + 7] = p
+    out[vs : vs + 3] = w
+    out[vs + 3 : vs + 6] = v
+    return out

@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 from ._jit import jit
 from .rotation import spring_torque_diag
+from .spatial import mat_mat, mat_t_vec, mat_vec
 
 FloatArray = NDArray[np.float64]
 
@@ -93,14 +94,13 @@ def impedance_wrenches(
     out = np.empty((k, 6))
     for i in range(k):
         Rd = R_des[i]
-        RdT = Rd.T
-        tau_r = spring_torque_diag(Sigma[i], RdT @ R[i])
-        dw = RdT @ (w[i] - w_des[i])
+        tau_r = spring_torque_diag(Sigma[i], mat_mat(Rd.T, R[i]))
+        dw = mat_t_vec(Rd, w[i] - w_des[i])
         if translation_in_world:
             out[i, 0:3] = K[i] * (p[i] - p_des[i]) + D[i] * (v[i] - v_des[i])
         else:
-            dx = RdT @ (p[i] - p_des[i])
-            dv = RdT @ (v[i] - v_des[i])
-            out[i, 0:3] = Rd @ (K[i] * dx + D[i] * dv)
-        out[i, 3:6] = Rd @ (B[i] * dw - tau_r)
+            dx = mat_t_vec(Rd, p[i] - p_des[i])
+            dv = mat_t_vec(Rd, v[i] - v_des[i])
+            out[i, 0:3] = mat_vec(Rd, K[i] * dx + D[i] * dv)
+        out[i, 3:6] = mat_vec(Rd, B[i] * dw - tau_r)
     return out

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._jit import jit
-from .spatial import cross
+from .spatial import cross, mat_mat
 
 FloatArray = NDArray[np.float64]
 
@@ -196,7 +196,7 @@ def split_vertical_horizontal(R: FloatArray) -> tuple[FloatArray, FloatArray]:
     else:
         angle = math.atan2(s, c)
         R_hor = axis_angle_to_matrix(np.array([-z1 / s * angle, z0 / s * angle, 0.0]))
-    R_ver = R_hor.T @ R
+    R_ver = mat_mat(R_hor.T, R)
     return R_ver, R_hor
 
 

@@ -89,3 +89,45 @@ def block_rotation(R: FloatArray) -> FloatArray:
     B[0:3, 0:3] = R
     B[3:6, 3:6] = R
     return B
+
+
+# ------------------------------------------------------------------ small products
+# The tick's 3-vectors and 3x3 rotations: numba compiles ``@`` to a BLAS call, whose
+# overhead is several times the arithmetic at this size (0.18 us against 0.04 us for a
+# 3x3 product, measured); these loops compile to the arithmetic alone.
+
+
+@jit
+def mat_vec(A: FloatArray, x: FloatArray) -> FloatArray:
+    """A @ x for a small matrix A (m, n) and vector x (n,)."""
+    m, n = A.shape
+    out = np.zeros(m)
+    for i in range(m):
+        for j in range(n):
+            out[i] += A[i, j] * x[j]
+    return out
+
+
+@jit
+def mat_t_vec(A: FloatArray, x: FloatArray) -> FloatArray:
+    """A^T @ x for a small matrix A (m, n) and vector x (m,)."""
+    m, n = A.shape
+    out = np.zeros(n)
+    for i in range(m):
+        for j in range(n):
+            out[j] += A[i, j] * x[i]
+    return out
+
+
+@jit
+def mat_mat(A: FloatArray, B: FloatArray) -> FloatArray:
+    """A @ B for small matrices A (m, k) and B (k, n)."""
+    m, k = A.shape
+    n = B.shape[1]
+    out = np.zeros((m, n))
+    for i in range(m):
+        for p in range(k):
+            a = A[i, p]
+            for j in range(n):
+                out[i, j] += a * B[p, j]
+    return out

@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from ._jit import jit
 from .contact import ROWS_PER_CONTACT, contact_rows_local, relax_rows
+from .spatial import mat_mat, mat_t_vec, mat_vec
 
 FloatArray = NDArray[np.float64]
 
@@ -72,6 +73,9 @@ class QpData:
     # F_int^ctrl up to Q_c / free_weight. Iterative solvers take it as exact
     # (:meth:`decoupled`), since that weight would otherwise set their tolerances.
     pinned: FloatArray | None = None
+    # (g', lb', ub') of :meth:`shifted` with infinite bounds as +-1e30 (the form dense
+    # solvers take), when already computed (``shifted_qp``).
+    dense: tuple[FloatArray, FloatArray, FloatArray] | None = None
 
     def decoupled(self) -> QpData:
         """The same QP with every pinned variable fixed at its value and decoupled from
@@ -95,7 +99,7 @@ class QpData:
         A[:, p] = 0.0
         empty = ~A.any(axis=1)
         lb[empty], ub[empty] = -np.inf, np.inf
-        return replace(self, H=H, g=g, A=A, lb=lb, ub=ub, pinned=None)
+        return replace(self, H=H, g=g, A=A, lb=lb, ub=ub, pinned=None, dense=None)
 
     def shifted(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(g', lb', ub') of the QP in y = x - x_shift (H and A are unchanged)."""
@@ -210,10 +214,10 @@ def assemble_qp(
         for h in range(2):  # force, torque
             s = 6 * i + 3 * h
             q = qb[i, 3 * h : 3 * h + 3] + qi[i, 3 * h : 3 * h + 3]
-            H[s : s + 3, s : s + 3] += (R * q) @ R.T  # R diag(q) R^T
-            loc = qb[i, 3 * h : 3 * h + 3] * (R.T @ F_bal_target[i, 3 * h : 3 * h + 3])
-            loc += qi[i, 3 * h : 3 * h + 3] * (R.T @ F_int_target[i, 3 * h : 3 * h + 3])
-            g[s : s + 3] -= R @ loc
+            H[s : s + 3, s : s + 3] += mat_mat(R * q, R.T)  # R diag(q) R^T
+            loc = qb[i, 3 * h : 3 * h + 3] * mat_t_vec(R, F_bal_target[i, 3 * h : 3 * h + 3])
+            loc += qi[i, 3 * h : 3 * h + 3] * mat_t_vec(R, F_int_target[i, 3 * h : 3 * h + 3])
+            g[s : s + 3] -= mat_vec(R, loc)
     n_contact = ROWS_PER_CONTACT * k
     n_rows = n_contact + torque_rows.size
     A = np.zeros((n_rows, nx))
@@ -223,9 +227,9 @@ def assemble_qp(
     for i in range(k):
         # Contact rows C F~ <= d with F~ = blockdiag(R^T, R^T) F_W.
         r = ROWS_PER_CONTACT * i
-        Rt = np.ascontiguousarray(R_WE[i].T)
-        A[r : r + ROWS_PER_CONTACT, 6 * i : 6 * i + 3] = np.ascontiguousarray(C[i, :, 0:3]) @ Rt
-        A[r : r + ROWS_PER_CONTACT, 6 * i + 3 : 6 * i + 6] = np.ascontiguousarray(C[i, :, 3:6]) @ Rt
+        Rt = R_WE[i].T
+        A[r : r + ROWS_PER_CONTACT, 6 * i : 6 * i + 3] = mat_mat(C[i, :, 0:3], Rt)
+        A[r : r + ROWS_PER_CONTACT, 6 * i + 3 : 6 * i + 6] = mat_mat(C[i, :, 3:6], Rt)
     if torque_rows.size:
         base = J.T @ ff + tau_offset  # tau = base - J^T F
         for r, j in enumerate(torque_rows):
@@ -468,13 +472,14 @@ def residuals(
     ``R_WE`` (Psi, 3, 3), ``weights`` and ``F_int_target`` (Psi, 6)."""
     di2 = 0.0
     for i in range(R_WE.shape[0]):
-        RT = R_WE[i].T
         for h in range(2):
-            e = RT @ (F[6 * i + 3 * h : 6 * i + 3 * h + 3] - F_int_target[i, 3 * h : 3 * h + 3])
+            e = mat_t_vec(
+                R_WE[i], F[6 * i + 3 * h : 6 * i + 3 * h + 3] - F_int_target[i, 3 * h : 3 * h + 3]
+            )
             e *= 1.0 - weights[i, 3 * h : 3 * h + 3]
-            di2 += e @ e
+            di2 += float(np.sum(e * e))
     r = G @ F - W_c
-    return math.sqrt(r @ r), math.sqrt(di2)
+    return math.sqrt(float(np.sum(r * r))), math.sqrt(di2)
 
 
 def max_violation(qp: QpData, x: FloatArray) -> float:

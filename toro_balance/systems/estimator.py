@@ -17,7 +17,7 @@ from pydrake.systems.framework import (
 )
 
 from ..config import EstimatorConfig, validate_estimator
-from ..core.estimation import BaseEstimate, estimate_base_arrays
+from ..core.estimation import estimated_state
 from ..core.rotation import matrix_to_quat, quat_to_matrix, quats_to_matrices
 from ..robot import RobotModel
 from .leaf import SUCCEEDED, Leaf
@@ -113,28 +113,32 @@ class BaseStateEstimator(Leaf):
         self._xq = _as_slice(self._model.joint_q)
         self._xv = _as_slice(self._model.nq + self._model.joint_v)
         self.DeclareVectorOutputPort("estimated_state", nq + nv, self._calc)
+        # Compile (or load from numba's cache) the estimate now, not in the first tick.
+        k = n_ee
+        estimated_state(
+            self._x0, self._qs, self._vs, np.ones(k), config.alpha_imu, np.tile(np.eye(3), (k, 1, 1)),
+            np.zeros((k, 3)), np.tile(np.eye(3, 4), (k, 1, 1)), np.zeros((k, 6)),
+            np.array([1.0, 0, 0, 0, 0, 0, 0]), self._R_BI,
+        )  # fmt: skip
 
-    def _relative(self, q: np.ndarray, qd: np.ndarray):
-        """End-effector poses and velocities relative to the base, in the base frame,
-        from Drake's kinematics: (x, R_BE (k, 3, 3), p_BE, w_BE, v_BE (k, 3)). ``x`` is the
-        state with the encoders' joints, an identity base pose and zero base velocity
-        (the output's template)."""
+    def _joint_template(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """The state with the encoders' joints, an identity base pose and zero base
+        velocity."""
         x = self._x0.copy()
         x[self._xq] = q
         x[self._xv] = qd
+        return x
+
+    def _relative(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The end effectors' poses (Psi, 3, 4) and spatial velocities (Psi, 6) (w, v)
+        relative to the base, in the base frame, from Drake's kinematics at ``x``
+        (:meth:`_joint_template`)."""
         ctx = self._ctx
         self._plant.SetPositionsAndVelocities(ctx, x)
-        k = self._n_ee
-        R, p, w, v = np.empty((k, 3, 3)), np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3))
         frames = self._model.frames
-        # Stacked, then split in four assignments (not sixteen small ones).
         X = np.array([f.CalcPoseInWorld(ctx).GetAsMatrix34() for f in frames])
-        R[:] = X[:, :, 0:3]
-        p[:] = X[:, :, 3]
         V = np.array([f.CalcSpatialVelocityInWorld(ctx).get_coeffs() for f in frames])
-        w[:] = V[:, 0:3]
-        v[:] = V[:, 3:6]
-        return x, R, p, w, v
+        return X, V
 
     def _captured(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(R_WE (k, 3, 3), p_WE (k, 3)) of the captured poses, cached while the poses
@@ -180,53 +184,24 @@ class BaseStateEstimator(Leaf):
                 return scaled
         return alpha
 
-    def _estimate(self, context: Context, valid_mask: np.ndarray):
+    def _estimate(self, context: Context, valid_mask: np.ndarray) -> np.ndarray:
+        """The estimated state (``core.estimation.estimated_state``) with the contacts'
+        weights times ``valid_mask``, and the relative poses it used (Psi, 3, 4)."""
         js = self._joint_in.Eval(context)
         n = self._model.n
-        q, qd = js[:n], js[n:]
-        imu = self._imu_in.Eval(context)
-        alpha = self._alpha(context)
+        x = self._joint_template(js[:n], js[n:])
+        X_BE, V_BE = self._relative(x)
         poses = context.get_discrete_state(self._poses).get_value()
-        x, R_BE, p_BE, w_BE, v_BE = self._relative(q, qd)
         R_WE, p_WE = self._captured(poses)
-        a = alpha * valid_mask
-        R_WI = quat_to_matrix(imu[0:4])
-        R_WB_imu = R_WI @ self._R_BI.T
-        w_WB_imu = R_WI @ imu[4:7]
-        if not a.sum() > 0.0:
-            # No contact to lean on: orientation and angular velocity from the IMU, the
-            # position held where the kinematics last put it is unknown -> keep origin.
-            est = None
-        else:
-            est = BaseEstimate(
-                *estimate_base_arrays(
-                    a,
-                    self._cfg.alpha_imu,
-                    R_WE,
-                    p_WE,
-                    R_BE,
-                    p_BE,
-                    w_BE,
-                    v_BE,
-                    R_WB_imu,
-                    w_WB_imu,
-                )  # fmt: skip
-            )
-        return x, est, R_BE, p_BE, R_WB_imu, w_WB_imu
+        out = estimated_state(
+            x, self._qs, self._vs, self._alpha(context) * valid_mask, self._cfg.alpha_imu,
+            R_WE, p_WE, X_BE, V_BE, self._imu_in.Eval(context), self._R_BI,
+        )  # fmt: skip
+        return out, X_BE
 
     def _calc(self, context: Context, output: BasicVector) -> None:
         valid = context.get_discrete_state(self._poses).get_value()[7 * self._n_ee :]
-        x, est, _, _, R_imu, w_imu = self._estimate(context, valid)
-        qs, vs = self._qs, self._vs
-        if est is None:
-            R, w, p, v = R_imu, w_imu, np.zeros(3), np.zeros(3)
-        else:
-            R, w, p, v = est.R_WB, est.w_WB, est.p_WB, est.v_WB
-        x[qs : qs + 4] = matrix_to_quat(R)
-        x[qs + 4 : qs + 7] = p
-        x[vs : vs + 3] = w
-        x[vs + 3 : vs + 6] = v
-        output.SetFromVector(x)
+        output.SetFromVector(self._estimate(context, valid)[0])
 
     def _recapture(self, context: Context, discrete: DiscreteValues) -> EventStatus:
         current = context.get_discrete_state(self._poses).get_value()
@@ -239,14 +214,15 @@ class BaseStateEstimator(Leaf):
         stale = (alpha > 0.0) & ~captured
         poses = current.copy()
         valid = poses[7 * self._n_ee :].copy()
-        if np.any(stale):
-            _, est, R_BE, p_BE, _, _ = self._estimate(context, valid)
-            if est is not None:
-                for i in np.flatnonzero(stale):
-                    R = est.R_WB @ R_BE[i]
-                    poses[7 * i : 7 * i + 4] = matrix_to_quat(R)
-                    poses[7 * i + 4 : 7 * i + 7] = est.p_WB + est.R_WB @ p_BE[i]
-                    valid[i] = 1.0
+        if np.any(stale) and (alpha * valid).sum() > 0.0:
+            # Captured from the current estimate of the other contacts and the IMU.
+            x, X_BE = self._estimate(context, valid)
+            qs = self._qs
+            R_WB, p_WB = quat_to_matrix(x[qs : qs + 4]), x[qs + 4 : qs + 7]
+            for i in np.flatnonzero(stale):
+                poses[7 * i : 7 * i + 4] = matrix_to_quat(R_WB @ X_BE[i, :, 0:3])
+                poses[7 * i + 4 : 7 * i + 7] = p_WB + R_WB @ X_BE[i, :, 3]
+                valid[i] = 1.0
         valid[alpha <= 0.0] = 0.0
         poses[7 * self._n_ee :] = valid
         discrete.get_mutable_vector(self._poses).SetFromVector(poses)
