@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,6 +27,20 @@ class RunResult:
     fell: bool
     stopped_early: bool
     logs: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (times, data (n, k))
+
+
+@contextlib.contextmanager
+def frozen_gc() -> Iterator[None]:
+    """Move every object alive now (the diagram, Drake's and numba's modules) to the
+    garbage collector's permanent generation while the block runs, so that the
+    collections the simulation's allocations trigger scan only what it allocated; the
+    objects go back to the collected generations afterwards."""
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def _pelvis_z(station: Station, context: Any) -> float:
@@ -54,20 +70,21 @@ def simulate(
     z0 = _pelvis_z(station, context)
     threshold = scenario.analysis.fall_height_ratio * z0
     simulator.Initialize()
-    wall0 = time.perf_counter()
     t = 0.0
     fell_height = False
-    while t < duration - 1e-12:
-        t = min(duration, t + chunk)
-        simulator.AdvanceTo(t)
-        if progress is not None:
-            wall = time.perf_counter() - wall0
-            progress(t, duration, t / wall if wall > 0 else float("inf"))
-        if _pelvis_z(station, context) < threshold:
-            fell_height = True
-            if stop_on_fall:
-                break
-    wall = time.perf_counter() - wall0
+    with frozen_gc():
+        wall0 = time.perf_counter()
+        while t < duration - 1e-12:
+            t = min(duration, t + chunk)
+            simulator.AdvanceTo(t)
+            if progress is not None:
+                wall = time.perf_counter() - wall0
+                progress(t, duration, t / wall if wall > 0 else float("inf"))
+            if _pelvis_z(station, context) < threshold:
+                fell_height = True
+                if stop_on_fall:
+                    break
+        wall = time.perf_counter() - wall0
     logs = {}
     for name, logger in station.loggers.items():
         log = logger.FindLog(context)

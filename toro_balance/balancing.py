@@ -18,14 +18,13 @@ Drake computes the multibody quantities (``robot.RobotModel``), the compiled
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from pydrake.multibody.tree import BodyIndex, SpatialInertia
 
 from .config import BalancerConfig
-from .core.balance import balance_qp, balance_torques
+from .core.balance import all_finite, any_nonzero, balance_qp, balance_torques
 from .core.contact import ROWS_PER_CONTACT
 from .core.wrench_qp import ContactSpec, QpData, WrenchQpBuilder
 from .robot import RobotModel
@@ -35,7 +34,7 @@ from .solvers import WrenchQpSolver
 G0 = np.array([0.0, 0.0, 9.81])
 
 
-@dataclass
+@dataclass(slots=True)
 class TickOutput:
     u: np.ndarray  # actuation (plant actuator order) [N m]
     F_world: np.ndarray  # (6 Psi,) F^opt in world
@@ -149,15 +148,15 @@ class BalancerAlgorithm:
         r = self.layout.unpack(ref)
         r["com_p"][:] = m.update(x).p_WC
         r["com_v"][0] = 1e-3
+        self.inputs_finite(x, ref)
         self.tick(x, ref, np.ones((m.num_ee, 6)), None, None)
         self.solver = WrenchQpSolver(self.cfg.qp_solver, self.solver.num_vars, self.solver.num_rows)
         self.qp_builder._w_key = None
 
     @staticmethod
     def inputs_finite(x: np.ndarray, ref: np.ndarray) -> bool:
-        """No NaN or inf in the state ``x`` and the reference ``ref`` (a non-finite entry
-        makes the sum non-finite, and sums beyond 1e308 count too)."""
-        return math.isfinite(x.sum() + ref.sum())
+        """No NaN or inf in the state ``x`` and the reference ``ref``."""
+        return all_finite(x, ref)
 
     def _free(self, lost: np.ndarray | None) -> np.ndarray:
         """The end effectors whose (28) the QP keeps: the free ones and the lost."""
@@ -185,10 +184,10 @@ class BalancerAlgorithm:
         n_ee = m.num_ee
         ff1, ff2 = self._zero_ff
         if cfg.feedforward:
-            v_d, a_d = ref[self._v_rows], ref[self._a_rows]
-            if v_d.any() or a_d.any():  # (regulation: Lambda 0 + mu 0 = 0)
+            # (regulation: Lambda 0 + mu 0 = 0)
+            if any_nonzero(ref, self._v_rows) or any_nonzero(ref, self._a_rows):
                 ff1, ff2 = m.feedforward(
-                    x, v_d, a_d, cfg.pinv_damping, cfg.coriolis_feedforward, (M_D, J_D)
+                    x, ref[self._v_rows], ref[self._a_rows], cfg.pinv_damping, cfg.coriolis_feedforward, (M_D, J_D)
                 )
         w = np.ascontiguousarray(weights, dtype=np.float64).reshape(n_ee, 6)
         free = self._free(lost)

@@ -26,6 +26,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from . import allocator, balancing, compiled
+from .analysis import frozen_gc
 from .config import load_scenario
 from .core.wrench_qp import max_violation
 from .diagram import build_diagram
@@ -136,9 +137,10 @@ def _instrumented_run(
         sim = Simulator(st.diagram)
         sim.Initialize()
         probe.ticks.clear()  # (the initialization tick)
-        t0 = time.perf_counter()
-        sim.AdvanceTo(duration)
-        wall = time.perf_counter() - t0
+        with frozen_gc():
+            t0 = time.perf_counter()
+            sim.AdvanceTo(duration)
+            wall = time.perf_counter() - t0
     ticks, stages = [], defaultdict(list)
     for dt, parts in probe.steps():
         sensors = parts.get("sensors", 0.0)
@@ -251,9 +253,10 @@ def bench(quick: bool = False) -> dict[str, Any]:
         solver = WrenchQpSolver(backend, qps[0].A.shape[1], qps[0].A.shape[0])
         times, errs, viols, x0 = [], [], [], None
         for q, r in zip(qps, refs, strict=True):
+            t0 = time.perf_counter()  # (the call as the tick makes it: wrapping included)
             sol = solver.solve(q, x0)
+            times.append(time.perf_counter() - t0)
             x0 = sol.x
-            times.append(sol.solve_time_s)
             errs.append(float(np.max(np.abs((sol.x - r).reshape(-1, 6)[:, 0:3]))))
             viols.append(max_violation(q, sol.x))
         p = _pct(times)
@@ -277,9 +280,10 @@ def bench(quick: bool = False) -> dict[str, Any]:
             station = build_diagram(scenario)
             sim = Simulator(station.diagram)
             sim.Initialize()
-            t0 = time.perf_counter()
-            sim.AdvanceTo(dur)
-            factors.append(dur / (time.perf_counter() - t0))
+            with frozen_gc():  # (as ``analysis.simulate`` runs)
+                t0 = time.perf_counter()
+                sim.AdvanceTo(dur)
+                factors.append(dur / (time.perf_counter() - t0))
             if name == "stand":
                 log_rate = _log_MB(station, sim.get_context()) / dur
     med = {name: float(np.median(f)) for name, f in runs.items()}

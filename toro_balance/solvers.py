@@ -28,7 +28,7 @@ from .core.wrench_qp import QpData, shifted_qp
 BACKENDS = ("daqp", "osqp", "clarabel")
 
 
-@dataclass
+@dataclass(slots=True)
 class QpSolution:
     x: np.ndarray  # the solution [N, N m]
     y: np.ndarray  # the same in the QP's shifted variables, x - QpData.x_shift

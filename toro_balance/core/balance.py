@@ -35,6 +35,27 @@ REF_EE_SIZE = 25
 
 
 @jit
+def all_finite(a: FloatArray, b: FloatArray) -> bool:
+    """No NaN or inf in ``a`` and ``b``."""
+    for v in a:
+        if not np.isfinite(v):
+            return False
+    for v in b:
+        if not np.isfinite(v):
+            return False
+    return True
+
+
+@jit
+def any_nonzero(a: FloatArray, rows: IndexArray) -> bool:
+    """Whether any of ``a[rows]`` is not zero."""
+    for r in rows:
+        if a[r] != 0.0:
+            return True
+    return False
+
+
+@jit
 def com_from_mass_matrix(M_D: FloatArray, p_WB: FloatArray, vs: int) -> FloatArray:
     """The CoM of the bodies moving with the base, from Drake's mass matrix ``M_D`` and
     the base position: with v's base block (w_WB, v_WB) at ``vs`` in world, M's

@@ -56,7 +56,7 @@ class ContactSpec:
         return self._rows
 
 
-@dataclass
+@dataclass(slots=True)
 class QpData:
     H: FloatArray
     g: FloatArray
