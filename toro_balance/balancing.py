@@ -187,7 +187,12 @@ class BalancerAlgorithm:
             # (regulation: Lambda 0 + mu 0 = 0)
             if any_nonzero(ref, self._v_rows) or any_nonzero(ref, self._a_rows):
                 ff1, ff2 = m.feedforward(
-                    x, ref[self._v_rows], ref[self._a_rows], cfg.pinv_damping, cfg.coriolis_feedforward, (M_D, J_D)
+                    x,
+                    ref[self._v_rows],
+                    ref[self._a_rows],
+                    cfg.pinv_damping,
+                    cfg.coriolis_feedforward,
+                    (M_D, J_D),
                 )
         w = np.ascontiguousarray(weights, dtype=np.float64).reshape(n_ee, 6)
         free = self._free(lost)
