@@ -23,10 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.multibody.tree import BodyIndex, SpatialInertia
 
-from .config import BalancerConfig
+from .config import BalancerConfig, EndEffectorConfig
 from .core.balance import all_finite, any_nonzero, balance_qp, balance_torques
 from .core.contact import ROWS_PER_CONTACT
 from .core.wrench_qp import ContactSpec, QpData, WrenchQpBuilder
+from .gains import joint_inertias, null_gain_problem
 from .robot import RobotModel
 from .signals import ReferenceLayout
 from .solvers import WrenchQpSolver
@@ -84,18 +85,7 @@ class BalancerAlgorithm:
             apply_model_error(model, cfg.model_mass_scale, np.asarray(cfg.model_com_offset, float))
         self.layout = ReferenceLayout(model.num_ee)
         ees = cfg.end_effectors
-        self.specs = [
-            ContactSpec(
-                f_min=e.f_min,
-                mu=e.mu,
-                cop_x=(e.cop_x[0] + cfg.cop_margin, e.cop_x[1] - cfg.cop_margin),
-                cop_y=(e.cop_y[0] + cfg.cop_margin, e.cop_y[1] - cfg.cop_margin),
-                Q_bal=np.asarray(e.Q_bal, float),
-                Q_int=np.asarray(e.Q_int, float),
-                torsion=e.torsional_friction,
-            )
-            for e in ees
-        ]
+        self.specs = [self._contact_spec(e, cfg.cop_margin) for e in ees]
         # (20)'s gains per end effector, rows K, D, Sigma, B; (19)'s the same.
         self.ee_gains = np.ascontiguousarray(
             [[e.K, e.D, e.L, e.B] for e in ees], dtype=np.float64
@@ -111,8 +101,15 @@ class BalancerAlgorithm:
             np.isfinite(self.tau_max_rows) & (self.tau_max_rows > 0)
         ).astype(np.intp)
         self.q0 = model.q_default.copy()
-        self.K_null = np.full(model.n, float(cfg.K_null))
-        self.D_null = np.full(model.n, float(cfg.D_null))
+        unactuated = np.flatnonzero(~model.B_joint.any(axis=1) & ~self.servo)
+        if unactuated.size:
+            names = model.joint_names()
+            raise ValueError(
+                "joints without an actuator (the balancer's torques for them would be "
+                f"dropped): {', '.join(names[j] for j in unactuated)}; add JointActuators "
+                "or list them in servo_joints"
+            )
+        self.K_null, self.D_null = self._null_gains(model, cfg, self.servo)
         n_rows = ROWS_PER_CONTACT * model.num_ee + self.torque_rows.size
         self.solver = WrenchQpSolver(cfg.qp_solver, 6 * model.num_ee, n_rows)
         self.qp_builder = WrenchQpBuilder(
@@ -136,6 +133,59 @@ class BalancerAlgorithm:
         )
 
         self._compile()
+
+    @staticmethod
+    def _contact_spec(e: EndEffectorConfig, cop_margin: float) -> ContactSpec:
+        """The QP's contact model of one end effector: its rectangle shrunk by
+        ``cop_margin`` on each side, or for a point contact the rectangle shrunk to the
+        frame origin (no moment)."""
+        if e.contact == "point":
+            cop_x, cop_y = (0.0, 0.0), (0.0, 0.0)
+        else:
+            cop_x = (e.cop_x[0] + cop_margin, e.cop_x[1] - cop_margin)
+            cop_y = (e.cop_y[0] + cop_margin, e.cop_y[1] - cop_margin)
+        return ContactSpec(
+            f_min=e.f_min,
+            mu=e.mu,
+            cop_x=cop_x,
+            cop_y=cop_y,
+            Q_bal=np.asarray(e.Q_bal, float),
+            Q_int=np.asarray(e.Q_int, float),
+            torsion=e.torsional_friction or e.contact == "point",
+        )
+
+    @staticmethod
+    def _null_gains(
+        model: RobotModel, cfg: BalancerConfig, servo: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(39)'s diagonal gains per joint (paper joint order): ``K_null`` / ``D_null``,
+        replaced by ``K_null_joints`` / ``D_null_joints`` where they name the joint.
+
+        Raises:
+            ValueError: a named joint that the robot does not have, or a joint whose pair
+                is unstable at ``control_period`` (``gains.py``), naming the joint, the
+                value and the limit. Servo joints (zero torque from the balancer) are
+                not checked.
+        """
+        names = model.joint_names()
+        K = np.full(model.n, float(cfg.K_null))
+        D = np.full(model.n, float(cfg.D_null))
+        for key, gains in (("K_null_joints", K), ("D_null_joints", D)):
+            for joint, value in getattr(cfg, key).items():
+                if joint not in names:
+                    raise ValueError(f"{key}: the robot has no joint '{joint}'")
+                gains[names.index(joint)] = float(value)
+        inertia = joint_inertias(model.plant.CalcMassMatrix(model.ctx), model.joint_v)
+        dt = cfg.control_period
+        for j in np.flatnonzero(~servo):
+            problem = null_gain_problem(float(K[j]), float(D[j]), float(inertia[j]), dt)
+            if problem:
+                raise ValueError(
+                    f"null-space gains of joint '{names[j]}' (inertia {inertia[j]:.3g} kg m^2, "
+                    f"control period {dt:g} s): {problem}; set K_null_joints / D_null_joints "
+                    f"for it"
+                )
+        return K, D
 
     def _compile(self) -> None:
         """Compile (or load from numba's cache) the tick's functions for this model's

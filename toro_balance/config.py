@@ -20,7 +20,7 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 
 from .errors import ConfigError
 
-END_EFFECTORS = ("r_foot", "l_foot", "r_hand", "l_hand")
+CONTACT_TYPES = ("rectangle", "point")
 
 
 def _vec(*x: float) -> Any:
@@ -46,6 +46,11 @@ class EndEffectorConfig:
     Q_int: list[float] = _vec(1e3, 1e3, 1e3, 1e3, 1e3, 1e3)  # impedance task
     f_min: float = 50.0  # [N] (30)
     mu: float = 0.4  # pyramid coefficient of (31)
+    # "rectangle": the CoP rectangle S_i of (32) (cop_x, cop_y) with its yaw rows;
+    # "point": a point contact (a foot without a sole, a fingertip, a quadruped's foot):
+    # (30) and (31) only, no moment (the rectangle shrunk to the frame origin;
+    # cop_x, cop_y and cop_margin do not apply).
+    contact: str = "rectangle"
     cop_x: list[float] = _vec(-0.07, 0.13)  # [m] rectangle S_i of (32)
     cop_y: list[float] = _vec(-0.045, 0.045)  # [m]
     torsional_friction: bool = True  # |tz| <= mu r fz rows (an extension, core/contact.py)
@@ -120,8 +125,13 @@ class BalancerConfig:
     # far above Q_c, so the QP keeps their wrench at the impedance's F_int^ctrl instead
     # of relaxing (28) to meet (29) (see EndEffectorConfig.free).
     free_weight: float = 1e8
-    K_null: float = 20.0  # [N m/rad] (39), on every joint
-    D_null: float = 2.0  # [N m s/rad]
+    K_null: float = 20.0  # [N m/rad] (39), on every joint not in K_null_joints
+    D_null: float = 2.0  # [N m s/rad], on every joint not in D_null_joints
+    # Per-joint null-space gains by joint name (they replace K_null / D_null there).
+    # Every joint's pair must be stable at control_period (gains.py): a gain beyond
+    # that joint's discrete-time limit is refused with the joint, the value and the limit.
+    K_null_joints: dict[str, float] = dc.field(default_factory=dict)
+    D_null_joints: dict[str, float] = dc.field(default_factory=dict)
     # Joints driven by position servos in the plant (TORO's neck): the balancer leaves
     # them at zero torque; the plant's PD holds them.
     servo_joints: list[str] = dc.field(default_factory=lambda: ["neck_yaw", "neck_pitch"])
@@ -684,7 +694,11 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
         "free_weight",
         f"must be a finite number > 0, got {b.free_weight}",
     )
-    need(b.K_null >= 0 and b.D_null >= 0, "K_null", "null-space gains must be >= 0")
+    need(b.K_null >= 0, "K_null", f"must be >= 0, got {b.K_null}")
+    need(b.D_null >= 0, "D_null", f"must be >= 0, got {b.D_null}")
+    for name in ("K_null_joints", "D_null_joints"):
+        for joint, value in getattr(b, name).items():
+            need(value >= 0, f"{name}.{joint}", f"must be >= 0, got {value}")
     need(b.torque_limit_scale > 0, "torque_limit_scale", "must be > 0")
     need(b.max_failed_solves >= 0, "max_failed_solves", "must be >= 0")
     need(b.cop_margin >= 0, "cop_margin", "must be >= 0")
@@ -723,6 +737,13 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
         need(all(0 <= x <= 1 for x in e.balance), f"{sub}.balance", "weights must be in [0, 1]")
         need(e.mu > 0, f"{sub}.mu", f"must be > 0, got {e.mu}")
         need(e.f_min >= 0, f"{sub}.f_min", f"must be >= 0, got {e.f_min}")
+        need(
+            e.contact in CONTACT_TYPES,
+            f"{sub}.contact",
+            f"unknown contact type '{e.contact}' ({', '.join(CONTACT_TYPES)})",
+        )
+        if e.contact == "point":
+            continue
         for name in ("cop_x", "cop_y"):
             v = getattr(e, name)
             need(len(v) == 2 and v[0] < v[1], f"{sub}.{name}", "must be [min, max] with min < max")

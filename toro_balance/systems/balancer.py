@@ -429,7 +429,10 @@ def AddBalancingController(
         planner = builder.AddNamedSystem(
             f"{name}_planner",
             BalancePlanner(
-                planner_config or PlannerConfig(), init, [e.balance for e in config.end_effectors]
+                planner_config or PlannerConfig(),
+                init,
+                [e.balance for e in config.end_effectors],
+                [e.name for e in config.end_effectors],
             ),
         )
     builder.Connect(planner.GetOutputPort("reference"), balancer.GetInputPort("reference"))

@@ -12,6 +12,7 @@ from pydrake.systems.framework import BasicVector, Context
 
 from ..config import PlannerConfig
 from ..core.trajectory import min_jerk, sine_with_envelope, waypoint_path
+from ..errors import ConfigError
 from ..signals import ReferenceLayout
 from .leaf import Leaf
 
@@ -59,6 +60,10 @@ class BalancePlanner(Leaf):
     ) -> None:
         super().__init__()
         ee_names = ee_names or [f"ee{i}" for i in range(len(initial.X_WE))]
+        if len(ee_names) != len(initial.X_WE):
+            raise ConfigError(
+                f"planner: {len(ee_names)} end-effector names for {len(initial.X_WE)} poses"
+            )
         self._cfg = config
         self._init = initial
         self._w_cache_t = float("nan")
@@ -70,9 +75,12 @@ class BalancePlanner(Leaf):
         self._layout = ReferenceLayout(self._num_ee)
         self._weights = np.asarray(balance_weights, dtype=float).reshape(self._num_ee, 6)
         self._sched: dict[int, tuple] = {}
-        for sched in config.end_effectors:
+        for k, sched in enumerate(config.end_effectors):
             if sched.name not in ee_names:
-                raise ValueError(f"planner: unknown end effector '{sched.name}'")
+                raise ConfigError(
+                    f"'planner.end_effectors[{k}].name': unknown end effector "
+                    f"'{sched.name}' ({', '.join(ee_names)})"
+                )
             i = ee_names.index(sched.name)
             wt = np.array([w.time for w in sched.waypoints], float)
             wp = np.array([w.offset_W for w in sched.waypoints], float).reshape(-1, 3)
