@@ -70,9 +70,12 @@ def _foot(side: str) -> EndEffectorConfig:
 
 
 def _hand(side: str) -> EndEffectorConfig:
+    return dc.replace(_hand_defaults(), name=f"{side}_hand", frame=f"{side}_hand_contact")
+
+
+def _hand_defaults() -> EndEffectorConfig:
+    """Table 1's hand column: an end effector in the air (interaction, ``free``)."""
     return EndEffectorConfig(
-        name=f"{side}_hand",
-        frame=f"{side}_hand_contact",
         K=[600.0, 600.0, 600.0],
         D=[10.0, 10.0, 10.0],
         L=[10.0, 10.0, 10.0],
@@ -154,6 +157,28 @@ class BalancerConfig:
     safe_mode_damping: float = 2.0  # [N m s/rad] ... plus joint damping
     relax_force: float = 2000.0  # [N] bound slack of (30)/(31) rows when not balancing
     relax_torque: float = 500.0  # [N m] bound slack of (32) rows when not balancing
+
+
+@dc.dataclass
+class ContactSite:
+    """Where a robot touches the world, for :func:`toro_balance.gains.derive_balancer_config`
+    (and a scenario's ``robot.contacts``).
+
+    ``frame``: the contact frame (z along the surface normal into the robot, x and y
+    along the sole's axes); ``contact``: "rectangle" (a sole of extent ``cop_x`` x
+    ``cop_y`` [m] in that frame) or "point"; ``balancing``: a support (True: a foot) or
+    an end effector in the air (False: a hand). With ``body`` set, the model has no such
+    frame yet: :func:`toro_balance.loading.load_robot` adds it on that body at
+    ``offset`` [m] (in the body frame, axes parallel to the body's)."""
+
+    name: str = ""
+    frame: str = ""
+    body: str = ""
+    offset: list[float] = _vec(0.0, 0.0, 0.0)
+    contact: str = "rectangle"
+    cop_x: list[float] = _vec(-0.05, 0.05)
+    cop_y: list[float] = _vec(-0.03, 0.03)
+    balancing: bool = True
 
 
 # ----------------------------------------------------------------------------- sensors

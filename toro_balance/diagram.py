@@ -25,7 +25,7 @@ from .resources import TORO_URL, register_package
 from .scenes import add_scene_objects, finalize_scene
 from .systems.disturbances import PushSchedule
 from .systems.monitor import ContactMonitor
-from .systems.planner import BalancePlanner, InitialPose
+from .systems.planner import BalancePlanner, InitialPose, initial_pose_of
 from .systems.sampling import TickSampler
 
 # Friction coefficient of the robot's own collision geometry (model file). Drake
@@ -180,31 +180,6 @@ def set_standing_posture(
     X_WP = RigidTransform([-mid[0], -mid[1], -min(s[2] for s in soles)])
     plant.SetDefaultFloatingBaseBodyPose(pelvis, X_WP)
     return X_WP
-
-
-def initial_pose_of(
-    plant: MultibodyPlant,
-    robot: ModelInstanceIndex | None,
-    ee_frames: list[str],
-    base_body: str = "pelvis",
-) -> InitialPose:
-    """CoM, base orientation and end-effector poses of ``robot`` at the plant's default state."""
-    ctx = plant.CreateDefaultContext()
-    args = () if robot is None else (robot,)
-    instances = [robot] if robot is not None else None
-    base = plant.GetBodyByName(base_body, *args)
-    com = (
-        plant.CalcCenterOfMassPositionInWorld(ctx, instances)
-        if instances
-        else plant.CalcCenterOfMassPositionInWorld(ctx)
-    )
-    mass = plant.CalcTotalMass(ctx, instances) if instances else plant.CalcTotalMass(ctx)
-    return InitialPose(
-        p_WC=com,
-        quat_WB=base.EvalPoseInWorld(ctx).rotation().ToQuaternion().wxyz(),
-        X_WE=[plant.GetFrameByName(f, *args).CalcPoseInWorld(ctx) for f in ee_frames],
-        mass=mass,
-    )
 
 
 def make_toro_controller_plant(plant: MultibodyPlant, robot: ModelInstanceIndex) -> MultibodyPlant:

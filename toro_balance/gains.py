@@ -22,9 +22,16 @@ a distal joint (a wrist, an ankle of a lifted foot) is the light limb beyond it.
 
 from __future__ import annotations
 
+import dataclasses as dc
 import math
+from typing import Any
 
 import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import ModelInstanceIndex
+
+from .config import CONTACT_TYPES, BalancerConfig, ContactSite, EndEffectorConfig, _hand_defaults
+from .errors import ConfigError
 
 
 def pd_damping_range(K: float, inertia: float, dt: float) -> tuple[float, float] | None:
@@ -72,3 +79,185 @@ def null_gain_problem(K: float, D: float, inertia: float, dt: float) -> str:
         f"D_null {D:g} is at or below the {lo:.3g} N m s/rad the one-period delay needs "
         f"with K_null {K:g}"
     )
+
+
+# TORO, for which Table 1's gains were chosen (models/toro, the default posture): mass
+# [kg], centroidal rotational inertia's diagonal [kg m^2], CoM height [m], and the
+# width of the sole rectangle of Table 1 [m].
+TORO_MASS = 76.4
+TORO_CENTROIDAL_INERTIA = (16.96, 15.24, 2.95)
+TORO_COM_HEIGHT = 0.956
+TORO_SOLE_WIDTH = 0.09
+
+
+def derive_balancer_config(
+    plant: MultibodyPlant,
+    base_body: str,
+    contacts: list[ContactSite],
+    *,
+    model_instance: ModelInstanceIndex | None = None,
+    servo_joints: list[str] | None = None,
+) -> BalancerConfig:
+    """A working :class:`BalancerConfig` for a robot the project has never seen.
+
+    From the finalized ``plant`` at its default state (the standing posture):
+
+    * the CoM impedance ``K_c``, ``D_c`` and the end-effector impedances: Table 1's
+      (TORO's) scaled by the robot's mass over TORO's (the same natural frequencies and
+      damping ratios), with vertical CoM damping added where Table 1 has none
+      (:func:`_com_damping`); the hip's ``L_c``, ``B_c`` per axis by the centroidal
+      rotational inertia over TORO's;
+    * ``f_min``: Table 1's scaled by the mass (balancing contacts 50 N, others 20 N for
+      TORO); the CoP margin, the contact-loss distance and the polygon margin: Table 1's
+      scaled by the smallest sole width over TORO's 9 cm (by the CoM height over
+      TORO's when every contact is a point);
+    * the null-space gains of (39): Table 1's scaled by the mass, and per joint lowered
+      to a stable pair with margin at the control period (``D <= I / (2 dt)`` and
+      ``K dt^2 / I <= beta (1 - beta) / 2``, module docstring), in
+      ``K_null_joints`` / ``D_null_joints``;
+    * torque limits: the plant's actuator effort limits (the balancer reads them).
+
+    Args:
+        plant: a finalized plant holding the robot.
+        base_body: the floating base body (the paper's hip frame).
+        contacts: the end effectors (:class:`ContactSite`), in the balancer's order.
+        model_instance: the robot in ``plant`` (default: the only one with DoFs).
+        servo_joints: joints the plant's own PD holds (the balancer gives them no torque).
+
+    Raises:
+        ConfigError: unknown base body or frame, a contact type or sole it cannot use.
+    """
+    if not plant.is_finalized():
+        raise ConfigError("derive_balancer_config: finalize the plant first")
+    instance = _robot_instance(plant, model_instance)
+    if not plant.HasBodyNamed(base_body, instance):
+        raise ConfigError(f"derive_balancer_config: the robot has no body '{base_body}'")
+    if not contacts:
+        raise ConfigError("derive_balancer_config: give at least one contact")
+    names = [c.name for c in contacts]
+    if len(set(names)) != len(names) or not all(names):
+        raise ConfigError(f"derive_balancer_config: contact names must be unique and set: {names}")
+    for i, c in enumerate(contacts):
+        if not plant.HasFrameNamed(c.frame, instance):
+            raise ConfigError(f"'contacts[{i}].frame': the robot has no frame '{c.frame}'")
+        if c.contact not in CONTACT_TYPES:
+            raise ConfigError(
+                f"'contacts[{i}].contact': unknown contact type '{c.contact}' "
+                f"({', '.join(CONTACT_TYPES)})"
+            )
+        if c.contact == "rectangle" and not (
+            len(c.cop_x) == 2 and len(c.cop_y) == 2 and c.cop_x[0] < c.cop_x[1]
+            and c.cop_y[0] < c.cop_y[1]
+        ):  # fmt: skip
+            raise ConfigError(f"'contacts[{i}]': cop_x and cop_y must be [min, max], min < max")
+    ctx = plant.CreateDefaultContext()
+    bodies = list(plant.GetBodyIndices(instance))
+    mass = plant.CalcTotalMass(ctx, [instance])
+    com = plant.CalcCenterOfMassPositionInWorld(ctx, [instance])
+    inertia = plant.CalcSpatialInertia(ctx, plant.world_frame(), bodies).Shift(com)
+    I_c = np.diag(inertia.CalcRotationalInertia().CopyToFullMatrix3())
+    s_m = mass / TORO_MASS
+    s_I = I_c / np.asarray(TORO_CENTROIDAL_INERTIA)
+    widths = [
+        min(c.cop_x[1] - c.cop_x[0], c.cop_y[1] - c.cop_y[0])
+        for c in contacts
+        if c.contact == "rectangle"
+    ]
+    lowest = min(plant.GetFrameByName(c.frame, instance).CalcPoseInWorld(ctx).translation()[2]
+                 for c in contacts)  # fmt: skip
+    s_len = min(widths) / TORO_SOLE_WIDTH if widths else (com[2] - lowest) / TORO_COM_HEIGHT
+    table1 = BalancerConfig()
+    foot0 = EndEffectorConfig()
+    hand0 = _hand_defaults()
+    ees = []
+    for c in contacts:
+        ref = foot0 if c.balancing else hand0
+        ees.append(
+            dc.replace(
+                ref,
+                name=c.name,
+                frame=c.frame,
+                contact=c.contact,
+                cop_x=list(c.cop_x) if c.contact == "rectangle" else list(ref.cop_x),
+                cop_y=list(c.cop_y) if c.contact == "rectangle" else list(ref.cop_y),
+                K=[s_m * v for v in ref.K],
+                D=[s_m * v for v in ref.D],
+                L=[s_m * v for v in ref.L],
+                B=[s_m * v for v in ref.B],
+                f_min=s_m * ref.f_min,
+                balance=[1.0] * 6 if c.balancing else [0.0] * 6,
+                free=not c.balancing,
+            )
+        )
+    cfg = dc.replace(
+        table1,
+        base_body=base_body,
+        K_c=[s_m * v for v in table1.K_c],
+        D_c=_com_damping(table1, s_m, mass),
+        L_c=[float(s) * v for s, v in zip(s_I, table1.L_c, strict=True)],
+        B_c=[float(s) * v for s, v in zip(s_I, table1.B_c, strict=True)],
+        end_effectors=ees,
+        servo_joints=list(servo_joints or []),
+        K_null=s_m * table1.K_null,
+        D_null=s_m * table1.D_null,
+        cop_margin=s_len * table1.cop_margin if widths else 0.0,
+        contact_loss_distance=s_len * table1.contact_loss_distance,
+        contact_loss_polygon_margin=s_len * table1.contact_loss_polygon_margin,
+    )
+    cfg.K_null_joints, cfg.D_null_joints = _stable_null_gains(plant, ctx, instance, cfg)
+    return cfg
+
+
+def _com_damping(table1: BalancerConfig, s_m: float, mass: float) -> list[float]:
+    """Table 1's ``D_c`` scaled by the mass, except along z, where Table 1 has none (on
+    TORO the vertical mode gets its damping from the legs' null-space damping, which a
+    light robot's joints cannot take): there the damping ratio of x,
+    ``zeta_x = D_x / (2 sqrt(K_x m_TORO))``."""
+    K, D = table1.K_c, table1.D_c
+    zeta_x = D[0] / (2.0 * math.sqrt(K[0] * TORO_MASS))
+    d = [s_m * v for v in D]
+    if d[2] == 0.0:
+        d[2] = 2.0 * zeta_x * math.sqrt(s_m * K[2] * mass)
+    return d
+
+
+def _robot_instance(plant: MultibodyPlant, model_instance: ModelInstanceIndex | None) -> Any:
+    if model_instance is not None:
+        return model_instance
+    candidates = [
+        ModelInstanceIndex(i)
+        for i in range(plant.num_model_instances())
+        if plant.num_velocities(ModelInstanceIndex(i)) > 0
+    ]
+    if len(candidates) != 1:
+        raise ConfigError(
+            "the plant has several model instances with degrees of freedom; pass model_instance="
+        )
+    return candidates[0]
+
+
+def _stable_null_gains(
+    plant: MultibodyPlant, ctx: Any, instance: Any, cfg: BalancerConfig
+) -> tuple[dict[str, float], dict[str, float]]:
+    """Per-joint (K, D) where the uniform ``cfg.K_null`` / ``cfg.D_null`` would leave a
+    joint with less than a factor 2 of margin to its discrete-time limit: D at most
+    ``I / (2 dt)`` (half the limit with K = 0), then K at most half of what that D
+    allows."""
+    M = plant.CalcMassMatrix(ctx)
+    dt = cfg.control_period
+    K_j: dict[str, float] = {}
+    D_j: dict[str, float] = {}
+    servo = set(cfg.servo_joints)
+    for j in plant.GetJointIndices(instance):
+        joint = plant.get_joint(j)
+        if joint.num_velocities() != 1 or joint.name() in servo:
+            continue
+        inertia = float(M[joint.velocity_start(), joint.velocity_start()])
+        D = min(cfg.D_null, 0.5 * inertia / dt)
+        beta = D * dt / inertia
+        K = min(cfg.K_null, 0.5 * beta * (1.0 - beta) * inertia / (dt * dt))
+        if D < cfg.D_null:
+            D_j[joint.name()] = D
+        if K < cfg.K_null:
+            K_j[joint.name()] = K
+    return K_j, D_j

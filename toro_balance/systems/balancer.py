@@ -24,6 +24,7 @@ from ..core.contact import closest_point_in_polygon, newly_lost, support_polygon
 from ..robot import RobotModel
 from ..signals import DIAG, ReferenceLayout
 from .leaf import SUCCEEDED, Leaf
+from .planner import BalancePlanner, initial_pose_of
 
 # Diagnostics indices, looked up once.
 _QP_STATUS, _QP_ITER, _QP_TIME = (
@@ -139,6 +140,10 @@ class MultiContactBalancer(Leaf):
     @property
     def model(self) -> RobotModel:
         return self._model
+
+    @property
+    def config(self) -> BalancerConfig:
+        return self._cfg
 
     @property
     def algorithm(self) -> BalancerAlgorithm:
@@ -376,7 +381,6 @@ def AddBalancingController(
     Raises:
         ConfigError: with a message naming the problem (frames, plant layout, config).
     """
-    from .planner import BalancePlanner  # noqa: PLC0415 - avoid a cycle at import
 
     if not plant.is_finalized():
         raise ConfigError("AddBalancingController: finalize the plant first")
@@ -418,8 +422,6 @@ def AddBalancingController(
             balancer.GetOutputPort("actuation"), plant.get_actuation_input_port(model_instance)
         )
     if planner is None:
-        from ..diagram import initial_pose_of
-
         init = initial_pose_of(
             controller_plant,
             ctrl_instance,

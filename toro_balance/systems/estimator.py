@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -11,6 +12,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import (
     BasicVector,
     Context,
+    DiagramBuilder,
     DiscreteValues,
     EventStatus,
     ValueProducer,
@@ -19,8 +21,13 @@ from pydrake.systems.framework import (
 from ..config import EstimatorConfig, validate_estimator
 from ..core.estimation import estimated_state
 from ..core.rotation import matrix_to_quat, quat_to_matrix, quats_to_matrices
+from ..errors import ConfigError
 from ..robot import RobotModel
 from .leaf import SUCCEEDED, Leaf
+
+if TYPE_CHECKING:
+    from .balancer import BalancerPorts
+    from .sensors import SensorPorts
 
 
 def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
@@ -227,3 +234,76 @@ class BaseStateEstimator(Leaf):
         poses[7 * self._n_ee :] = valid
         discrete.get_mutable_vector(self._poses).SetFromVector(poses)
         return SUCCEEDED
+
+
+def AddBaseStateEstimator(
+    builder: DiagramBuilder,
+    controller: BalancerPorts,
+    sensors: SensorPorts,
+    config: EstimatorConfig | None = None,
+    *,
+    imu_frame: str | None = None,
+    period: float | None = None,
+    name: str = "estimator",
+) -> BaseStateEstimator:
+    """Add a BaseStateEstimator between ``sensors`` and the balancer of ``controller``.
+
+    The balancer must have been added with ``connect_state=False``. The estimator works
+    on the balancer's own plant model, for its end effectors and base body; it captures
+    the end effectors' poses from that model's default state (the standing posture),
+    reads the planner's ``contact_weights`` and the balancer's ``contact_lost``, and,
+    when the sensors have a contact-load output, weighs the contacts by their load.
+
+    Args:
+        builder: the user's DiagramBuilder.
+        controller: what :func:`AddBalancingController` returned.
+        sensors: what :func:`toro_balance.systems.sensors.AddSensors` returned (its
+            encoders in the balancer's joint order).
+        config: Table 2's defaults when None.
+        imu_frame: the IMU's frame on the controller's model (default: the sensors').
+        period: the estimator's period (default: the balancer's control period).
+
+    Raises:
+        ConfigError: the balancer's state input is already connected, an unknown frame.
+    """
+    balancer = controller.balancer
+    model = balancer.model
+    cfg = balancer.config
+    if builder.IsConnectedOrExported(controller.estimated_state):
+        raise ConfigError(
+            "AddBaseStateEstimator: the balancer's estimated_state is connected already; "
+            "add the balancer with connect_state=False"
+        )
+    frame = imu_frame or sensors.imu.frame_name
+    if not model.plant.HasFrameNamed(frame):
+        raise ConfigError(f"AddBaseStateEstimator: the controller's model has no frame '{frame}'")
+    if controller.planner is None:
+        raise ConfigError("AddBaseStateEstimator: the controller has no planner")
+    ctx = model.plant.CreateDefaultContext()
+    frames = [e.frame for e in cfg.end_effectors]
+    poses = [model.plant.GetFrameByName(f).CalcPoseInWorld(ctx) for f in frames]
+    try:
+        est = builder.AddNamedSystem(
+            name,
+            BaseStateEstimator(
+                model.plant,
+                config or EstimatorConfig(),
+                frames,
+                poses,
+                cfg.base_body,
+                frame,
+                period or cfg.control_period,
+            ),
+        )
+    except ValueError as e:
+        raise ConfigError(f"estimator: {e}") from None
+    builder.Connect(sensors.joint_state, est.GetInputPort("joint_state"))
+    builder.Connect(sensors.imu_output, est.GetInputPort("imu"))
+    builder.Connect(
+        controller.planner.GetOutputPort("contact_weights"), est.GetInputPort("contact_weights")
+    )
+    builder.Connect(balancer.GetOutputPort("contact_lost"), est.GetInputPort("contact_lost"))
+    if sensors.contact_loads_output is not None:
+        builder.Connect(sensors.contact_loads_output, est.GetInputPort("contact_loads"))
+    builder.Connect(est.GetOutputPort("estimated_state"), controller.estimated_state)
+    return est

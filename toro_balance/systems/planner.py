@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.math import RigidTransform
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import BasicVector, Context
 
 from ..config import PlannerConfig
@@ -27,6 +29,31 @@ class InitialPose:
     quat_WB: np.ndarray  # (w, x, y, z)
     X_WE: list[RigidTransform]
     mass: float
+
+
+def initial_pose_of(
+    plant: MultibodyPlant,
+    robot: ModelInstanceIndex | None,
+    ee_frames: list[str],
+    base_body: str = "pelvis",
+) -> InitialPose:
+    """CoM, base orientation and end-effector poses of ``robot`` at the plant's default state."""
+    ctx = plant.CreateDefaultContext()
+    args = () if robot is None else (robot,)
+    instances = [robot] if robot is not None else None
+    base = plant.GetBodyByName(base_body, *args)
+    com = (
+        plant.CalcCenterOfMassPositionInWorld(ctx, instances)
+        if instances
+        else plant.CalcCenterOfMassPositionInWorld(ctx)
+    )
+    mass = plant.CalcTotalMass(ctx, instances) if instances else plant.CalcTotalMass(ctx)
+    return InitialPose(
+        p_WC=com,
+        quat_WB=base.EvalPoseInWorld(ctx).rotation().ToQuaternion().wxyz(),
+        X_WE=[plant.GetFrameByName(f, *args).CalcPoseInWorld(ctx) for f in ee_frames],
+        mass=mass,
+    )
 
 
 class BalancePlanner(Leaf):

@@ -1,4 +1,4 @@
-"""Simulated sensors: IMU, joint encoders and ankle force/torque sensors.
+"""Simulated sensors: IMU, joint encoders, ankle force/torque and contact-load sensors.
 
 Noise is white (Gaussian) per 1 kHz sample, drawn from a generator seeded by
 (seed, sensor, sample index), so a run is reproducible and the outputs are pure
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -21,10 +22,12 @@ from pydrake.systems.framework import (
     Context,
     Diagram,
     DiagramBuilder,
+    OutputPort,
 )
 from pydrake.systems.primitives import MatrixGain
 
-from ..config import EncoderConfig, FtConfig, ImuConfig
+from ..config import EncoderConfig, FtConfig, ImuConfig, SensorsConfig
+from ..errors import ConfigError
 from .leaf import Leaf
 
 _IMU, _ENC, _FT, _BIAS = 1, 2, 3, 4
@@ -169,6 +172,7 @@ class Imu(Leaf):
         self._plant = plant
         self._ctx = plant.CreateDefaultContext()
         self._frame = plant.GetFrameByName(frame)
+        self.frame_name = frame
         self._cfg = config
         self._seed = seed
         self._dt = period
@@ -362,3 +366,143 @@ class ContactLoads(Diagram):
         builder.ExportOutput(gain.get_output_port(), "contact_loads")
         builder.BuildInto(self)
         self.set_name("contact_loads")
+
+
+class ContactLoadSensor(Leaf):
+    """Normal load per end effector from the plant's contact results: what a foot
+    force sensor or pressure insole measures, for robots without an ankle F/T weld.
+
+    Output ``contact_loads`` (one per end effector) [N]: the environment's contact
+    forces on the end effector's body, summed, along the contact frame's z axis, with
+    white noise of ``FtConfig.force_noise``.
+
+    .. pydrake_system::
+
+        name: ContactLoadSensor
+        input_ports:
+        - plant_state
+        - contact_results
+        output_ports:
+        - contact_loads
+    """
+
+    def __init__(
+        self,
+        plant: MultibodyPlant,
+        model_instance: ModelInstanceIndex,
+        ee_frames: list[str],
+        config: FtConfig,
+        seed: int,
+        period: float,
+    ) -> None:
+        super().__init__()
+        from pydrake.multibody.plant import ContactResults  # noqa: PLC0415
+
+        self._plant = plant
+        self._ctx = plant.CreateDefaultContext()
+        self._nq = plant.num_positions()
+        self._frames = [plant.GetFrameByName(f, model_instance) for f in ee_frames]
+        self._ee_of: dict[int, list[int]] = {}
+        for i, f in enumerate(self._frames):
+            self._ee_of.setdefault(int(f.body().index()), []).append(i)
+        self._robot = {int(b) for b in plant.GetBodyIndices(model_instance)}
+        self._noise = _ScaledNoise(seed, _FT, [config.force_noise] * len(ee_frames))
+        self._dt = period
+        self._state = self.DeclareVectorInputPort(
+            "plant_state", plant.num_positions() + plant.num_velocities()
+        )
+        self._contacts = self.DeclareAbstractInputPort(
+            "contact_results", AbstractValue.Make(ContactResults())
+        )
+        self.DeclareVectorOutputPort("contact_loads", len(ee_frames), self._calc)
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        results = self._contacts.Eval(context)
+        f = np.zeros((len(self._frames), 3))
+        for k in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(k)
+            a, b = int(info.bodyA_index()), int(info.bodyB_index())
+            if (a in self._robot) == (b in self._robot):
+                continue
+            mine = a if a in self._robot else b
+            for i in self._ee_of.get(mine, ()):
+                # (the force is on B; on A it is the opposite)
+                f[i] += -info.contact_force() if mine == a else info.contact_force()
+        self._plant.SetPositions(self._ctx, self._state.Eval(context)[: self._nq])
+        loads = [
+            float(frame.CalcPoseInWorld(self._ctx).rotation().matrix()[:, 2] @ f[i])
+            for i, frame in enumerate(self._frames)
+        ]
+        k = int(round(context.get_time() / self._dt))
+        output.SetFromVector(np.array(loads) + self._noise.row(k))
+
+
+@dataclass
+class SensorPorts:
+    """What :func:`AddSensors` returns: the systems and their outputs."""
+
+    imu: Imu
+    encoders: JointEncoders
+    contact_loads: ContactLoadSensor | None
+    imu_output: OutputPort
+    joint_state: OutputPort
+    contact_loads_output: OutputPort | None
+
+
+def AddSensors(
+    builder: DiagramBuilder,
+    plant: MultibodyPlant,
+    model_instance: ModelInstanceIndex,
+    joint_names: list[str],
+    imu_frame: str,
+    config: SensorsConfig | None = None,
+    *,
+    contact_frames: list[str] | None = None,
+    prefix: str = "",
+) -> SensorPorts:
+    """Add an IMU on ``imu_frame``, joint encoders of ``joint_names`` (in that order: the
+    balancer's, ``MultiContactBalancer.model.joint_names()``) and, with
+    ``contact_frames``, a :class:`ContactLoadSensor` for those end effectors, all fed
+    from ``plant``'s state (and contact results).
+
+    Raises:
+        ConfigError: an unknown frame or joint, naming it.
+    """
+    cfg = config or SensorsConfig()
+    if not plant.HasFrameNamed(imu_frame, model_instance):
+        raise ConfigError(f"AddSensors: the robot has no frame '{imu_frame}' for the IMU")
+    for name in joint_names:
+        if not plant.HasJointNamed(name, model_instance):
+            raise ConfigError(f"AddSensors: the robot has no joint '{name}'")
+    for f in contact_frames or []:
+        if not plant.HasFrameNamed(f, model_instance):
+            raise ConfigError(f"AddSensors: the robot has no frame '{f}' for a contact load")
+    frame = plant.GetFrameByName(imu_frame, model_instance)
+    imu = builder.AddNamedSystem(
+        f"{prefix}imu", Imu(plant, frame.name(), cfg.imu, cfg.seed, cfg.period)
+    )
+    enc = builder.AddNamedSystem(
+        f"{prefix}encoders",
+        JointEncoders(plant, joint_names, cfg.encoders, cfg.seed, cfg.period, model_instance),
+    )
+    state = plant.get_state_output_port()
+    builder.Connect(state, imu.GetInputPort("plant_state"))
+    builder.Connect(state, enc.GetInputPort("plant_state"))
+    loads = None
+    if contact_frames:
+        loads = builder.AddNamedSystem(
+            f"{prefix}contact_loads",
+            ContactLoadSensor(plant, model_instance, contact_frames, cfg.ft, cfg.seed, cfg.period),
+        )
+        builder.Connect(state, loads.GetInputPort("plant_state"))
+        builder.Connect(
+            plant.get_contact_results_output_port(), loads.GetInputPort("contact_results")
+        )
+    return SensorPorts(
+        imu=imu,
+        encoders=enc,
+        contact_loads=loads,
+        imu_output=imu.GetOutputPort("imu"),
+        joint_state=enc.GetOutputPort("joint_state"),
+        contact_loads_output=None if loads is None else loads.GetOutputPort("contact_loads"),
+    )

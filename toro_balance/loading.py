@@ -1,0 +1,267 @@
+"""Load a published robot model (URDF or SDFormat) into a MultibodyPlant for balancing.
+
+Drake 1.51.1's SceneGraph refuses collision meshes it cannot make a convex hull of
+(STL and COLLADA: "MakeConvexHull only applies to .obj, .vtk, and .gltf meshes"), and
+many URDFs carry no transmissions, so their joints come without actuators.
+:func:`load_robot` reads the model file, drops the collision geometry Drake cannot use,
+gives every contact the geometry it declares (spheres at a sole rectangle's corners, or
+one sphere at a point contact), adds a JointActuator with the model's effort limit to
+every 1-DoF joint without one, and says in :attr:`LoadedRobot.notes` what it changed.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.geometry import AddContactMaterial, ProximityProperties, Sphere
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
+from pydrake.multibody.tree import FixedOffsetFrame, JointIndex, ModelInstanceIndex
+
+from .config import ContactSite
+from .errors import ConfigError
+
+# What Drake 1.51.1 can use as collision meshes (point contact: convex hulls).
+USABLE_MESHES = (".obj", ".vtk", ".gltf")
+# The contact spheres' radius [m] and their material (the ground's own is set by the
+# scene; these match TORO's sole points).
+CONTACT_RADIUS = 0.005
+CONTACT_STIFFNESS = 1e6  # [N/m]
+CONTACT_DISSIPATION = 5.0  # [s/m]
+
+
+@dataclass
+class LoadedRobot:
+    """What :func:`load_robot` added: the model instance and a note per change."""
+
+    instance: ModelInstanceIndex
+    notes: list[str] = field(default_factory=list)
+
+    def summary(self) -> str:
+        """The notes in one line."""
+        return "; ".join(self.notes) if self.notes else "loaded as is"
+
+
+def _filtered_text(path: str) -> tuple[str, str, int, dict[str, float]]:
+    """The model's text with the unusable collision meshes removed, relative mesh paths
+    made absolute (the text is parsed from a string); (text, format, number dropped,
+    the URDF joints' ``<limit effort>`` by joint name)."""
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in (".urdf", ".sdf"):
+        raise ConfigError(f"load_robot: '{path}' is neither a .urdf nor a .sdf file")
+    try:
+        tree = ET.parse(path)
+    except (OSError, ET.ParseError) as e:
+        raise ConfigError(f"load_robot: cannot read '{path}': {e}") from None
+    root = tree.getroot()
+    base = os.path.dirname(os.path.abspath(path))
+    dropped = 0
+    for parent in root.iter():
+        for child in list(parent):
+            if child.tag != "collision":
+                continue
+            for mesh in child.iter("mesh"):
+                uri = mesh.get("filename") or (mesh.findtext("uri") or "")
+                if not uri.lower().endswith(USABLE_MESHES):
+                    parent.remove(child)
+                    dropped += 1
+                    break
+    for mesh in root.iter("mesh"):
+        uri = mesh.get("filename")
+        if uri and not re.match(r"^[a-z]+://", uri) and not os.path.isabs(uri):
+            mesh.set("filename", os.path.join(base, uri))
+    efforts = {}
+    for joint in root.iter("joint"):
+        limit = joint.find("limit")
+        if joint.get("name") and limit is not None and limit.get("effort"):
+            efforts[joint.get("name", "")] = float(limit.get("effort", "inf"))
+    return ET.tostring(root, encoding="unicode"), ext[1:], dropped, efforts
+
+
+def _add_contact_geometry(
+    plant: MultibodyPlant, instance: ModelInstanceIndex, contacts: list[ContactSite]
+) -> list[str]:
+    """Spheres at each contact's declared points on a body that has no collision
+    geometry; the frames given geometry."""
+    props = ProximityProperties()
+    AddContactMaterial(
+        dissipation=CONTACT_DISSIPATION,
+        point_stiffness=CONTACT_STIFFNESS,
+        friction=CoulombFriction(1.0, 1.0),
+        properties=props,
+    )
+    props.AddProperty("material", "relaxation_time", 0.002)
+    r = CONTACT_RADIUS
+    given = []
+    for c in contacts:
+        frame = plant.GetFrameByName(c.frame, instance)
+        X_BF = frame.GetFixedPoseInBodyFrame()
+        if plant.GetCollisionGeometriesForBody(frame.body()):
+            continue  # (the model's own contact geometry stays)
+        if c.contact == "point":
+            points = [(0.0, 0.0)]
+        else:
+            points = [(x, y) for x in c.cop_x for y in c.cop_y]
+        for k, (x, y) in enumerate(points):
+            plant.RegisterCollisionGeometry(
+                frame.body(),
+                X_BF @ RigidTransform([x, y, r]),
+                Sphere(r),
+                f"{c.name}_contact_{k}",
+                props,
+            )
+        given.append(c.frame)
+    return given
+
+
+def load_robot(
+    plant: MultibodyPlant,
+    path: str,
+    contacts: list[ContactSite],
+    *,
+    packages: dict[str, str] | None = None,
+    add_actuators: bool = True,
+    name: str | None = None,
+) -> LoadedRobot:
+    """Parse the model file ``path`` into ``plant`` (not yet finalized) for balancing.
+
+    Args:
+        plant: the plant (before ``Finalize``).
+        path: a .urdf or .sdf file.
+        contacts: the contacts the balancer will use. A contact with ``body`` set gets
+            its frame added. A contact whose body has no collision geometry left gets
+            its declared geometry (the sole's corners or one point): spheres of
+            ``CONTACT_RADIUS`` whose lowest points lie on the frame's x-y plane.
+        packages: ``package://`` names -> their directories (added to the parser's
+            package map).
+        add_actuators: give every 1-DoF joint without an actuator one, with the joint's
+            effort limit from the model (unlimited where the model has none).
+        name: rename the model instance.
+
+    Raises:
+        ConfigError: an unreadable file, an unknown package, an unknown contact frame.
+    """
+    text, fmt, dropped, efforts = _filtered_text(path)
+    parser = Parser(plant)
+    for pkg, where in (packages or {}).items():
+        if not parser.package_map().Contains(pkg):
+            parser.package_map().Add(pkg, where)
+    try:
+        (instance,) = parser.AddModelsFromString(text, fmt)
+    except RuntimeError as e:
+        raise ConfigError(f"load_robot: '{path}': {str(e).splitlines()[0]}") from None
+    if name:
+        plant.RenameModelInstance(instance, name)
+    result = LoadedRobot(instance)
+    if dropped:
+        result.notes.append(
+            f"dropped {dropped} collision meshes Drake cannot use (only {', '.join(USABLE_MESHES)})"
+        )
+    for i, c in enumerate(contacts):
+        if c.body:
+            if not plant.HasBodyNamed(c.body, instance):
+                raise ConfigError(f"'contacts[{i}].body': the robot has no body '{c.body}'")
+            if plant.HasFrameNamed(c.frame, instance):
+                raise ConfigError(
+                    f"'contacts[{i}].frame': the robot has a frame '{c.frame}' already"
+                )
+            plant.AddFrame(
+                FixedOffsetFrame(
+                    c.frame,
+                    plant.GetBodyByName(c.body, instance).body_frame(),
+                    RigidTransform(np.asarray(c.offset, dtype=float)),
+                )
+            )
+        elif not plant.HasFrameNamed(c.frame, instance):
+            raise ConfigError(f"'contacts[{i}].frame': the robot has no frame '{c.frame}'")
+    given = _add_contact_geometry(plant, instance, contacts)
+    if given:
+        result.notes.append(f"added contact geometry at {', '.join(given)}")
+    if add_actuators:
+        # (Before Finalize the per-instance actuator query can miss actuators that came
+        # from transmissions: the plant-wide list, filtered.)
+        actuated = {
+            int(plant.get_joint_actuator(a).joint().index())
+            for a in plant.GetJointActuatorIndices()
+            if plant.get_joint_actuator(a).model_instance() == instance
+        }
+        added = []
+        for j in range(plant.num_joints()):
+            joint = plant.get_joint(JointIndex(j))
+            if joint.model_instance() != instance or joint.num_velocities() != 1:
+                continue
+            if j in actuated:
+                continue
+            effort = efforts.get(joint.name(), np.inf)
+            effort = effort if np.isfinite(effort) and effort > 0 else np.inf
+            plant.AddJointActuator(f"{joint.name()}_actuator", joint, effort)
+            added.append(joint.name())
+        if added:
+            result.notes.append(f"added actuators to {len(added)} joints")
+    return result
+
+
+def stand_on_ground(
+    plant: MultibodyPlant,
+    instance: ModelInstanceIndex,
+    base_body: str,
+    joints: dict[str, float],
+    contact_frames: list[str],
+) -> RigidTransform:
+    """Set the finalized plant's default state: ``joints`` at their angles [rad] (the
+    others at their defaults), the base upright and placed so that the lowest contact
+    frame lies on z = 0 and the world origin below the contact frames' mean.
+
+    Returns:
+        The base body's pose X_WB.
+
+    Raises:
+        ConfigError: an unknown joint or an angle outside its limits.
+    """
+    for name, angle in joints.items():
+        if not plant.HasJointNamed(name, instance):
+            raise ConfigError(f"'posture.joints.{name}': the robot has no joint '{name}'")
+        joint = plant.GetJointByName(name, instance)
+        lo, hi = joint.position_lower_limits()[0], joint.position_upper_limits()[0]
+        if not lo <= angle <= hi:
+            raise ConfigError(
+                f"'posture.joints.{name}': {angle} rad is outside the joint's limits [{lo}, {hi}]"
+            )
+        joint.set_default_angle(angle)
+    base = plant.GetBodyByName(base_body, instance)
+    plant.SetDefaultFloatingBaseBodyPose(base, RigidTransform())
+    ctx = plant.CreateDefaultContext()
+    p = np.array(
+        [
+            plant.GetFrameByName(f, instance).CalcPoseInWorld(ctx).translation()
+            for f in contact_frames
+        ]
+    )
+    mid = p.mean(axis=0)
+    X_WB = RigidTransform([-mid[0], -mid[1], -p[:, 2].min()])
+    plant.SetDefaultFloatingBaseBodyPose(base, X_WB)
+    return X_WB
+
+
+def example_robot_data() -> str:
+    """The share directory of the ``example-robot-data`` package (its ``robots/``
+    folder holds the URDFs; ``package://example-robot-data/`` points here).
+
+    Raises:
+        ConfigError: the package is not installed.
+    """
+    import sys  # noqa: PLC0415
+
+    for entry in sys.path:
+        path = os.path.join(entry, "cmeel.prefix", "share", "example-robot-data")
+        if os.path.isdir(os.path.join(path, "robots")):
+            return path
+    raise ConfigError(
+        "example-robot-data is not installed (pip install example-robot-data, or the "
+        "project's test extra)"
+    )
