@@ -1,0 +1,216 @@
+"""The controller on robots the project did not model: the Unitree G1 humanoid and the
+Solo12 quadruped from the PyPI package example-robot-data (test extra), built by the
+examples (examples/g1_from_urdf.py, examples/quadruped_point_feet.py) with the defaults
+derive_balancer_config gives, simulated sensors and the estimator in the loop."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+from conftest import ROOT
+from pydrake.multibody.tree import JointIndex
+from pydrake.systems.analysis import Simulator
+
+import toro_balance as tb
+from toro_balance.gains import pd_damping_range, pd_stable
+from toro_balance.sweep import capture_point_bound
+
+
+def _example(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+G1 = _example("g1_from_urdf")
+SOLO = _example("quadruped_point_feet")
+# The issue's acceptance for a robot the project did not model: CoM error < 5 mm
+# standing and after a 3 cm shift (a fifth of the G1's 5 cm sole width, a tenth of
+# Solo12's foot spacing).
+COM_TOL = 0.005
+
+
+def _com(plant, context):
+    return plant.CalcCenterOfMassPositionInWorld(plant.GetMyContextFromRoot(context))
+
+
+def _frame_positions(plant, context, frames):
+    ctx = plant.GetMyContextFromRoot(context)
+    return np.array([plant.GetFrameByName(f).CalcPoseInWorld(ctx).translation() for f in frames])
+
+
+def test_g1_stands_and_shifts_its_com_with_derived_defaults():
+    shift = [tb.Waypoint(time=5.0), tb.Waypoint(time=6.5, offset_W=[0.0, 0.03, 0.0])]
+    diagram, plant = G1.build(tb.PlannerConfig(com_waypoints=shift))
+    sim = Simulator(diagram)
+    sim.Initialize()
+    c0 = _com(plant, sim.get_context())
+    errors = []
+    for t in np.arange(0.5, 5.0, 0.1):  # standing (after 0.5 s of settling)
+        sim.AdvanceTo(t)
+        errors.append(np.linalg.norm(_com(plant, sim.get_context()) - c0))
+    assert max(errors) < COM_TOL, max(errors)
+    sim.AdvanceTo(7.5)
+    c = _com(plant, sim.get_context())
+    assert np.linalg.norm(c - (c0 + [0.0, 0.03, 0.0])) < COM_TOL, c - c0
+
+
+def test_g1_survives_a_lateral_push_of_half_its_capture_point_bound():
+    diagram0, plant0 = G1.build(estimator=False)
+    ctx = plant0.CreateDefaultContext()
+    corners = []
+    for c in G1.SOLES:
+        X = plant0.GetFrameByName(c.frame).CalcPoseInWorld(ctx)
+        corners.append([X @ np.array([x, y, 0.0]) for x in c.cop_x for y in c.cop_y])
+    cfg = tb.derive_balancer_config(plant0, "pelvis", G1.SOLES)
+    geometry = {
+        "com": plant0.CalcCenterOfMassPositionInWorld(ctx),
+        "mass": plant0.CalcTotalMass(ctx),
+        "corners": corners,
+        "f_min": max(e.f_min for e in cfg.end_effectors),
+    }
+    bound = capture_point_bound("", 90.0, geometry=geometry)  # ankle strategy, sweep.py
+    assert 10.0 < bound < 25.0, bound  # 33 kg, CoM 0.67 m high, feet 24 cm apart
+    impulse = 0.5 * bound
+    push = tb.Push(body="pelvis", start_time=1.0, duration=0.1, force_W=[0.0, impulse / 0.1, 0])
+    diagram, plant = G1.build(pushes=[push])
+    sim = Simulator(diagram)
+    sim.Initialize()
+    frames = [c.frame for c in G1.SOLES]
+    soles0 = _frame_positions(plant, sim.get_context(), frames)
+    pelvis = plant.GetBodyByName("pelvis")
+    z0 = pelvis.EvalPoseInWorld(plant.GetMyContextFromRoot(sim.get_context())).translation()[2]
+    sim.AdvanceTo(4.0)
+    ctx = plant.GetMyContextFromRoot(sim.get_context())
+    # Standing (the project's fall criterion: pelvis above 0.7 of its height) on the
+    # same footprint: no sole slid or lifted by more than a centimetre.
+    assert pelvis.EvalPoseInWorld(ctx).translation()[2] > 0.7 * z0
+    moved = np.abs(_frame_positions(plant, sim.get_context(), frames) - soles0).max()
+    assert moved < 0.01, moved
+    c = _com(plant, sim.get_context())
+    assert abs(c[1]) < 0.03, c  # back over the feet (the sole's half-width is 2.5 cm)
+
+
+def test_quadruped_shifts_its_com_on_four_point_contacts():
+    shift = [tb.Waypoint(time=1.0), tb.Waypoint(time=3.0, offset_W=[0.03, 0.0, 0.0])]
+    diagram, plant = SOLO.build(tb.PlannerConfig(com_waypoints=shift))
+    sim = Simulator(diagram)
+    sim.Initialize()
+    c0 = _com(plant, sim.get_context())
+    frames = [f.frame for f in SOLO.FEET]
+    feet0 = _frame_positions(plant, sim.get_context(), frames)
+    sim.AdvanceTo(5.0)
+    c = _com(plant, sim.get_context())
+    assert np.linalg.norm(c - (c0 + [0.03, 0.0, 0.0])) < COM_TOL, c - c0
+    # Within the support polygon (the feet's rectangle, x +-0.10 m), on the same feet.
+    assert np.abs(_frame_positions(plant, sim.get_context(), frames) - feet0).max() < 0.005
+    results = plant.get_contact_results_output_port().Eval(
+        plant.GetMyContextFromRoot(sim.get_context())
+    )
+    loaded = {
+        plant.get_body(results.point_pair_contact_info(k).bodyA_index()).name()
+        for k in range(results.num_point_pair_contacts())
+    } | {
+        plant.get_body(results.point_pair_contact_info(k).bodyB_index()).name()
+        for k in range(results.num_point_pair_contacts())
+    }
+    assert {f"{leg}_FOOT" for leg in SOLO.LEGS} <= loaded
+
+
+def test_discrete_time_limit_matches_the_eigenvalues():
+    """gains.py's closed form (Jury's test) against the spectral radius of the sampled
+    joint with one period of delay, (q, qdot, q_prev, qdot_prev)."""
+    rng = np.random.default_rng(3)
+    dt = 1e-3
+    for _ in range(300):
+        inertia = 10 ** rng.uniform(-4.5, -1.0)
+        K = 10 ** rng.uniform(-2, 2.5)
+        D = 10 ** rng.uniform(-3, 1)
+        a = dt / inertia
+        A = np.array(
+            [[1, dt, -dt * a * K, -dt * a * D], [0, 1, -a * K, -a * D], [1, 0, 0, 0], [0, 1, 0, 0]]
+        )
+        radius = np.abs(np.linalg.eigvals(A)).max()
+        if abs(radius - 1.0) < 1e-6:
+            continue  # (on the boundary: either answer)
+        assert pd_stable(K, D, inertia, dt) == (radius < 1.0), (K, D, inertia)
+    lo, hi = pd_damping_range(20.0, 3.7e-4, dt)  # the G1 wrist of the issue
+    assert 0.34 < hi < 0.35 and 0.02 < lo < 0.022
+
+
+def test_a_gain_beyond_a_joints_limit_is_refused_naming_joint_value_and_limit():
+    with pytest.raises(tb.ConfigError) as err:
+        G1.build(estimator=False, K_null=20.0, D_null=2.0, D_null_joints={}, K_null_joints={})
+    msg = str(err.value)
+    assert "\n" not in msg
+    assert "wrist" in msg or "ankle" in msg, msg
+    assert "D_null 2 " in msg and "limit" in msg, msg
+    with pytest.raises(tb.ConfigError, match="no joint 'elbow'"):
+        G1.build(estimator=False, D_null_joints={"elbow": 0.1})
+
+
+def test_defaults_are_stable_on_every_joint():
+    _, plant = G1.build(estimator=False)
+    cfg = tb.derive_balancer_config(plant, "pelvis", G1.SOLES)
+    M = plant.CalcMassMatrix(plant.CreateDefaultContext())
+    for j in range(plant.num_joints()):
+        joint = plant.get_joint(JointIndex(j))
+        if joint.num_velocities() != 1:
+            continue
+        K = cfg.K_null_joints.get(joint.name(), cfg.K_null)
+        D = cfg.D_null_joints.get(joint.name(), cfg.D_null)
+        inertia = M[joint.velocity_start(), joint.velocity_start()]
+        assert pd_stable(K, D, inertia, cfg.control_period), joint.name()
+        assert D <= 0.5 * inertia / cfg.control_period + 1e-12  # the factor-2 margin
+    # Table 1 scaled by the mass ratio 33.3 / 76.4 (gains.py).
+    assert cfg.K_c[0] == pytest.approx(1500.0 * 33.34 / 76.4, rel=1e-3)
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (
+            lambda c: c.__setattr__("body", "") or setattr(c, "frame", "no_frame"),
+            "no frame 'no_frame'",
+        ),
+        (lambda c: setattr(c, "contact", "line"), "unknown contact type 'line'"),
+        (lambda c: setattr(c, "body", "no_such_link"), "no body 'no_such_link'"),
+    ],
+)
+def test_bad_contact_sites_are_one_line_config_errors(change, match, monkeypatch):
+    import copy
+
+    soles = copy.deepcopy(G1.SOLES)
+    change(soles[0])
+    monkeypatch.setattr(G1, "SOLES", soles)
+    with pytest.raises(tb.ConfigError, match=match) as err:
+        G1.build(estimator=False)
+    assert "\n" not in str(err.value)
+
+
+def test_missing_sensor_frame_and_unactuated_joints_are_refused():
+    from pydrake.all import AddMultibodyPlant, DiagramBuilder, MultibodyPlantConfig
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.001), builder)
+    share = tb.example_robot_data()
+    urdf = f"{share}/robots/g1_description/urdf/g1_29dof_rev_1_0.urdf"
+    robot = tb.load_robot(plant, urdf, G1.SOLES, packages={"example-robot-data": share},
+                          add_actuators=False)  # fmt: skip
+    assert "dropped 24 collision meshes" in robot.summary()
+    plant.Finalize()
+    tb.stand_on_ground(plant, robot.instance, "pelvis", G1.POSTURE, [c.frame for c in G1.SOLES])
+    cfg = tb.derive_balancer_config(plant, "pelvis", G1.SOLES)
+    with pytest.raises(tb.ConfigError, match="joints without an actuator.*left_hip_pitch_joint"):
+        tb.AddBalancingController(builder, plant, cfg)
+    with pytest.raises(tb.ConfigError, match="no frame 'imu_on_the_moon'"):
+        tb.AddSensors(builder, plant, robot.instance, [], "imu_on_the_moon")
+
+
+def test_planner_schedules_name_the_balancers_end_effectors():
+    plan = tb.PlannerConfig(end_effectors=[tb.EeSchedule(name="l_foot")])
+    with pytest.raises(tb.ConfigError, match=r"planner.end_effectors\[0\].name.*left_foot"):
+        G1.build(plan, estimator=False)
