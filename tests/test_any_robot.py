@@ -214,3 +214,56 @@ def test_planner_schedules_name_the_balancers_end_effectors():
     plan = tb.PlannerConfig(end_effectors=[tb.EeSchedule(name="l_foot")])
     with pytest.raises(tb.ConfigError, match=r"planner.end_effectors\[0\].name.*left_foot"):
         G1.build(plan, estimator=False)
+
+
+G1_SCENARIO = str(ROOT / "examples" / "g1_stand.yaml")
+
+
+def test_run_sweep_and_bench_work_on_a_robot_described_in_the_scenario(tmp_path):
+    """examples/g1_stand.yaml: the G1 described in its ``robot`` section, no settings
+    file (the balancer derived), through the command line."""
+    import json
+
+    from conftest import run_cli
+
+    p = run_cli("run", G1_SCENARIO, "--summary", str(tmp_path / "s.json"), "--require-up")
+    assert p.returncode == 0, p.stderr
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert not s["fell"] and s["qp_failures"] == 0
+    assert s["com_error_max_m"] < COM_TOL  # (the 3 cm shift tracked within 5 mm)
+    assert set(s["contacts"]) == {"left_foot", "right_foot"}
+    assert all(c["fz_final"] > 50.0 for c in s["contacts"].values())  # both feet carry it
+    p = run_cli(
+        "sweep", "pushes", "--scenario", G1_SCENARIO, "--directions", "1", "--steps", "1",
+        "--workers", "1", "--json", str(tmp_path / "sweep.json"),
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    sweep = json.loads((tmp_path / "sweep.json").read_text())
+    (d,) = sweep["directions"]
+    assert 10.0 < d["bound_Ns"] < 25.0, d  # the G1's ankle-strategy bound (see above)
+    p = run_cli(
+        "bench", "--quick", "--scenario", G1_SCENARIO, "--json", str(tmp_path / "bench.json")
+    )
+    assert p.returncode == 0, p.stderr
+    b = json.loads((tmp_path / "bench.json").read_text())
+    assert b["controller_tick_us"]["ticks"] > 400 and b["baseline"]["wall_over_baseline"] > 0
+
+
+@pytest.mark.parametrize(
+    "override, needle",
+    [
+        ("robot.model=no_such.urdf", "cannot read"),
+        ("robot.imu_frame=imu_on_the_moon", "'robot.imu_frame': the model has no frame"),
+        ("robot.base_body=''", "'robot.base_body': set the floating base"),
+        ("scene.box.enabled=true", "TORO's scenes"),
+        ("robot.contacts=[]", "'robot.contacts': needs at least one contact"),
+        ("controller.balancer.D_null_joints={left_wrist_roll_joint: 2.0}", "discrete-time limit"),
+    ],
+)
+def test_a_described_robot_is_refused_in_one_line(override, needle):
+    from conftest import run_cli
+
+    p = run_cli("run", G1_SCENARIO, "--duration", "0.01", "--set", override)
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], p.stderr

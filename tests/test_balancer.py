@@ -14,7 +14,7 @@ from conftest import run_scenario
 from pydrake.systems.analysis import Simulator
 
 from toro_balance.analysis import com_trajectory
-from toro_balance.config import BalancerConfig, load_scenario
+from toro_balance.config import BalancerConfig, load_scenario, scenario_from_data
 from toro_balance.diagram import build_diagram
 from toro_balance.resources import scenario_path
 from toro_balance.signals import DIAG
@@ -254,8 +254,8 @@ def test_task_switch_is_blended_without_torque_jumps():
 
 
 def test_feedforward_switch_and_config_validation():
-    cfg = BalancerConfig()
-    assert cfg.feedforward is True
+    cfg = scenario_from_data({}).controller.balancer  # TORO's settings
+    assert cfg.feedforward is True and BalancerConfig().feedforward is True
     from toro_balance.config import ConfigError, validate_balancer
 
     cfg.end_effectors[0].f_min = -1.0

@@ -17,8 +17,14 @@ def test_every_shipped_scenario_loads():
         assert s.description, f"{name} needs a description for `toro-balance list`"
 
 
-def test_defaults_are_table_1():
-    b = Scenario().controller.balancer
+def test_defaults_are_table_1_and_name_no_robot():
+    generic = Scenario()
+    assert generic.controller.balancer.end_effectors == []
+    assert generic.controller.balancer.base_body == ""
+    assert generic.controller.balancer.servo_joints == [] and generic.posture.joints == {}
+    # TORO's frames, hands and posture come from its settings file, as a user's would.
+    b = scenario_from_data({}).controller.balancer
+    assert b.base_body == "pelvis" and b.servo_joints == ["neck_yaw", "neck_pitch"]
     assert b.K_c == [1500.0, 1500.0, 3000.0]
     assert b.D_c == [169.0, 102.0, 0.0]
     assert b.L_c == [200.0, 100.0, 100.0]
@@ -28,6 +34,37 @@ def test_defaults_are_table_1():
     assert [e.f_min for e in feet] == [50.0, 50.0] and [e.f_min for e in hands] == [20.0, 20.0]
     assert all(e.mu == 0.4 for e in b.end_effectors)
     assert feet[0].cop_x == [-0.07, 0.13] and hands[0].cop_y == [-0.03, 0.03]
+
+
+def test_robot_settings_file_is_the_base_of_a_scenario(tmp_path):
+    settings = tmp_path / "robot.yaml"
+    settings.write_text(
+        "controller:\n  balancer:\n    base_body: torso\n    K_c: [1, 2, 3]\n"
+        "    end_effectors: [{name: foot, frame: sole, contact: point}]\n"
+        "posture:\n  joints: {knee: 0.5}\n"
+    )
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(
+        "robot: {settings: robot.yaml}\ncontroller:\n  balancer:\n    K_c: [4, 5, 6]\n"
+    )
+    s = load_scenario(scenario)
+    b = s.controller.balancer
+    assert b.base_body == "torso" and b.K_c == [4.0, 5.0, 6.0]  # the scenario's key wins
+    assert [e.contact for e in b.end_effectors] == ["point"] and s.posture.joints == {"knee": 0.5}
+    # A posture replaces the settings' posture as a whole (the others at 0).
+    assert load_scenario(scenario, ["posture.joints={hip: 0.1}"]).posture.joints == {"hip": 0.1}
+    settings.write_text("controller:\n  balancr: {}\n")
+    with pytest.raises(ConfigError, match=r"robot.yaml: unknown key 'controller.balancr'"):
+        load_scenario(scenario)
+    settings.write_text("robot: {settings: other.yaml}\n")
+    with pytest.raises(ConfigError, match="'robot' belongs in the scenario"):
+        load_scenario(scenario)
+    scenario.write_text("robot: {settings: missing.yaml}\n")
+    with pytest.raises(ConfigError, match="cannot read robot settings file"):
+        load_scenario(scenario)
+    (tmp_path / "empty.yaml").write_text("# a robot with no settings\n")
+    with pytest.raises(ConfigError, match="'controller.balancer.base_body': set the floating"):
+        scenario_from_data({"robot": {"settings": str(tmp_path / "empty.yaml")}}, "x.yaml")
 
 
 def test_override_nested_and_list(tmp_path):

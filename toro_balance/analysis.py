@@ -45,7 +45,7 @@ def frozen_gc() -> Iterator[None]:
 
 def _pelvis_z(station: Station, context: Any) -> float:
     plant_ctx = station.plant.GetMyContextFromRoot(context)
-    pelvis = station.plant.GetBodyByName("pelvis", station.robot)
+    pelvis = station.plant.GetBodyByName(station.base_body, station.robot)
     return float(pelvis.EvalPoseInWorld(plant_ctx).translation()[2])
 
 
@@ -119,7 +119,9 @@ def hip_error_deg(result: RunResult) -> tuple[np.ndarray, np.ndarray]:
     """(times, angle between measured and desired pelvis orientation [deg])."""
     ts, xs = result.logs["state"]
     _, ref = result.logs["reference"]
-    qs = result.station.robot_plant.GetBodyByName("pelvis").floating_positions_start()
+    qs = result.station.robot_plant.GetBodyByName(
+        result.station.base_body
+    ).floating_positions_start()
     n = min(len(ts), len(ref))
     err = np.empty(n)
     for k in range(n):
@@ -139,7 +141,7 @@ def estimator_errors(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndar
     ts, xs = result.logs["state"]
     n = min(len(te), len(ts))
     plant = st.robot_plant
-    base = plant.GetBodyByName("pelvis")
+    base = plant.GetBodyByName(st.base_body)
     qs = base.floating_positions_start()
     # Both logs hold the state of TORO alone (the controller plant's layout).
     pos = np.linalg.norm(xe[:n, qs + 4 : qs + 7] - xs[:n, qs + 4 : qs + 7], axis=1)

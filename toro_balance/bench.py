@@ -35,7 +35,7 @@ from .robot import RobotModel
 from .solvers import BACKENDS, WrenchQpSolver
 from .systems.balancer import MultiContactBalancer
 from .systems.estimator import BaseStateEstimator
-from .systems.sensors import AnkleForceTorque, Imu, JointEncoders
+from .systems.sensors import AnkleForceTorque, ContactLoadSensor, Imu, JointEncoders
 
 # The tick's stages: (owner, attribute, stage). Sensors are evaluated inside the
 # estimator's output, which the balancer's update evaluates.
@@ -43,6 +43,7 @@ _STAGES: tuple[tuple[Any, str, str], ...] = (
     (Imu, "_calc", "sensors"),
     (JointEncoders, "_calc", "sensors"),
     (AnkleForceTorque, "_calc", "sensors"),
+    (ContactLoadSensor, "_calc", "sensors"),
     (BaseStateEstimator, "_calc", "estimator_output"),
     (BaseStateEstimator, "_recapture", "estimator_update"),
     (RobotModel, "query", "plant_queries"),
@@ -339,8 +340,65 @@ def _legged_tick_p50(num_legs: int, n_ticks: int) -> float:
     return float(np.percentile(np.asarray(ticks) * 1e6, 50))
 
 
-def main(quick: bool = False) -> dict[str, Any]:
-    """Run every benchmark and print the figures; returns them (``--json`` writes them)."""
+def bench_scenario(scenario: str, quick: bool = False) -> dict[str, Any]:
+    """The controller tick and the real-time factor of any scenario (a robot described
+    in its ``robot`` section included), against the same robot held by the plant's joint
+    PD (``controller.type=joint_pd``) in interleaved runs."""
+    out: dict[str, Any] = {
+        "scenario": scenario,
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+            **allocator.describe(),
+        },
+        "compiled": compiled.status(),
+    }
+    n_ticks = 500 if quick else 5000
+    _, ticks, stages, _, _ = _instrumented_run(scenario, n_ticks / 1000.0)
+    out["controller_tick_us"] = _tick_summary(ticks, stages)
+    dur = 1.0 if quick else 5.0
+    runs: dict[str, list[float]] = {"balancer": [], "joint_pd": []}
+    for _ in range(1 if quick else 3):
+        for kind, factors in runs.items():
+            sc = load_scenario(
+                scenario_path(scenario), [f"duration={dur}", f"controller.type={kind}"]
+            )
+            station = build_diagram(sc)
+            sim = Simulator(station.diagram)
+            sim.Initialize()
+            with frozen_gc():
+                t0 = time.perf_counter()
+                sim.AdvanceTo(dur)
+                factors.append(dur / (time.perf_counter() - t0))
+    out["real_time_factor_runs"] = runs
+    out["real_time_factor"] = float(np.median(runs["balancer"]))
+    out["baseline"] = {
+        "joint_pd_real_time_factor": float(np.median(runs["joint_pd"])),
+        "wall_over_baseline": float(
+            np.median([b / s for s, b in zip(runs["balancer"], runs["joint_pd"], strict=True)])
+        ),
+    }
+    return out
+
+
+def main(quick: bool = False, scenario: str | None = None) -> dict[str, Any]:
+    """Run every benchmark (or, with ``scenario``, that scenario's tick and real-time
+    factor) and print the figures; returns them (``--json`` writes them)."""
+    if scenario is not None:
+        result = bench_scenario(scenario, quick)
+        tick = result["controller_tick_us"]
+        base = result["baseline"]
+        print(
+            f"{scenario}: controller tick p50 {tick['p50']:.0f} us, p99 {tick['p99']:.0f} us "
+            f"({tick['ticks']} ticks); breakdown p50 "
+            + ", ".join(f"{k} {v:.0f} us" for k, v in tick["breakdown"].items())
+            + f"; real-time factor {result['real_time_factor']:.2f}x, the robot under joint "
+            f"PD {base['joint_pd_real_time_factor']:.2f}x; wall time / the baseline's "
+            f"{base['wall_over_baseline']:.2f}"
+        )
+        return result
     result = bench(quick)
     print(f"compiled: {result['compiled']}")
     tick = result["controller_tick_us"]

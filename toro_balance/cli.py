@@ -296,6 +296,12 @@ def _main(argv: list[str] | None) -> int:
     )
     bench.add_argument("--json", metavar="OUT.json", help="write the figures as JSON")
     bench.add_argument("--quick", action="store_true", help="shorter runs (smoke test)")
+    bench.add_argument(
+        "--scenario",
+        metavar="NAME_OR_YAML",
+        help="only this scenario's controller tick and real-time factor (any robot), "
+        "against the same robot under the plant's joint PD",
+    )
     sweep = sub.add_parser(
         "sweep", help="parameter sweeps (pushes: largest survived push per direction)"
     )
@@ -335,7 +341,10 @@ def _main(argv: list[str] | None) -> int:
             load_scenario(scenario_path(args.scenario), args.set or [])
         except (ConfigError, LookupError) as e:
             return _fail(str(e))
-        result = sweep_main(args)
+        try:
+            result = sweep_main(args)
+        except ConfigError as e:  # (what only the model can check: frames, joints)
+            return _fail(str(e))
 
         def write_sweep() -> None:
             from .sweep import plot_sweep
@@ -348,7 +357,18 @@ def _main(argv: list[str] | None) -> int:
     if args.command == "bench":
         from .bench import main as bench_main
 
-        result = bench_main(args.quick)
+        if args.scenario is not None:
+            from .config import load_scenario
+            from .resources import scenario_path
+
+            try:
+                load_scenario(scenario_path(args.scenario))
+            except (ConfigError, LookupError) as e:
+                return _fail(str(e))
+        try:
+            result = bench_main(args.quick, args.scenario)
+        except ConfigError as e:
+            return _fail(str(e))
         return _writing(lambda: _write_json(args.json, result))
     if args.command == "list":
         return _cmd_list(args)

@@ -65,14 +65,6 @@ class EndEffectorConfig:
     free: bool = False
 
 
-def _foot(side: str) -> EndEffectorConfig:
-    return EndEffectorConfig(name=f"{side}_foot", frame=f"{side}_sole")
-
-
-def _hand(side: str) -> EndEffectorConfig:
-    return dc.replace(_hand_defaults(), name=f"{side}_hand", frame=f"{side}_hand_contact")
-
-
 def _hand_defaults() -> EndEffectorConfig:
     """Table 1's hand column: an end effector in the air (interaction, ``free``)."""
     return EndEffectorConfig(
@@ -96,15 +88,14 @@ class BalancerConfig:
     """MultiContactBalancer parameters; defaults are Table 1 of the paper."""
 
     control_period: float = 0.001  # [s]
-    base_body: str = "pelvis"
+    base_body: str = ""  # the floating base body (the paper's hip frame B); required
     K_c: list[float] = _vec(1500.0, 1500.0, 3000.0)  # [N/m]
     D_c: list[float] = _vec(169.0, 102.0, 0.0)  # [N s/m]
     L_c: list[float] = _vec(200.0, 100.0, 100.0)  # [N m/rad] hip rotational stiffness
     B_c: list[float] = _vec(15.0, 17.0, 10.0)  # [N m s/rad]
     Q_c: list[float] = _vec(1e6, 1e6, 1e6, 1e6, 1e6, 1e6)
-    end_effectors: list[EndEffectorConfig] = dc.field(
-        default_factory=lambda: [_foot("r"), _foot("l"), _hand("r"), _hand("l")]
-    )
+    # The end effectors, in the order of the balancer's ports (required).
+    end_effectors: list[EndEffectorConfig] = dc.field(default_factory=list)
     feedforward: bool = True
     # How C(q, v) v_d is evaluated for mu v_d: "polarization" (exact bilinear form from
     # two bias evaluations) or "bias_at_desired" (C(q, v_d) v_d, one evaluation).
@@ -137,7 +128,7 @@ class BalancerConfig:
     D_null_joints: dict[str, float] = dc.field(default_factory=dict)
     # Joints driven by position servos in the plant (TORO's neck): the balancer leaves
     # them at zero torque; the plant's PD holds them.
-    servo_joints: list[str] = dc.field(default_factory=lambda: ["neck_yaw", "neck_pitch"])
+    servo_joints: list[str] = dc.field(default_factory=list)
     servo_kp: float = 20.0  # [N m/rad]
     servo_kd: float = 0.5  # [N m s/rad]
     torque_limit_scale: float = 1.0  # tau_max of (33) = scale * actuator effort limit
@@ -368,20 +359,7 @@ class PostureConfig:
     """Initial joint angles [rad] (others 0); the robot is placed with its soles flat
     on the ground and the world origin midway between the soles (section 5)."""
 
-    joints: dict[str, float] = dc.field(
-        default_factory=lambda: {
-            "r_hip_pitch": -0.3,
-            "l_hip_pitch": -0.3,
-            "r_knee": 0.6,
-            "l_knee": 0.6,
-            "r_ankle_pitch": -0.3,
-            "l_ankle_pitch": -0.3,
-            "r_shoulder_2": 0.15,
-            "l_shoulder_2": 0.15,
-            "r_elbow": 0.4,
-            "l_elbow": 0.4,
-        }
-    )
+    joints: dict[str, float] = dc.field(default_factory=dict)
 
 
 @dc.dataclass
@@ -418,10 +396,39 @@ def _plant_default() -> MultibodyPlantConfig:
 
 
 @dc.dataclass
+class RobotConfig:
+    """The robot a scenario runs: TORO unless ``model`` names another.
+
+    ``settings``: a YAML file of the robot's controller, estimator, sensor and posture
+    settings, which the scenario's own keys override (relative paths from the scenario
+    file). Empty: TORO's (``models/toro/settings.yaml``) for TORO; for another ``model``,
+    nothing: its balancer is derived from the plant
+    (:func:`toro_balance.gains.derive_balancer_config`) and the scenario's
+    ``controller.balancer`` keys override the derived values.
+
+    ``model``: a .urdf or .sdf file (relative to the scenario file) or a
+    ``package://NAME/...`` URL; ``packages``: package name -> directory (the installed
+    ``example-robot-data`` is known without it). ``base_body``: the floating base;
+    ``imu_frame``: where the IMU sits; ``contacts``: the end effectors with their frames
+    and shapes (:class:`ContactSite`, in the balancer's order); ``servo_joints``: joints
+    the plant's PD holds. ``posture.joints`` gives the standing posture.
+    """
+
+    settings: str = ""
+    model: str = ""
+    packages: dict[str, str] = dc.field(default_factory=dict)
+    base_body: str = ""
+    imu_frame: str = ""
+    contacts: list[ContactSite] = dc.field(default_factory=list)
+    servo_joints: list[str] = dc.field(default_factory=list)
+
+
+@dc.dataclass
 class Scenario:
     """One runnable diagram (a file in ``diagrams/``)."""
 
     description: str = ""
+    robot: RobotConfig = dc.field(default_factory=RobotConfig)
     duration: float = 5.0
     plant: MultibodyPlantConfig = dc.field(default_factory=_plant_default)
     scene: SceneConfig = dc.field(default_factory=SceneConfig)
@@ -596,7 +603,26 @@ def validate_scenario(s: Scenario) -> None:
     c = s.controller
     need(c.type in ("balancer", "joint_pd"), "controller.type", "must be balancer or joint_pd")
     need(c.joint_pd.kp >= 0 and c.joint_pd.kd >= 0, "controller.joint_pd", "gains must be >= 0")
-    validate_balancer(c.balancer, "controller.balancer")
+    r = s.robot
+    if r.model:
+        need(bool(r.base_body), "robot.base_body", "set the floating base body of the model")
+        need(bool(r.imu_frame), "robot.imu_frame", "set the frame the IMU sits on")
+        need(len(r.contacts) >= 1, "robot.contacts", "needs at least one contact")
+        for i, site in enumerate(r.contacts):
+            need(bool(site.name and site.frame), f"robot.contacts[{i}]", "needs a name and a frame")
+            need(
+                site.contact in CONTACT_TYPES,
+                f"robot.contacts[{i}].contact",
+                f"unknown contact type '{site.contact}' ({', '.join(CONTACT_TYPES)})",
+            )
+            need(len(site.offset) == 3, f"robot.contacts[{i}].offset", "needs 3 numbers")
+        need(
+            not (s.scene.box.enabled or s.scene.support_bar.enabled or s.scene.step.enabled),
+            "scene",
+            "the box, the support bar and the step are TORO's scenes (robot.model is set)",
+        )
+    if not (r.model and not r.settings):  # (a derived balancer is checked when derived)
+        validate_balancer(c.balancer, "controller.balancer")
     validate_estimator(s.estimator, "estimator")
     se = s.sensors
     need(se.period > 0, "sensors.period", "must be > 0")
@@ -685,6 +711,7 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
             raise ConfigError(f"'{key}.{sub}': {msg}")
 
     need(b.control_period > 0, "control_period", "must be > 0")
+    need(bool(b.base_body), "base_body", "set the floating base body (e.g. pelvis)")
     for name, n, strict in (
         ("K_c", 3, True),
         ("D_c", 3, False),
@@ -739,7 +766,11 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
         "must be > 0 (damping >= 0)",
     )
     need(b.assignment_blend_time >= 0, "assignment_blend_time", "must be >= 0")
-    need(len(b.end_effectors) >= 1, "end_effectors", "needs at least one end effector")
+    need(
+        len(b.end_effectors) >= 1,
+        "end_effectors",
+        "needs at least one end effector (name, frame and contact of each)",
+    )
     names = [e.name for e in b.end_effectors]
     need(len(set(names)) == len(names), "end_effectors", f"duplicate names in {names}")
     for i, e in enumerate(b.end_effectors):
@@ -811,12 +842,78 @@ def _blame(source: str, error: ConfigError, set_keys: list[str]) -> ConfigError:
     return ConfigError(f"{source}: {error}")
 
 
+def _merged(base: dict, over: dict, schema: Any = None) -> dict:
+    """``over`` on top of ``base``: the sections of a config (dataclasses) merge key by
+    key; anything else replaces: lists, numbers, strings and free-form mappings (a
+    posture's ``joints`` is the whole posture)."""
+    schema = Scenario if schema is None else schema
+    hints = typing.get_type_hints(schema) if dc.is_dataclass(schema) else {}
+    out = dict(base)
+    for k, v in over.items():
+        sub = hints.get(k)
+        if isinstance(v, dict) and isinstance(out.get(k), dict) and dc.is_dataclass(sub):
+            out[k] = _merged(out[k], v, sub)
+        else:
+            out[k] = v
+    return out
+
+
+def toro_settings_path() -> Path:
+    """TORO's settings file (``models/toro/settings.yaml``)."""
+    from .resources import models_dir  # noqa: PLC0415 - (pydrake at import)
+
+    return models_dir() / "toro" / "settings.yaml"
+
+
+def load_settings(path: str | Path) -> dict:
+    """A robot's settings file as raw data, checked against the Scenario's keys (it
+    may set any of them but ``robot``).
+
+    Raises:
+        ConfigError: naming the file and the key.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ConfigError(f"cannot read robot settings file '{path}': {e.strerror}") from None
+    data = _parse_yaml(text, str(path)) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a robot settings file must be a YAML mapping")
+    if "robot" in data:
+        raise ConfigError(f"{path}: 'robot' belongs in the scenario, not in the robot's settings")
+    try:
+        _check(Scenario, data, "")
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
+    return data
+
+
+def with_robot_settings(data: dict, source: str = "<data>") -> dict:
+    """The scenario's raw ``data`` on top of its robot's settings file."""
+    robot = data.get("robot") or {}
+    settings = robot.get("settings", "") if isinstance(robot, dict) else ""
+    if not isinstance(settings, str):
+        raise ConfigError(f"{source}: 'robot.settings': expected a file name, got {settings!r}")
+    if settings:
+        path = Path(settings)
+        if not path.is_absolute() and source not in ("<data>", ""):
+            path = Path(source).parent / path
+    elif isinstance(robot, dict) and robot.get("model"):
+        return data  # (a described robot without a settings file: derived at build time)
+    else:
+        path = toro_settings_path()
+    return _merged(load_settings(path), data)
+
+
 def scenario_from_data(
     data: dict, source: str = "<data>", set_keys: list[str] | None = None
 ) -> Scenario:
-    """Build a Scenario from raw (already parsed) YAML data. Errors name ``source``, or
-    ``--set`` for a key in ``set_keys`` (the dotted keys that overrides set)."""
+    """Build a Scenario from raw (already parsed) YAML data on top of its robot's
+    settings (:func:`with_robot_settings`). Errors name ``source``, or ``--set`` for a key
+    in ``set_keys`` (the dotted keys that overrides set)."""
     keys = set_keys or []
+    data = with_robot_settings(data, source)
     try:
         _check(Scenario, data, "")
     except ConfigError as e:
@@ -827,6 +924,12 @@ def scenario_from_data(
         raise ConfigError(f"{source}: {str(e).splitlines()[0]}") from None
     if scenario.controller.feedforward is not None:
         scenario.controller.balancer.feedforward = scenario.controller.feedforward
+    # The raw keys, for what is completed at build time (a described robot's derived
+    # balancer takes only the keys the scenario set); and where relative paths start.
+    scenario.source_data = data  # type: ignore[attr-defined]
+    scenario.source_dir = (  # type: ignore[attr-defined]
+        str(Path(source).parent) if source not in ("<data>", "") else "."
+    )
     try:
         validate_scenario(scenario)
     except ConfigError as e:

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import yaml
 from pydrake.geometry import AddContactMaterial, Box, Meshcat, ProximityProperties
 from pydrake.math import RigidTransform
-from pydrake.multibody.parsing import Parser
+from pydrake.multibody.parsing import PackageMap, Parser
 from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex, PdControllerGains
 from pydrake.systems.framework import Diagram, DiagramBuilder
@@ -283,6 +286,8 @@ class Station:
     X_WP0: RigidTransform | None = None
     scenario: Scenario | None = None
     meshcat: Meshcat | None = None
+    base_body: str = "pelvis"  # the floating base (falls are judged by its height)
+    notes: list[str] = field(default_factory=list)  # what loading the model changed
 
 
 def _servo_joints(scenario: Scenario) -> list[str]:
@@ -301,9 +306,15 @@ def build_diagram(
     visualization) and the balancer's layers (``systems/visualization.py``). With
     ``interactive`` as well: CoM offset sliders and a push button on the page.
 
+    A scenario whose ``robot.model`` names another robot gets the same diagram for that
+    robot (``_build_described``): its model loaded for balancing, its balancer from its
+    settings or derived from the plant, the generic sensors and the estimator.
+
     Raises:
         ConfigError: for scenario values that only the model can check (joint names...).
     """
+    if scenario.robot.model:
+        return _build_described(scenario, meshcat, interactive)
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(scenario.plant, builder)
     robot = add_toro(plant)
@@ -505,4 +516,192 @@ def build_diagram(
         X_WP0=X_WP0,
         scenario=scenario,
         meshcat=meshcat,
+    )
+
+
+# ----------------------------------------------------------------------------- any robot
+def _model_file(scenario: Scenario) -> tuple[str, dict[str, str]]:
+    """The described robot's model file and its package map entries."""
+    from .loading import example_robot_data  # noqa: PLC0415
+
+    r = scenario.robot
+    base = getattr(scenario, "source_dir", ".")
+    packages = {
+        name: where if os.path.isabs(where) else os.path.join(base, where)
+        for name, where in r.packages.items()
+    }
+    if "example-robot-data" not in packages:
+        try:
+            packages["example-robot-data"] = example_robot_data()
+        except ConfigError:
+            pass
+    model = r.model
+    if model.startswith("package://"):
+        pm = PackageMap()
+        for name, where in packages.items():
+            pm.Add(name, where)
+        try:
+            model = pm.ResolveUrl(model)
+        except RuntimeError as e:
+            raise ConfigError(f"'robot.model': {str(e).splitlines()[0]}") from None
+    elif not os.path.isabs(model):
+        model = os.path.join(base, model)
+    return model, packages
+
+
+def _described_balancer(scenario: Scenario, plant: MultibodyPlant, robot: ModelInstanceIndex):
+    """The balancer config of a described robot: the settings' (already merged into the
+    scenario), or without a settings file the derived one with the scenario's own
+    ``controller.balancer`` keys on top."""
+    from pydrake.common.yaml import yaml_load_typed  # noqa: PLC0415
+
+    from .config import BalancerConfig, _merged, validate_balancer  # noqa: PLC0415
+    from .gains import derive_balancer_config  # noqa: PLC0415
+
+    r = scenario.robot
+    if r.settings:
+        cfg = scenario.controller.balancer
+    else:
+        derived = derive_balancer_config(
+            plant, r.base_body, r.contacts, model_instance=robot, servo_joints=r.servo_joints
+        )
+        raw = (getattr(scenario, "source_data", {}) or {}).get("controller", {}) or {}
+        over = raw.get("balancer", {}) or {}
+        data = _merged(dataclasses.asdict(derived), over, BalancerConfig)
+        cfg = yaml_load_typed(schema=BalancerConfig, data=yaml.safe_dump(data))
+        if scenario.controller.feedforward is not None:
+            cfg.feedforward = scenario.controller.feedforward
+        scenario.controller.balancer = cfg
+    validate_balancer(cfg, "controller.balancer")
+    return cfg
+
+
+def _build_described(scenario: Scenario, meshcat: Meshcat | None, interactive: bool) -> Station:
+    """build_diagram for a robot described by the scenario's ``robot`` section."""
+    from .loading import load_robot, stand_on_ground  # noqa: PLC0415
+    from .systems.balancer import AddBalancingController  # noqa: PLC0415
+    from .systems.estimator import AddBaseStateEstimator  # noqa: PLC0415
+    from .systems.sensors import AddSensors  # noqa: PLC0415
+
+    r = scenario.robot
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(scenario.plant, builder)
+    model, packages = _model_file(scenario)
+    loaded = load_robot(plant, model, r.contacts, packages=packages)
+    robot = loaded.instance
+    add_ground(plant, scenario.scene)
+    ctrl = scenario.controller
+    servo = r.servo_joints if ctrl.type == "balancer" else []
+    gains = (
+        PdControllerGains(p=ctrl.joint_pd.kp, d=ctrl.joint_pd.kd)
+        if ctrl.type == "joint_pd"
+        else PdControllerGains(p=ctrl.balancer.servo_kp, d=ctrl.balancer.servo_kd)
+    )
+    for idx in range(plant.num_actuators()):
+        actuator = plant.get_mutable_joint_actuator(JointActuatorIndex(idx))
+        if actuator.model_instance() == robot and (
+            ctrl.type == "joint_pd" or actuator.joint().name() in servo
+        ):
+            actuator.set_controller_gains(gains)
+    plant.Finalize()
+    frames = [c.frame for c in r.contacts]
+    if not plant.HasBodyNamed(r.base_body, robot):
+        raise ConfigError(f"'robot.base_body': the model has no body '{r.base_body}'")
+    if not plant.HasFrameNamed(r.imu_frame, robot):
+        raise ConfigError(f"'robot.imu_frame': the model has no frame '{r.imu_frame}'")
+    X_WB0 = stand_on_ground(plant, robot, r.base_body, scenario.posture.joints, frames)
+    cfg = _described_balancer(scenario, plant, robot) if ctrl.type == "balancer" else None
+    ee_names = [c.name for c in r.contacts] if cfg is None else [e.name for e in cfg.end_effectors]
+    ee_frames = frames if cfg is None else [e.frame for e in cfg.end_effectors]
+    init = initial_pose_of(plant, robot, ee_frames, r.base_body)
+    balance = [[1.0] * 6 if c.balancing else [0.0] * 6 for c in r.contacts]
+    planner = builder.AddNamedSystem(
+        "planner",
+        BalancePlanner(
+            scenario.planner,
+            init,
+            balance if cfg is None else [e.balance for e in cfg.end_effectors],
+            ee_names,
+        ),
+    )
+    balancer = estimator = None
+    sensor_ports = None
+    if ctrl.type == "joint_pd" or servo:
+        q0 = plant.GetDefaultPositions()
+        act = [plant.get_joint_actuator(i).joint() for i in plant.GetJointActuatorIndices(robot)]
+        xd = np.array([q0[j.position_start()] for j in act] + [0.0] * len(act))
+        src = builder.AddNamedSystem("posture", ConstantVectorSource(xd))
+        builder.Connect(src.get_output_port(), plant.get_desired_state_input_port(robot))
+    if ctrl.type == "joint_pd":
+        zero = builder.AddNamedSystem(
+            "zero_torque", ConstantVectorSource(np.zeros(plant.num_actuated_dofs(robot)))
+        )
+        builder.Connect(zero.get_output_port(), plant.get_actuation_input_port(robot))
+    else:
+        use_estimator = scenario.estimator.enabled
+        ports = AddBalancingController(
+            builder, plant, cfg, model_instance=robot, planner=planner,
+            connect_state=not use_estimator,
+        )  # fmt: skip
+        balancer = ports.balancer
+        if use_estimator:
+            se = scenario.sensors
+            sensor_ports = AddSensors(
+                builder, plant, robot, balancer.model.joint_names(), r.imu_frame, se,
+                contact_frames=ee_frames,
+            )  # fmt: skip
+            estimator = AddBaseStateEstimator(builder, ports, sensor_ports, scenario.estimator)
+    if interactive or scenario.disturbances.pushes:
+        pushes = builder.AddNamedSystem("pushes", PushSchedule(plant, scenario.disturbances.pushes))
+        builder.Connect(pushes.get_output_port(), plant.get_applied_spatial_force_input_port())
+    contact_bodies = sorted({plant.GetFrameByName(f, robot).body().name() for f in ee_frames})
+    monitor = builder.AddNamedSystem(
+        "contact_monitor", ContactMonitor(plant, robot, ee_frames, contact_bodies)
+    )
+    builder.Connect(plant.get_state_output_port(), monitor.GetInputPort("plant_state"))
+    builder.Connect(
+        plant.get_contact_results_output_port(), monitor.GetInputPort("contact_results")
+    )
+    dt = scenario.analysis.log_period
+    loggers = {
+        "state": LogVectorOutput(plant.get_state_output_port(robot), builder, dt),
+        "actuation": LogVectorOutput(plant.get_net_actuation_output_port(robot), builder, dt),
+        "reference": LogVectorOutput(planner.GetOutputPort("reference"), builder, dt),
+        "contact_wrenches": LogVectorOutput(monitor.GetOutputPort("contact_wrenches"), builder, dt),
+        "illegal_contact": LogVectorOutput(monitor.GetOutputPort("illegal_contact"), builder, dt),
+    }
+    if estimator is not None:
+        loggers["estimated_state"] = LogVectorOutput(
+            estimator.GetOutputPort("estimated_state"), builder, dt
+        )
+    if balancer is not None:
+        loggers["wrench_command"] = LogVectorOutput(
+            balancer.GetOutputPort("contact_wrench_command"), builder, dt
+        )
+        loggers["diagnostics"] = LogVectorOutput(balancer.GetOutputPort("diagnostics"), builder, dt)
+    if meshcat is not None:
+        from pydrake.visualization import AddDefaultVisualization  # noqa: PLC0415
+
+        AddDefaultVisualization(builder, meshcat=meshcat)
+    diagram = builder.Build()
+    diagram.set_name(f"toro_balance[{scenario.description or 'scenario'}]")
+    return Station(
+        diagram=diagram,
+        plant=plant,
+        scene_graph=scene_graph,
+        robot=robot,
+        planner=planner,
+        balancer=balancer,
+        monitor=monitor,
+        estimator=estimator,
+        robot_plant=plant,
+        loggers=loggers,
+        ee_names=ee_names,
+        ee_frames=ee_frames,
+        initial=init,
+        X_WP0=X_WB0,
+        scenario=scenario,
+        meshcat=meshcat,
+        base_body=r.base_body,
+        notes=loaded.notes,
     )

@@ -31,30 +31,30 @@ G = 9.81
 
 
 def support_geometry(scenario_name: str, overrides: list[str] | None = None) -> dict[str, Any]:
-    """CoM, mass, the feet's rectangle corners (world) and f_min of the scenario's
-    nominal posture (one scratch plant)."""
-    from pydrake.multibody.plant import MultibodyPlant
-
+    """CoM, mass, the balancing feet's rectangle corners (world; one point for a point
+    contact) and f_min of the scenario's standing posture, for any robot the scenario
+    runs (its station's plant at the default state)."""
     from .config import load_scenario
-    from .diagram import add_toro, set_standing_posture
+    from .diagram import build_diagram
     from .resources import scenario_path
 
     scenario = load_scenario(scenario_path(scenario_name), overrides or [])
-    plant = MultibodyPlant(0.0)
-    robot = add_toro(plant)
-    plant.Finalize()
-    set_standing_posture(plant, robot, scenario.posture, scenario.scene.step)
+    station = build_diagram(scenario)
+    plant = station.plant
     ctx = plant.CreateDefaultContext()
-    feet = [e for e in scenario.controller.balancer.end_effectors if e.name.endswith("foot")]
+    cfg = scenario.controller.balancer
+    feet = [e for e in cfg.end_effectors if min(e.balance) >= 1.0]
     corners = []
     for e in feet:
-        X = plant.GetFrameByName(e.frame).CalcPoseInWorld(ctx)
-        corners.append([X @ np.array([x, y, 0.0]) for x in e.cop_x for y in e.cop_y])
+        X = plant.GetFrameByName(e.frame, station.robot).CalcPoseInWorld(ctx)
+        pts = [(0.0, 0.0)] if e.contact == "point" else [(x, y) for x in e.cop_x for y in e.cop_y]
+        corners.append([X @ np.array([x, y, 0.0]) for x, y in pts])
     return {
-        "com": plant.CalcCenterOfMassPositionInWorld(ctx),
-        "mass": plant.CalcTotalMass(ctx),
+        "com": plant.CalcCenterOfMassPositionInWorld(ctx, [station.robot]),
+        "mass": plant.CalcTotalMass(ctx, [station.robot]),
         "corners": corners,
         "f_min": max(e.f_min for e in feet),
+        "base_body": station.base_body,
     }
 
 
@@ -69,8 +69,11 @@ def capture_point_bound(
     com, m, f_min = geo["com"], geo["mass"], geo["f_min"]
     d = np.array([math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))])
     lam = f_min / (m * G)
-    A, B = ([np.asarray(p, dtype=float)[0:2] for p in pts] for pts in geo["corners"])
-    combos = [w * a + (1.0 - w) * b for a in A for b in B for w in (lam, 1.0 - lam)]
+    if len(geo["corners"]) == 2:
+        A, B = ([np.asarray(p, dtype=float)[0:2] for p in pts] for pts in geo["corners"])
+        combos = [w * a + (1.0 - w) * b for a in A for b in B for w in (lam, 1.0 - lam)]
+    else:  # (more than two feet: the hull of all their points, without the f_min shrink)
+        combos = [np.asarray(p, dtype=float)[0:2] for pts in geo["corners"] for p in pts]
     hull = convex_hull_2d(np.array(combos))
     s = ray_exit_distance(np.asarray(com, dtype=float)[0:2], d, hull)
     omega0 = math.sqrt(G / com[2])
@@ -102,8 +105,9 @@ def survives(
     push_duration: float,
     settle: float,
     overrides: list[str],
+    body: str = "pelvis",
 ) -> bool:
-    """One simulation: does the robot stay up after the push?"""
+    """One simulation: does the robot stay up after a push at ``body`` (the base)?"""
     from .analysis import simulate
     from .config import load_scenario
     from .diagram import build_diagram
@@ -112,7 +116,7 @@ def survives(
     f = impulse / push_duration
     fx, fy = f * math.cos(math.radians(angle_deg)), f * math.sin(math.radians(angle_deg))
     start = 0.5
-    push = f"disturbances.pushes=[{{body: pelvis, start_time: {start}, duration: {push_duration}, force_W: [{fx}, {fy}, 0.0]}}]"
+    push = f"disturbances.pushes=[{{body: {body}, start_time: {start}, duration: {push_duration}, force_W: [{fx}, {fy}, 0.0]}}]"
     scenario = load_scenario(
         scenario_path(scenario_name),
         [*overrides, push, f"duration={start + push_duration + settle}"],
@@ -171,6 +175,7 @@ def sweep_pushes(
                     push_duration,
                     settle,
                     overrides,
+                    geometry["base_body"],
                     pure=False,
                 )
                 for a in angles
@@ -182,7 +187,15 @@ def sweep_pushes(
                     hi[a] = mids[a]
         checks = {
             (a, impulse): client.submit(
-                survives, scenario_name, a, impulse, push_duration, settle, overrides, pure=False
+                survives,
+                scenario_name,
+                a,
+                impulse,
+                push_duration,
+                settle,
+                overrides,
+                geometry["base_body"],
+                pure=False,
             )
             for a in angles
             if lo[a] > 0
