@@ -27,9 +27,9 @@ from pydrake.all import (
 
 from toro_balance.config import Push, SceneConfig
 from toro_balance.diagram import add_ground
-from toro_balance.synthetic import add_legged_robot, legged_balancer_config, nominal_posture
 from toro_balance.systems.balancer import AddBalancingController
 from toro_balance.systems.disturbances import PushSchedule
+from toro_balance.testing.synthetic import add_legged_robot, legged_balancer_config, nominal_posture
 
 
 def main() -> None:

@@ -4,7 +4,10 @@ sensors and the base-state estimator in the loop. It stands, then shifts its CoM
 to the left.
 
     pip install example-robot-data
-    python examples/g1_from_urdf.py [--meshcat]
+    python examples/g1_from_urdf.py [--meshcat] [--true-state]
+
+``--true-state`` feeds the balancer the simulator's state (no sensors, no estimator):
+the balancer alone on your robot.
 """
 
 from __future__ import annotations
@@ -17,8 +20,14 @@ from pydrake.all import AddMultibodyPlant, DiagramBuilder, MultibodyPlantConfig,
 import toro_balance as tb
 
 SOLES = [
-    tb.ContactSite(name=f"{s}_foot", frame=f"{s}_sole", body=f"{s}_ankle_roll_link",
-                   offset=[0, 0, -0.035], cop_x=[-0.05, 0.12], cop_y=[-0.025, 0.025])
+    tb.ContactSite(
+        name=f"{s}_foot",
+        frame=f"{s}_sole",
+        body=f"{s}_ankle_roll_link",
+        offset=[0, 0, -0.035],
+        cop_x=[-0.05, 0.12],
+        cop_y=[-0.025, 0.025],
+    )
     for s in ("left", "right")
 ]  # fmt: skip (the URDF's four sole spheres per foot, r 5 mm, at z -0.03)
 POSTURE = {f"{s}_{j}": a for s in ("left", "right") for j, a in
@@ -61,7 +70,7 @@ if __name__ == "__main__":
     from pydrake.geometry import StartMeshcat
 
     shift = [tb.Waypoint(time=1.0), tb.Waypoint(time=3.0, offset_W=[0.0, 0.03, 0.0])]
-    diagram, plant = build(tb.PlannerConfig(com_waypoints=shift),
+    diagram, plant = build(tb.PlannerConfig(com_waypoints=shift), estimator="--true-state" not in sys.argv,
                            meshcat=StartMeshcat() if "--meshcat" in sys.argv else None)  # fmt: skip
     simulator = Simulator(diagram)
     context = plant.GetMyContextFromRoot(simulator.get_mutable_context())

@@ -14,8 +14,12 @@ from pydrake.systems.framework import DiagramBuilder
 
 from toro_balance.config import ConfigError, Push
 from toro_balance.diagram import add_toro
-from toro_balance.synthetic import add_legged_robot, build_legged_diagram, legged_balancer_config
 from toro_balance.systems.balancer import AddBalancingController
+from toro_balance.testing.synthetic import (
+    add_legged_robot,
+    build_legged_diagram,
+    legged_balancer_config,
+)
 
 
 def _legged(num_legs: int, push: Push | None = None):

@@ -11,13 +11,14 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 
 from toro_balance.analysis import estimator_errors
-from toro_balance.config import EstimatorConfig
+from toro_balance.config import EstimatorConfig, scenario_from_data
 from toro_balance.core.estimation import estimate_base
 from toro_balance.core.rotation import axis_angle_to_matrix
-from toro_balance.diagram import TORO_END_EFFECTORS, add_toro
+from toro_balance.diagram import add_toro
 from toro_balance.systems.estimator import BaseStateEstimator
 
-FRAMES = list(TORO_END_EFFECTORS.values())
+# TORO's end-effector frames, from its settings file (models/toro/settings.yaml).
+FRAMES = [e.frame for e in scenario_from_data({}).controller.balancer.end_effectors]
 
 
 def _toro() -> MultibodyPlant:
@@ -52,7 +53,7 @@ def test_perfect_sensors_give_the_true_state(rng):
     v = Vt[Jf.shape[0] :].T @ rng.normal(size=plant.num_velocities() - Jf.shape[0])
     plant.SetVelocities(ctx, v)
     X_WE = [plant.GetFrameByName(f).CalcPoseInWorld(ctx) for f in FRAMES]
-    est = BaseStateEstimator(plant, EstimatorConfig(), FRAMES, X_WE)
+    est = BaseStateEstimator(plant, EstimatorConfig(), FRAMES, X_WE, "pelvis", "imu")
     ectx = est.CreateDefaultContext()
     model = est._model
     x = plant.GetPositionsAndVelocities(ctx)
@@ -84,7 +85,7 @@ def _standing_estimator(shift_left):
     X_WE = [plant.GetFrameByName(f).CalcPoseInWorld(ctx) for f in FRAMES]
     il = FRAMES.index("l_sole")
     X_WE[il].set_translation(X_WE[il].translation() + shift_left)
-    est = BaseStateEstimator(plant, EstimatorConfig(), FRAMES, X_WE)
+    est = BaseStateEstimator(plant, EstimatorConfig(), FRAMES, X_WE, "pelvis", "imu")
     ectx = est.CreateDefaultContext()
     model = est._model
     x = plant.GetPositionsAndVelocities(ctx)

@@ -8,8 +8,9 @@ import pytest
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 
+from toro_balance.config import scenario_from_data
 from toro_balance.core.spatial import grasp_block
-from toro_balance.diagram import TORO_END_EFFECTORS, add_toro
+from toro_balance.diagram import add_toro
 from toro_balance.robot import RobotModel
 
 
@@ -18,7 +19,8 @@ def toro():
     plant = MultibodyPlant(0.0)
     add_toro(plant)
     plant.Finalize()
-    return plant, RobotModel(plant, list(TORO_END_EFFECTORS.values()))
+    frames = [e.frame for e in scenario_from_data({}).controller.balancer.end_effectors]
+    return plant, RobotModel(plant, frames, "pelvis")
 
 
 def _random_state(plant, rng):
@@ -118,7 +120,7 @@ def test_feedforward_equals_inverse_dynamics_on_a_square_robot(rng):
     through calT^T equals M vdot_D + C v_D (Drake's inverse dynamics without gravity)."""
     from pydrake.multibody.tree import MultibodyForces
 
-    from toro_balance.synthetic import add_legged_robot, nominal_posture
+    from toro_balance.testing.synthetic import add_legged_robot, nominal_posture
 
     plant = MultibodyPlant(0.0)
     plant.mutable_gravity_field().set_gravity_vector([0, 0, 0])

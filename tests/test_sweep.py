@@ -88,4 +88,4 @@ def test_a_push_of_0p8_of_the_bound_is_survived(angle):
     from toro_balance.sweep import survives
 
     bound = capture_point_bound("stand", angle)
-    assert survives("stand", angle, 0.8 * bound, 0.05, 2.5, [])
+    assert survives("stand", angle, 0.8 * bound, 0.05, 2.5, [], "pelvis")

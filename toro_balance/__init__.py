@@ -51,9 +51,21 @@ _API = {
     "LoadedRobot": "toro_balance.loading",
     "example_robot_data": "toro_balance.loading",
     "add_ground": "toro_balance.diagram",
+    "MakeStation": "toro_balance.diagram",
+    "Station": "toro_balance.diagram",
+    "load_scenario": "toro_balance.config",
+    "Scenario": "toro_balance.config",
+    "simulate": "toro_balance.analysis",
+    "summarize": "toro_balance.analysis",
 }
 
 __all__ = [
+    "MakeStation",
+    "Scenario",
+    "Station",
+    "load_scenario",
+    "simulate",
+    "summarize",
     "AddBalancingController",
     "AddBaseStateEstimator",
     "AddSensors",
@@ -103,6 +115,7 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
+    from .analysis import simulate, summarize
     from .config import (
         BalancerConfig,
         ContactSite,
@@ -111,11 +124,13 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         EstimatorConfig,
         PlannerConfig,
         Push,
+        Scenario,
         SceneConfig,
         SensorsConfig,
         Waypoint,
+        load_scenario,
     )
-    from .diagram import add_ground
+    from .diagram import MakeStation, Station, add_ground
     from .errors import ConfigError
     from .gains import derive_balancer_config, null_gain_problem
     from .loading import LoadedRobot, example_robot_data, load_robot, stand_on_ground

@@ -329,7 +329,7 @@ def _log_MB(station: Any, root: Any) -> float:
 
 
 def _legged_tick_p50(num_legs: int, n_ticks: int) -> float:
-    from .synthetic import build_legged_diagram
+    from .testing.synthetic import build_legged_diagram
 
     probe = _Probe()
     with probe.installed():

@@ -294,9 +294,10 @@ class PlannerConfig:
 # ----------------------------------------------------------------------------- scenario
 @dc.dataclass
 class Push:
-    """A scheduled force at a body: force_W [N] in world, applied at offset_B [m]."""
+    """A scheduled force at a body: force_W [N] in world, applied at offset_B [m]. An
+    empty ``body`` in a scenario is the robot's base body."""
 
-    body: str = "pelvis"
+    body: str = ""
     start_time: float = 1.0
     duration: float = 0.1
     force_W: list[float] = _vec(0.0, 0.0, 0.0)

@@ -35,12 +35,6 @@ from .systems.sampling import TickSampler
 # combines two coefficients as 2 m1 m2 / (m1 + m2); the ground gets what makes the
 # combination equal to the scenario's ground_friction.
 ROBOT_FRICTION = 1.0
-TORO_END_EFFECTORS = {
-    "r_foot": "r_sole",
-    "l_foot": "l_sole",
-    "r_hand": "r_hand_contact",
-    "l_hand": "l_hand_contact",
-}
 TORO_CONTACT_BODIES = ["r_sole_plate", "l_sole_plate", "r_hand", "l_hand"]
 # The ankle force/torque sensors (weld joints) by end effector, in the sensors' order.
 TORO_ANKLE_FT = {"r_foot": "r_ankle_ft_weld", "l_foot": "l_ankle_ft_weld"}
@@ -286,7 +280,7 @@ class Station:
     X_WP0: RigidTransform | None = None
     scenario: Scenario | None = None
     meshcat: Meshcat | None = None
-    base_body: str = "pelvis"  # the floating base (falls are judged by its height)
+    base_body: str = ""  # the floating base (falls are judged by its height)
     notes: list[str] = field(default_factory=list)  # what loading the model changed
 
 
@@ -295,26 +289,79 @@ def _servo_joints(scenario: Scenario) -> list[str]:
     return list(c.balancer.servo_joints) if c.type == "balancer" else []
 
 
-def build_diagram(
+@dataclass
+class _Robot:
+    """What a robot's part of the station hands the shared rest (:func:`_finish`)."""
+
+    builder: DiagramBuilder
+    plant: MultibodyPlant
+    scene_graph: Any
+    robot: ModelInstanceIndex
+    robot_plant: MultibodyPlant  # the robot alone: the logs' "state" is its state
+    planner: BalancePlanner
+    balancer: Any | None
+    estimator: Any | None
+    ft: Any | None  # the F/T or contact-load output the estimator reads (logged)
+    ee_cfg: list  # the balancer's end effectors (empty under the joint PD)
+    ee_names: list[str]
+    ee_frames: list[str]
+    init: InitialPose
+    X_WB0: RigidTransform
+    base_body: str
+    contact_bodies: list[str]  # the bodies allowed to touch the world
+    grasped: list[int] = field(default_factory=list)
+    scene: Any | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+def MakeStation(
     scenario: Scenario, meshcat: Meshcat | None = None, interactive: bool = False
 ) -> Station:
-    """Build the Diagram of ``scenario``: plant + scene graph, TORO in its posture on
+    """Build the Diagram of ``scenario``: plant + scene graph, the robot in its posture on
     the ground, planner, controller (balancer or the joint-PD baseline), pushes,
     contact monitor and loggers.
+
+    The robot is TORO (:func:`_toro`) unless the scenario's ``robot.model`` names
+    another (:func:`_described`): its model loaded for balancing, its balancer from its
+    settings or derived from the plant, the generic sensors and the estimator.
 
     With ``meshcat``: the robot and measured contact forces (Drake's default
     visualization) and the balancer's layers (``systems/visualization.py``). With
     ``interactive`` as well: CoM offset sliders and a push button on the page.
 
-    A scenario whose ``robot.model`` names another robot gets the same diagram for that
-    robot (``_build_described``): its model loaded for balancing, its balancer from its
-    settings or derived from the plant, the generic sensors and the estimator.
-
     Raises:
         ConfigError: for scenario values that only the model can check (joint names...).
     """
-    if scenario.robot.model:
-        return _build_described(scenario, meshcat, interactive)
+    interactive = interactive and meshcat is not None
+    parts = (_described if scenario.robot.model else _toro)(scenario, interactive)
+    return _finish(parts, scenario, meshcat, interactive)
+
+
+build_diagram = MakeStation
+
+
+def _posture_servos(builder: DiagramBuilder, plant: MultibodyPlant, robot: Any) -> int:
+    """The plant's PD actuators hold the default posture (desired state: the default
+    positions, zero velocity); returns the number of actuators."""
+    q0 = plant.GetDefaultPositions()
+    act = [plant.get_joint_actuator(i).joint() for i in plant.GetJointActuatorIndices(robot)]
+    xd = np.array([q0[j.position_start()] for j in act] + [0.0] * len(act))
+    src = builder.AddNamedSystem("posture", ConstantVectorSource(xd))
+    builder.Connect(src.get_output_port(), plant.get_desired_state_input_port(robot))
+    return len(act)
+
+
+def _joint_pd_gains(plant: MultibodyPlant, robot: Any, gains: PdControllerGains, only=None):
+    """PD gains on the robot's actuators (all, or those of the joints named in ``only``)
+    before Finalize (indices by instance need Finalize)."""
+    for idx in range(plant.num_actuators()):
+        actuator = plant.get_mutable_joint_actuator(JointActuatorIndex(idx))
+        if actuator.model_instance() == robot and (only is None or actuator.joint().name() in only):
+            actuator.set_controller_gains(gains)
+
+
+def _toro(scenario: Scenario, interactive: bool) -> _Robot:
+    """TORO (models/toro) with its scenes, ankle F/T sensors and controller stack."""
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(scenario.plant, builder)
     robot = add_toro(plant)
@@ -326,14 +373,9 @@ def build_diagram(
         {k: v for k, v in frames0.items() if k.endswith("_contact")},
         {k: frames0[k] for k in ("r_hand", "l_hand")},
     )
-
     ctrl = scenario.controller
     if ctrl.type == "joint_pd":
-        gains = PdControllerGains(p=ctrl.joint_pd.kp, d=ctrl.joint_pd.kd)
-        for idx in range(plant.num_actuators()):  # (indices by instance need Finalize)
-            actuator = plant.get_mutable_joint_actuator(JointActuatorIndex(idx))
-            if actuator.model_instance() == robot:
-                actuator.set_controller_gains(gains)
+        _joint_pd_gains(plant, robot, PdControllerGains(p=ctrl.joint_pd.kp, d=ctrl.joint_pd.kd))
     else:
         for name in ctrl.balancer.servo_joints:
             if not plant.HasJointActuatorNamed(name, robot):
@@ -355,8 +397,6 @@ def build_diagram(
         if not plant.HasFrameNamed(f, robot):
             raise ConfigError(f"'controller.balancer.end_effectors[{i}].frame': no frame '{f}'")
     init = initial_pose_of(plant, robot, ee_frames, ctrl.balancer.base_body)
-
-    interactive = interactive and meshcat is not None
     planner = builder.AddNamedSystem(
         "planner",
         BalancePlanner(
@@ -367,24 +407,12 @@ def build_diagram(
             com_offset_input=interactive,
         ),
     )
-
-    # Desired state of the plant's PD actuators: the nominal posture.
-    q0 = plant.GetDefaultPositions()
-    act_q, act_v = [], []
-    for idx in plant.GetJointActuatorIndices(robot):
-        j = plant.get_joint_actuator(idx).joint()
-        act_q.append(q0[j.position_start()])
-        act_v.append(0.0)
-    uses_pd = ctrl.type == "joint_pd" or bool(_servo_joints(scenario))
-    if uses_pd:
-        xd = builder.AddNamedSystem("posture", ConstantVectorSource(np.array(act_q + act_v)))
-        builder.Connect(xd.get_output_port(), plant.get_desired_state_input_port(robot))
-
-    balancer = None
-    estimator = None
+    if ctrl.type == "joint_pd" or _servo_joints(scenario):
+        n_act = _posture_servos(builder, plant, robot)
+    balancer = estimator = None
     sensor_ports: dict = {}
     if ctrl.type == "joint_pd":
-        zero = builder.AddNamedSystem("zero_torque", ConstantVectorSource(np.zeros(len(act_q))))
+        zero = builder.AddNamedSystem("zero_torque", ConstantVectorSource(np.zeros(n_act)))
         builder.Connect(zero.get_output_port(), plant.get_actuation_input_port(robot))
     else:
         balancer, estimator, sensor_ports = _add_controller_stack(
@@ -401,11 +429,133 @@ def build_diagram(
         )
         release = builder.AddNamedSystem("bar_release", TrajectorySource(traj))
         builder.Connect(release.get_output_port(), plant.get_desired_state_input_port(scene.bar))
+    # The box is held by weld constraints: the hands' wrenches come from their welds.
+    grasped = []
+    if scene.box is not None:  # the welds hold the bodies r_hand and l_hand
+        grasped = [
+            i
+            for i, f in enumerate(ee_frames)
+            if plant.GetFrameByName(f, robot).body().name() in ("r_hand", "l_hand")
+        ]
+    return _Robot(
+        builder=builder,
+        plant=plant,
+        scene_graph=scene_graph,
+        robot=robot,
+        robot_plant=robot_plant,
+        planner=planner,
+        balancer=balancer,
+        estimator=estimator,
+        ft=sensor_ports.get("ft"),
+        ee_cfg=ee_cfg,
+        ee_names=ee_names,
+        ee_frames=ee_frames,
+        init=init,
+        X_WB0=X_WP0,
+        base_body=ctrl.balancer.base_body,
+        contact_bodies=TORO_CONTACT_BODIES,
+        grasped=grasped,
+        scene=scene,
+    )
 
+
+def _described(scenario: Scenario, interactive: bool) -> _Robot:
+    """A robot described by the scenario's ``robot`` section (``load_robot``)."""
+    from .loading import load_robot, stand_on_ground  # noqa: PLC0415
+    from .systems.balancer import AddBalancingController  # noqa: PLC0415
+    from .systems.estimator import AddBaseStateEstimator  # noqa: PLC0415
+    from .systems.sensors import AddSensors  # noqa: PLC0415
+
+    r = scenario.robot
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(scenario.plant, builder)
+    model, packages = _model_file(scenario)
+    loaded = load_robot(plant, model, r.contacts, packages=packages)
+    robot = loaded.instance
+    add_ground(plant, scenario.scene)
+    ctrl = scenario.controller
+    servo = r.servo_joints if ctrl.type == "balancer" else []
+    if ctrl.type == "joint_pd":
+        _joint_pd_gains(plant, robot, PdControllerGains(p=ctrl.joint_pd.kp, d=ctrl.joint_pd.kd))
+    elif servo:
+        gains = PdControllerGains(p=ctrl.balancer.servo_kp, d=ctrl.balancer.servo_kd)
+        _joint_pd_gains(plant, robot, gains, set(servo))
+    plant.Finalize()
+    frames = [c.frame for c in r.contacts]
+    if not plant.HasBodyNamed(r.base_body, robot):
+        raise ConfigError(f"'robot.base_body': the model has no body '{r.base_body}'")
+    if not plant.HasFrameNamed(r.imu_frame, robot):
+        raise ConfigError(f"'robot.imu_frame': the model has no frame '{r.imu_frame}'")
+    X_WB0 = stand_on_ground(plant, robot, r.base_body, scenario.posture.joints, frames)
+    cfg = _described_balancer(scenario, plant, robot) if ctrl.type == "balancer" else None
+    ee_cfg = [] if cfg is None else cfg.end_effectors
+    ee_names = [c.name for c in r.contacts] if cfg is None else [e.name for e in ee_cfg]
+    ee_frames = frames if cfg is None else [e.frame for e in ee_cfg]
+    init = initial_pose_of(plant, robot, ee_frames, r.base_body)
+    balance = [[1.0] * 6 if c.balancing else [0.0] * 6 for c in r.contacts]
+    planner = builder.AddNamedSystem(
+        "planner",
+        BalancePlanner(
+            scenario.planner,
+            init,
+            balance if cfg is None else [e.balance for e in ee_cfg],
+            ee_names,
+            com_offset_input=interactive,
+        ),
+    )
+    if ctrl.type == "joint_pd" or servo:
+        n_act = _posture_servos(builder, plant, robot)
+    balancer = estimator = loads = None
+    if ctrl.type == "joint_pd":
+        zero = builder.AddNamedSystem("zero_torque", ConstantVectorSource(np.zeros(n_act)))
+        builder.Connect(zero.get_output_port(), plant.get_actuation_input_port(robot))
+    else:
+        use_estimator = scenario.estimator.enabled
+        ports = AddBalancingController(
+            builder, plant, cfg, model_instance=robot, planner=planner,
+            connect_state=not use_estimator,
+        )  # fmt: skip
+        balancer = ports.balancer
+        if use_estimator:
+            sensors = AddSensors(
+                builder, plant, robot, balancer.model.joint_names(), r.imu_frame,
+                scenario.sensors, contact_frames=ee_frames,
+            )  # fmt: skip
+            estimator = AddBaseStateEstimator(builder, ports, sensors, scenario.estimator)
+            loads = sensors.contact_loads_output
+    return _Robot(
+        builder=builder,
+        plant=plant,
+        scene_graph=scene_graph,
+        robot=robot,
+        robot_plant=plant,
+        planner=planner,
+        balancer=balancer,
+        estimator=estimator,
+        ft=loads,
+        ee_cfg=ee_cfg,
+        ee_names=ee_names,
+        ee_frames=ee_frames,
+        init=init,
+        X_WB0=X_WB0,
+        base_body=r.base_body,
+        contact_bodies=sorted({plant.GetFrameByName(f, robot).body().name() for f in ee_frames}),
+        notes=loaded.notes,
+    )
+
+
+def _finish(p: _Robot, scenario: Scenario, meshcat: Meshcat | None, interactive: bool) -> Station:
+    """What every station has: pushes (and the page's commands), the contact monitor,
+    the loggers and the visualization."""
+    builder, plant, robot, planner = p.builder, p.plant, p.robot, p.planner
     # Without pushes (and not interactive) there is no push system: the plant's
     # applied-force input stays unconnected (no force), and no output is evaluated per step.
     if interactive or scenario.disturbances.pushes:
-        pushes = builder.AddNamedSystem("pushes", PushSchedule(plant, scenario.disturbances.pushes))
+        at_base = [
+            dataclasses.replace(push, body=push.body or p.base_body)
+            for push in scenario.disturbances.pushes
+        ]
+        pushes = builder.AddNamedSystem("pushes", PushSchedule(plant, at_base))
     if interactive:
         from pydrake.multibody.plant import ExternallyAppliedSpatialForceMultiplexer
 
@@ -413,7 +563,7 @@ def build_diagram(
 
         commands = builder.AddNamedSystem(
             "meshcat_commands",
-            MeshcatCommands(meshcat, plant.GetBodyByName("pelvis", robot).index()),
+            MeshcatCommands(meshcat, plant.GetBodyByName(p.base_body, robot).index()),
         )
         mux = builder.AddNamedSystem("push_mux", ExternallyAppliedSpatialForceMultiplexer(2))
         builder.Connect(pushes.get_output_port(), mux.get_input_port(0))
@@ -423,20 +573,12 @@ def build_diagram(
     elif scenario.disturbances.pushes:
         builder.Connect(pushes.get_output_port(), plant.get_applied_spatial_force_input_port())
 
-    # The box is held by weld constraints: the hands' wrenches come from their welds.
-    grasped = []
-    if scene.box is not None:  # the welds hold the bodies r_hand and l_hand
-        grasped = [
-            i
-            for i, f in enumerate(ee_frames)
-            if plant.GetFrameByName(f, robot).body().name() in ("r_hand", "l_hand")
-        ]
     monitor = builder.AddNamedSystem(
         "contact_monitor",
-        ContactMonitor(plant, robot, ee_frames, TORO_CONTACT_BODIES, grasped=grasped),
+        ContactMonitor(plant, robot, p.ee_frames, p.contact_bodies, grasped=p.grasped),
     )
     builder.Connect(plant.get_state_output_port(), monitor.GetInputPort("plant_state"))
-    if grasped:
+    if p.grasped:
         builder.Connect(
             plant.get_reaction_forces_output_port(), monitor.GetInputPort("reaction_forces")
         )
@@ -455,7 +597,7 @@ def build_diagram(
     # The estimate and the F/T readings are what the controller's tick evaluates; where
     # the plant steps with the tick and the log period is a whole number of ticks they
     # are logged as the tick computed them (TickSampler), not evaluated again.
-    tick = ctrl.balancer.control_period
+    tick = scenario.controller.balancer.control_period
     steps = dt / tick
     sampled = abs(scenario.plant.time_step - tick) < 1e-12 and abs(steps - round(steps)) < 1e-9
 
@@ -466,15 +608,17 @@ def build_diagram(
         builder.Connect(port, hold.get_input_port())
         return LogVectorOutput(hold.get_output_port(), builder, dt)
 
-    if ctrl.type == "balancer" and estimator is not None:
-        loggers["estimated_state"] = log_tick_signal(estimator.GetOutputPort("estimated_state"))
-    if ctrl.type == "balancer":
-        loggers["ankle_ft"] = log_tick_signal(sensor_ports["ft"])
-    if balancer is not None:
+    if p.estimator is not None:
+        loggers["estimated_state"] = log_tick_signal(p.estimator.GetOutputPort("estimated_state"))
+    if p.ft is not None:
+        loggers["ankle_ft" if not scenario.robot.model else "contact_loads"] = log_tick_signal(p.ft)
+    if p.balancer is not None:
         loggers["wrench_command"] = LogVectorOutput(
-            balancer.GetOutputPort("contact_wrench_command"), builder, dt
+            p.balancer.GetOutputPort("contact_wrench_command"), builder, dt
         )
-        loggers["diagnostics"] = LogVectorOutput(balancer.GetOutputPort("diagnostics"), builder, dt)
+        loggers["diagnostics"] = LogVectorOutput(
+            p.balancer.GetOutputPort("diagnostics"), builder, dt
+        )
 
     if meshcat is not None:
         from pydrake.visualization import AddDefaultVisualization
@@ -482,14 +626,14 @@ def build_diagram(
         from .systems.visualization import BalanceVisualizer
 
         AddDefaultVisualization(builder, meshcat=meshcat)
-        if balancer is not None:
+        if p.balancer is not None:
             vis = builder.AddNamedSystem(
-                "balance_visualizer", BalanceVisualizer(meshcat, robot_plant, ee_cfg)
+                "balance_visualizer", BalanceVisualizer(meshcat, p.robot_plant, p.ee_cfg)
             )
             builder.Connect(plant.get_state_output_port(robot), vis.GetInputPort("robot_state"))
             builder.Connect(planner.GetOutputPort("reference"), vis.GetInputPort("reference"))
             builder.Connect(
-                balancer.GetOutputPort("contact_wrench_command"),
+                p.balancer.GetOutputPort("contact_wrench_command"),
                 vis.GetInputPort("contact_wrench_command"),
             )
             builder.Connect(
@@ -501,21 +645,23 @@ def build_diagram(
     return Station(
         diagram=diagram,
         plant=plant,
-        scene_graph=scene_graph,
+        scene_graph=p.scene_graph,
         robot=robot,
         planner=planner,
-        balancer=balancer,
+        balancer=p.balancer,
         monitor=monitor,
-        estimator=estimator,
-        robot_plant=robot_plant,
-        scene=scene,
+        estimator=p.estimator,
+        robot_plant=p.robot_plant,
+        scene=p.scene,
         loggers=loggers,
-        ee_names=ee_names,
-        ee_frames=ee_frames,
-        initial=init,
-        X_WP0=X_WP0,
+        ee_names=p.ee_names,
+        ee_frames=p.ee_frames,
+        initial=p.init,
+        X_WP0=p.X_WB0,
         scenario=scenario,
         meshcat=meshcat,
+        base_body=p.base_body,
+        notes=p.notes,
     )
 
 
@@ -574,134 +720,3 @@ def _described_balancer(scenario: Scenario, plant: MultibodyPlant, robot: ModelI
         scenario.controller.balancer = cfg
     validate_balancer(cfg, "controller.balancer")
     return cfg
-
-
-def _build_described(scenario: Scenario, meshcat: Meshcat | None, interactive: bool) -> Station:
-    """build_diagram for a robot described by the scenario's ``robot`` section."""
-    from .loading import load_robot, stand_on_ground  # noqa: PLC0415
-    from .systems.balancer import AddBalancingController  # noqa: PLC0415
-    from .systems.estimator import AddBaseStateEstimator  # noqa: PLC0415
-    from .systems.sensors import AddSensors  # noqa: PLC0415
-
-    r = scenario.robot
-    builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(scenario.plant, builder)
-    model, packages = _model_file(scenario)
-    loaded = load_robot(plant, model, r.contacts, packages=packages)
-    robot = loaded.instance
-    add_ground(plant, scenario.scene)
-    ctrl = scenario.controller
-    servo = r.servo_joints if ctrl.type == "balancer" else []
-    gains = (
-        PdControllerGains(p=ctrl.joint_pd.kp, d=ctrl.joint_pd.kd)
-        if ctrl.type == "joint_pd"
-        else PdControllerGains(p=ctrl.balancer.servo_kp, d=ctrl.balancer.servo_kd)
-    )
-    for idx in range(plant.num_actuators()):
-        actuator = plant.get_mutable_joint_actuator(JointActuatorIndex(idx))
-        if actuator.model_instance() == robot and (
-            ctrl.type == "joint_pd" or actuator.joint().name() in servo
-        ):
-            actuator.set_controller_gains(gains)
-    plant.Finalize()
-    frames = [c.frame for c in r.contacts]
-    if not plant.HasBodyNamed(r.base_body, robot):
-        raise ConfigError(f"'robot.base_body': the model has no body '{r.base_body}'")
-    if not plant.HasFrameNamed(r.imu_frame, robot):
-        raise ConfigError(f"'robot.imu_frame': the model has no frame '{r.imu_frame}'")
-    X_WB0 = stand_on_ground(plant, robot, r.base_body, scenario.posture.joints, frames)
-    cfg = _described_balancer(scenario, plant, robot) if ctrl.type == "balancer" else None
-    ee_names = [c.name for c in r.contacts] if cfg is None else [e.name for e in cfg.end_effectors]
-    ee_frames = frames if cfg is None else [e.frame for e in cfg.end_effectors]
-    init = initial_pose_of(plant, robot, ee_frames, r.base_body)
-    balance = [[1.0] * 6 if c.balancing else [0.0] * 6 for c in r.contacts]
-    planner = builder.AddNamedSystem(
-        "planner",
-        BalancePlanner(
-            scenario.planner,
-            init,
-            balance if cfg is None else [e.balance for e in cfg.end_effectors],
-            ee_names,
-        ),
-    )
-    balancer = estimator = None
-    sensor_ports = None
-    if ctrl.type == "joint_pd" or servo:
-        q0 = plant.GetDefaultPositions()
-        act = [plant.get_joint_actuator(i).joint() for i in plant.GetJointActuatorIndices(robot)]
-        xd = np.array([q0[j.position_start()] for j in act] + [0.0] * len(act))
-        src = builder.AddNamedSystem("posture", ConstantVectorSource(xd))
-        builder.Connect(src.get_output_port(), plant.get_desired_state_input_port(robot))
-    if ctrl.type == "joint_pd":
-        zero = builder.AddNamedSystem(
-            "zero_torque", ConstantVectorSource(np.zeros(plant.num_actuated_dofs(robot)))
-        )
-        builder.Connect(zero.get_output_port(), plant.get_actuation_input_port(robot))
-    else:
-        use_estimator = scenario.estimator.enabled
-        ports = AddBalancingController(
-            builder, plant, cfg, model_instance=robot, planner=planner,
-            connect_state=not use_estimator,
-        )  # fmt: skip
-        balancer = ports.balancer
-        if use_estimator:
-            se = scenario.sensors
-            sensor_ports = AddSensors(
-                builder, plant, robot, balancer.model.joint_names(), r.imu_frame, se,
-                contact_frames=ee_frames,
-            )  # fmt: skip
-            estimator = AddBaseStateEstimator(builder, ports, sensor_ports, scenario.estimator)
-    if interactive or scenario.disturbances.pushes:
-        pushes = builder.AddNamedSystem("pushes", PushSchedule(plant, scenario.disturbances.pushes))
-        builder.Connect(pushes.get_output_port(), plant.get_applied_spatial_force_input_port())
-    contact_bodies = sorted({plant.GetFrameByName(f, robot).body().name() for f in ee_frames})
-    monitor = builder.AddNamedSystem(
-        "contact_monitor", ContactMonitor(plant, robot, ee_frames, contact_bodies)
-    )
-    builder.Connect(plant.get_state_output_port(), monitor.GetInputPort("plant_state"))
-    builder.Connect(
-        plant.get_contact_results_output_port(), monitor.GetInputPort("contact_results")
-    )
-    dt = scenario.analysis.log_period
-    loggers = {
-        "state": LogVectorOutput(plant.get_state_output_port(robot), builder, dt),
-        "actuation": LogVectorOutput(plant.get_net_actuation_output_port(robot), builder, dt),
-        "reference": LogVectorOutput(planner.GetOutputPort("reference"), builder, dt),
-        "contact_wrenches": LogVectorOutput(monitor.GetOutputPort("contact_wrenches"), builder, dt),
-        "illegal_contact": LogVectorOutput(monitor.GetOutputPort("illegal_contact"), builder, dt),
-    }
-    if estimator is not None:
-        loggers["estimated_state"] = LogVectorOutput(
-            estimator.GetOutputPort("estimated_state"), builder, dt
-        )
-    if balancer is not None:
-        loggers["wrench_command"] = LogVectorOutput(
-            balancer.GetOutputPort("contact_wrench_command"), builder, dt
-        )
-        loggers["diagnostics"] = LogVectorOutput(balancer.GetOutputPort("diagnostics"), builder, dt)
-    if meshcat is not None:
-        from pydrake.visualization import AddDefaultVisualization  # noqa: PLC0415
-
-        AddDefaultVisualization(builder, meshcat=meshcat)
-    diagram = builder.Build()
-    diagram.set_name(f"toro_balance[{scenario.description or 'scenario'}]")
-    return Station(
-        diagram=diagram,
-        plant=plant,
-        scene_graph=scene_graph,
-        robot=robot,
-        planner=planner,
-        balancer=balancer,
-        monitor=monitor,
-        estimator=estimator,
-        robot_plant=plant,
-        loggers=loggers,
-        ee_names=ee_names,
-        ee_frames=ee_frames,
-        initial=init,
-        X_WP0=X_WB0,
-        scenario=scenario,
-        meshcat=meshcat,
-        base_body=r.base_body,
-        notes=loaded.notes,
-    )

@@ -88,7 +88,7 @@ class RobotModel:
         self,
         plant: MultibodyPlant,
         ee_frames: list[str],
-        base_body: str = "pelvis",
+        base_body: str,
         model_instance: ModelInstanceIndex | None = None,
     ) -> None:
         if not plant.is_finalized():

@@ -105,7 +105,7 @@ def survives(
     push_duration: float,
     settle: float,
     overrides: list[str],
-    body: str = "pelvis",
+    body: str,
 ) -> bool:
     """One simulation: does the robot stay up after a push at ``body`` (the base)?"""
     from .analysis import simulate

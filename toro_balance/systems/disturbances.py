@@ -27,6 +27,8 @@ class PushSchedule(Leaf):
         super().__init__()
         self._items = []
         for i, p in enumerate(pushes):
+            if not p.body:
+                raise ConfigError(f"'disturbances.pushes[{i}].body': name the body to push")
             if not plant.HasBodyNamed(p.body):
                 raise ConfigError(f"'disturbances.pushes[{i}].body': no body named '{p.body}'")
             body = plant.GetBodyByName(p.body)

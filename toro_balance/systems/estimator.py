@@ -66,8 +66,8 @@ class BaseStateEstimator(Leaf):
         config: EstimatorConfig,
         ee_frames: list[str],
         initial_ee_poses: list[RigidTransform],
-        base_body: str = "pelvis",
-        imu_frame: str = "imu",
+        base_body: str,
+        imu_frame: str,
         period: float = 0.001,
     ) -> None:
         super().__init__()

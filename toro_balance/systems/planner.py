@@ -35,7 +35,7 @@ def initial_pose_of(
     plant: MultibodyPlant,
     robot: ModelInstanceIndex | None,
     ee_frames: list[str],
-    base_body: str = "pelvis",
+    base_body: str,
 ) -> InitialPose:
     """CoM, base orientation and end-effector poses of ``robot`` at the plant's default state."""
     ctx = plant.CreateDefaultContext()

@@ -25,7 +25,7 @@ from pydrake.multibody.tree import (
     UnitInertia,
 )
 
-from .config import BalancerConfig, EndEffectorConfig
+from ..config import BalancerConfig, EndEffectorConfig
 
 FOOT_X = (-0.06, 0.06)
 FOOT_Y = (-0.04, 0.04)
@@ -230,10 +230,10 @@ def build_legged_diagram(num_legs: int = 4, pushes: list | None = None):
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
     from pydrake.systems.framework import DiagramBuilder
 
-    from .config import SceneConfig
-    from .diagram import add_ground
-    from .systems.balancer import AddBalancingController
-    from .systems.disturbances import PushSchedule
+    from ..config import SceneConfig
+    from ..diagram import add_ground
+    from ..systems.balancer import AddBalancingController
+    from ..systems.disturbances import PushSchedule
 
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlant(
