@@ -228,6 +228,8 @@ def test_run_sweep_and_bench_work_on_a_robot_described_in_the_scenario(tmp_path)
 
     p = run_cli("run", G1_SCENARIO, "--summary", str(tmp_path / "s.json"), "--require-up")
     assert p.returncode == 0, p.stderr
+    # One line on what loading the URDF changed (Drake cannot use its STL collisions).
+    assert "note: dropped 24 collision meshes Drake cannot use" in p.stderr
     s = json.loads((tmp_path / "s.json").read_text())
     assert not s["fell"] and s["qp_failures"] == 0
     assert s["com_error_max_m"] < COM_TOL  # (the 3 cm shift tracked within 5 mm)

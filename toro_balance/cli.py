@@ -204,6 +204,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except RuntimeError as e:  # e.g. no free Meshcat port
         return _fail(str(e).splitlines()[0])
     progress = _progress(sys.stderr) if sys.stderr.isatty() else None
+    for note in station.notes:  # (what loading a described robot's model changed)
+        print(f"note: {note}", file=sys.stderr, flush=True)
     if args.meshcat:
         print(f"Meshcat: {meshcat.web_url()}  (open it in a browser; Ctrl-C stops)", flush=True)
     print(f"running {scenario.description} for {scenario.duration:g} s", flush=True)
