@@ -140,7 +140,11 @@ def test_vertical_horizontal_split_recomposes(rng):
     for _ in range(20):
         R = _random_rotation(rng)
         R_ver, R_hor = split_vertical_horizontal(R)
-        np.testing.assert_allclose(R_hor @ R_ver, R, atol=1e-12)
+        np.testing.assert_allclose(R_ver @ R_hor, R, atol=1e-12)
+        # R_hor depends only on the world's vertical seen in the frame (R^T e_z): a yaw
+        # about the world's vertical applied to R leaves it unchanged.
+        yaw = axis_angle_to_matrix(np.array([0.0, 0.0, rng.uniform(-3.0, 3.0)]))
+        np.testing.assert_allclose(split_vertical_horizontal(yaw @ R)[1], R_hor, atol=1e-12)
         np.testing.assert_allclose(R_ver[:, 2], [0, 0, 1], atol=1e-12)  # about vertical
         q = matrix_to_quat(R_hor)
         assert abs(q[3]) < 1e-12  # axis in the horizontal plane

@@ -145,7 +145,7 @@ def test_alpha_imu_selects_the_tilt_source():
     imu = estimate_base(
         np.array([1.0, 1.0]), 1.0, R_WE, p_WE, R_BE, p_BE, zero, zero, R_imu, np.zeros(3)
     )
-    assert np.allclose(imu.R_WB[:, 2], R_imu[:, 2], atol=1e-12)  # tilt of the IMU ...
+    assert np.allclose(imu.R_WB[2, :], R_imu[2, :], atol=1e-12)  # tilt of the IMU ...
     yaw = lambda R: math.atan2(R[1, 0], R[0, 0])  # noqa: E731
     assert abs(yaw(imu.R_WB) - yaw(R_true)) < 0.05  # ... yaw (nearly) of the kinematics
     assert abs(yaw(R_imu) - yaw(R_true)) > 0.9
@@ -277,3 +277,39 @@ def test_imu_noise_and_bias_walk_equal_the_reference_formulas(rng):
     n = _normal(seed, _IMU, 700, 6)
     w_ref = R_WI.T @ w_W + cfg.gyro_noise * n[3:6] + sums[701]
     assert np.abs(imu.GetOutputPort("imu").Eval(ctx)[4:7] - w_ref).max() < 1e-12
+
+
+def test_estimate_is_invariant_to_the_imus_yaw_drift(rng):
+    """Section 4.2: the IMU's drift about the world's vertical must not reach the
+    estimate. The same inputs with the IMU's orientation turned by a yaw about the
+    world's vertical (0, 45, 90, 180 deg) give the same estimated state."""
+    from toro_balance.core.estimation import estimated_state
+    from toro_balance.core.rotation import matrix_to_quat
+
+    k = 2
+    R_WE = np.array([axis_angle_to_matrix(rng.normal(size=3) * 0.05) for _ in range(k)])
+    p_WE = rng.normal(size=(k, 3)) * 0.1
+    X_BE = np.zeros((k, 3, 4))
+    for i in range(k):
+        X_BE[i, :, 0:3] = axis_angle_to_matrix(rng.normal(size=3) * 0.3)
+        X_BE[i, :, 3] = rng.normal(size=3) * 0.5
+    V_BE = rng.normal(size=(k, 6)) * 0.1
+    R_BI = axis_angle_to_matrix(np.array([0.1, -0.2, 0.3]))
+    R_WI = axis_angle_to_matrix(np.array([0.05, 0.08, 0.7]))  # tilted and turned
+    w_I = np.array([0.3, -0.2, 0.1])
+    x = np.zeros(7 + 6)
+    x[0] = 1.0
+
+    def estimate(yaw):
+        turn = axis_angle_to_matrix(np.array([0.0, 0.0, yaw]))
+        imu = np.concatenate((matrix_to_quat(turn @ R_WI), w_I))
+        return estimated_state(
+            x, 0, 7, np.array([1.0, 1.0]), 1.0, R_WE, p_WE, X_BE, V_BE, imu, R_BI
+        )
+
+    ref = estimate(0.0)
+    for deg in (45.0, 90.0, 180.0):
+        out = estimate(np.radians(deg))
+        q0, q1 = ref[0:4], out[0:4]
+        assert min(np.abs(q0 - q1).max(), np.abs(q0 + q1).max()) < 1e-12, deg
+        np.testing.assert_allclose(out[4:], ref[4:], atol=1e-12, err_msg=f"{deg} deg")

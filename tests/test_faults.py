@@ -19,10 +19,15 @@ MG = 76.4 * 9.81
 
 
 @pytest.mark.slow
-def test_imu_yaw_drift_2deg_per_s():
-    _, s = run_scenario("stand", f"sensors.imu.yaw_drift_rate={math.radians(2.0)}", duration=5.0)
+def test_imu_yaw_drift_2deg_per_s_for_a_minute():
+    """60 s at 2 deg/s: the IMU's orientation turns 120 deg about the world's vertical.
+    The estimate takes the yaw from the feet and only the tilt (R^T e_z) and the
+    body-frame rate from the IMU, so it stays within the paper's 0.01 m / 0.25 deg
+    (section 4.2) throughout."""
+    _, s = run_scenario("stand", f"sensors.imu.yaw_drift_rate={math.radians(2.0)}", duration=60.0)
     assert not s["fell"]
-    assert s["estimator_orientation_error_max_deg"] < 0.25  # yaw comes from the feet
+    assert s["estimator_orientation_error_max_deg"] < 0.25
+    assert s["estimator_position_error_max_m"] < 0.01
 
 
 @pytest.mark.slow

@@ -4,7 +4,8 @@ Numpy only, compiled with numba. Inputs are, per end effector i, its captured wo
 pose (R_WEi, p_WEi) and its pose and velocity relative to the base from the joint
 kinematics (R_BEi, p_BEi in the base frame; w_BEi, v_BEi the relative angular / linear
 velocity in the base frame); and the IMU's base orientation R_WB_imu and angular
-velocity w_WB_imu (world). Computed in the paper's order: R_b, w_b, x_b, xdot_b (each
+velocity w_B_imu (in the base frame: the gyro's reading rotated by the IMU's fixed
+mounting). Computed in the paper's order: R_b, w_b, x_b, xdot_b (each
 needs the previous ones).
 """
 
@@ -46,7 +47,7 @@ def estimate_base(
     w_BE: FloatArray,
     v_BE: FloatArray,
     R_WB_imu: FloatArray,
-    w_WB_imu: FloatArray,
+    w_B_imu: FloatArray,
 ) -> BaseEstimate:
     """:func:`estimate_base_arrays` as a :class:`BaseEstimate`; the per-contact
     arguments may be lists of arrays."""
@@ -66,7 +67,7 @@ def estimate_base(
         arr(w_BE, (k, 3)),
         arr(v_BE, (k, 3)),
         arr(R_WB_imu, (3, 3)),
-        arr(w_WB_imu, (3,)),
+        arr(w_B_imu, (3,)),
     )
     return BaseEstimate(R_WB=R, w_WB=w, p_WB=p, v_WB=v)
 
@@ -82,13 +83,14 @@ def estimate_base_arrays(
     w_BE: FloatArray,
     v_BE: FloatArray,
     R_WB_imu: FloatArray,
-    w_WB_imu: FloatArray,
+    w_B_imu: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """The four steps of section 4.2; returns (R_WB, w_WB, p_WB, v_WB), in world.
 
     1. R_b: each end effector in rigid contact gives R_WEi R_BEi^T; these are averaged
        with weights alpha_i by (47). Kinematic and IMU orientations are split into
-       vertical and horizontal rotations (R = R_hor R_ver); the horizontal parts are
+       vertical and horizontal rotations (R = R_ver R_hor,
+       ``rotation.split_vertical_horizontal``); the horizontal parts are
        averaged with alpha_IMU / 1 - alpha_IMU, the vertical one is the kinematics'.
     2. w_b: each contact gives -R_b w_BEi (its end effector does not rotate); averaged
        by alpha_i, then fused with the IMU's by alpha_IMU.
@@ -101,7 +103,12 @@ def estimate_base_arrays(
         R_WE, p_WE: (Psi, 3, 3), (Psi, 3) captured contact poses.
         R_BE, p_BE, w_BE, v_BE: (Psi, 3, 3), (Psi, 3) x 3: the contacts relative to the
             base from the joint kinematics, in the base frame.
-        R_WB_imu, w_WB_imu: (3, 3), (3,) the IMU's base orientation and angular velocity.
+        R_WB_imu, w_B_imu: (3, 3), (3,) the IMU's base orientation (world) and the base's
+            angular velocity it measures, in the base frame (taken to world with the
+            estimated R_b, so that the IMU's yaw drift does not turn it).
+
+    Invariant to the IMU's drift about the world's vertical: its orientation enters only
+    through R_hor, which the drift leaves unchanged, and its rate only in the base frame.
     """
     total = alpha.sum()
     if not total > 0.0:
@@ -118,7 +125,7 @@ def estimate_base_arrays(
     hor[0] = matrix_to_quat(R_hor_imu)
     hor[1] = matrix_to_quat(R_hor_kin)
     q_hor = quaternion_average(hor, np.array([alpha_imu, 1.0 - alpha_imu]))
-    R_b = mat_mat(quat_to_matrix(q_hor), R_ver_kin)
+    R_b = mat_mat(R_ver_kin, quat_to_matrix(q_hor))
 
     # Steps 2-4 are linear in the per-contact terms: average them first.
     w_avg, p_avg, pB_avg, v_avg = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
@@ -128,7 +135,7 @@ def estimate_base_arrays(
         pB_avg += a[j] * p_BE[i]
         v_avg += a[j] * v_BE[i]
     w_kin = -mat_vec(R_b, w_avg)
-    w_b = alpha_imu * w_WB_imu + (1.0 - alpha_imu) * w_kin
+    w_b = alpha_imu * mat_vec(R_b, w_B_imu) + (1.0 - alpha_imu) * w_kin
     r = mat_vec(R_b, pB_avg)
     p_b = p_avg - r
     v_b = -cross(w_b, r) - mat_vec(R_b, v_avg)
@@ -166,7 +173,7 @@ def estimated_state(
     """
     R_WI = quat_to_matrix(imu[0:4])
     R_WB_imu = mat_mat(R_WI, R_BI.T)
-    w_WB_imu = mat_vec(R_WI, imu[4:7])
+    w_B_imu = mat_vec(R_BI, imu[4:7])
     out = x.copy()
     if alpha.sum() > 0.0:
         R, w, p, v = estimate_base_arrays(
@@ -179,10 +186,10 @@ def estimated_state(
             np.ascontiguousarray(V_BE[:, 0:3]),
             np.ascontiguousarray(V_BE[:, 3:6]),
             R_WB_imu,
-            w_WB_imu,
+            w_B_imu,
         )
     else:
-        R, w, p, v = R_WB_imu, w_WB_imu, np.zeros(3), np.zeros(3)
+        R, w, p, v = R_WB_imu, mat_vec(R_WB_imu, w_B_imu), np.zeros(3), np.zeros(3)
     out[qs : qs + 4] = matrix_to_quat(R)
     out[qs + 4 : qs + 7] = p
     out[vs : vs + 3] = w

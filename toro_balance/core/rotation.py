@@ -178,16 +178,19 @@ def quaternion_average(quats: FloatArray, weights: FloatArray) -> FloatArray:
 
 @jit
 def split_vertical_horizontal(R: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Split R = R_hor @ R_ver (section 4.2, note 3).
+    """Split R = R_ver @ R_hor (section 4.2, note 3): first R_hor about a horizontal
+    axis of the world, then R_ver about the world's vertical axis.
 
-    R_ver rotates about the world's vertical axis; R_hor about a horizontal axis (the
-    smallest rotation taking e_z to R e_z). R_ver is applied first.
+    R_hor is the smallest rotation taking ``g = R^T e_z`` (the world's vertical seen in
+    the rotated frame) to e_z; it depends on ``g`` alone, so a rotation about the world's
+    vertical applied to R (an IMU's yaw drift, ``Rz @ R``) changes R_ver only. (The
+    other order, R_hor @ R_ver, would turn R_hor's axis with the drift.)
 
     Returns:
         (R_ver, R_hor).
     """
-    z0, z1, c = R[0, 2], R[1, 2], R[2, 2]
-    s = math.sqrt(z0 * z0 + z1 * z1)  # |e_z x z|, the axis (-z1, z0, 0) is horizontal
+    gx, gy, c = R[2, 0], R[2, 1], R[2, 2]
+    s = math.sqrt(gx * gx + gy * gy)  # |g x e_z|; the axis (gy, -gx, 0) is horizontal
     if s < 1e-12:
         R_hor = np.eye(3)
         if c <= 0:  # upside down: any horizontal axis; take x
@@ -195,8 +198,8 @@ def split_vertical_horizontal(R: FloatArray) -> tuple[FloatArray, FloatArray]:
             R_hor[2, 2] = -1.0
     else:
         angle = math.atan2(s, c)
-        R_hor = axis_angle_to_matrix(np.array([-z1 / s * angle, z0 / s * angle, 0.0]))
-    R_ver = mat_mat(R_hor.T, R)
+        R_hor = axis_angle_to_matrix(np.array([gy / s * angle, -gx / s * angle, 0.0]))
+    R_ver = mat_mat(R, R_hor.T)
     return R_ver, R_hor
 
 
