@@ -313,3 +313,29 @@ def test_estimate_is_invariant_to_the_imus_yaw_drift(rng):
         q0, q1 = ref[0:4], out[0:4]
         assert min(np.abs(q0 - q1).max(), np.abs(q0 + q1).max()) < 1e-12, deg
         np.testing.assert_allclose(out[4:], ref[4:], atol=1e-12, err_msg=f"{deg} deg")
+
+
+def _rate_error(result, since: float) -> np.ndarray:
+    """Mean of (estimated - true) base angular velocity [rad/s] after ``since``."""
+    te, xe = result.logs["estimated_state"]
+    ts, xs = result.logs["state"]
+    n = min(len(te), len(ts))
+    plant = result.station.robot_plant
+    vs = plant.num_positions() + plant.GetBodyByName("pelvis").floating_velocities_start_in_v()
+    keep = te[:n] > since
+    return (xe[:n, vs : vs + 3] - xs[:n, vs : vs + 3])[keep].mean(axis=0)
+
+
+@pytest.mark.slow
+def test_a_constant_gyro_bias_is_estimated_and_removed():
+    """A constant gyro bias of (0.01, -0.01, 0.005) rad/s. With Table 2 as written
+    (alpha_IMU = 1, no bias estimate) the base's angular velocity estimate carries it
+    whole; the bias filter (estimator.gyro_bias_time_constant, 5 s) removes it against
+    the feet's kinematic rate: after 3 time constants e^-3 = 5 % of it is left."""
+    bias = "sensors.imu.gyro_bias=[0.01, -0.01, 0.005]"
+    raw, s_raw = run_scenario("stand", bias, "estimator.gyro_bias_time_constant=0", duration=4.0)
+    err = _rate_error(raw, 2.0)
+    np.testing.assert_allclose(err, [0.01, -0.01, 0.005], atol=0.002)  # the bias, whole
+    filtered, s = run_scenario("stand", bias, duration=15.0)
+    assert np.abs(_rate_error(filtered, 13.0)).max() < 0.0015
+    assert not s["fell"] and s["com_error_final_m"] < 0.001

@@ -180,6 +180,7 @@ class ImuConfig:
     orientation_noise_deg: float = 0.05  # [deg] std. dev. per sample, each axis
     gyro_noise: float = 0.002  # [rad/s] std. dev. per sample
     gyro_bias_walk: float = 1e-4  # [rad/s/sqrt(s)]
+    gyro_bias: list[float] = _vec(0.0, 0.0, 0.0)  # [rad/s] constant, in the IMU frame
     yaw_drift_rate: float = 0.0  # [rad/s] about the world's vertical
 
 
@@ -222,6 +223,12 @@ class EstimatorConfig:
     # contacts (NaN) keep their alpha_i.
     load_weighting: bool = True
     load_range: list[float] = _vec(10.0, 60.0)
+    # Gyro bias estimate (an extension of Table 2's alpha_IMU = 1, which takes the base's
+    # angular velocity from the gyro alone, bias included): while contacts hold, the
+    # gyro's reading minus the kinematic angular velocity of the standing feet (which
+    # has no bias) is low-pass filtered with this time constant [s] and subtracted from
+    # the gyro. 0 disables it (Table 2 as written).
+    gyro_bias_time_constant: float = 5.0
 
 
 # ----------------------------------------------------------------------------- planner
@@ -627,6 +634,7 @@ def validate_scenario(s: Scenario) -> None:
     validate_estimator(s.estimator, "estimator")
     se = s.sensors
     need(se.period > 0, "sensors.period", "must be > 0")
+    need(len(se.imu.gyro_bias) == 3, "sensors.imu.gyro_bias", "needs 3 numbers [rad/s]")
     for key, value in (
         ("imu.orientation_noise_deg", se.imu.orientation_noise_deg),
         ("imu.gyro_noise", se.imu.gyro_noise),
@@ -698,6 +706,11 @@ def validate_estimator(e: EstimatorConfig, key: str = "estimator") -> None:
             raise ConfigError(f"'{key}.{sub}': {msg}")
 
     need(0.0 <= e.alpha_imu <= 1.0, "alpha_imu", "must be in [0, 1]")
+    need(
+        e.gyro_bias_time_constant >= 0.0,
+        "gyro_bias_time_constant",
+        f"must be >= 0 (0: off), got {e.gyro_bias_time_constant}",
+    )
     r = e.load_range
     need(
         len(r) == 2 and all(math.isfinite(x) for x in r) and 0.0 <= r[0] < r[1],

@@ -100,6 +100,15 @@ class BaseStateEstimator(Leaf):
                 for port in (self._alpha_in, self._lost_in, self._loads_in)
             },
         )
+        # The joint kinematics relative to the base (x, X_BE, V_BE) on the encoders: the
+        # output and the update event both read them each tick.
+        self._relative_entry = self.DeclareCacheEntry(
+            "relative kinematics",
+            ValueProducer(
+                allocate=AbstractValue.Make((None, None, None)).Clone, calc=self._calc_relative
+            ),
+            {self.input_port_ticket(self._joint_in.get_index())},
+        )
         # captured poses (quat 4 + p 3 per end effector) | valid flags
         init = np.zeros(8 * n_ee)
         for i, X in enumerate(initial_ee_poses):
@@ -107,6 +116,13 @@ class BaseStateEstimator(Leaf):
             init[7 * i + 4 : 7 * i + 7] = X.translation()
         init[7 * n_ee :] = 1.0
         self._poses = self.DeclareDiscreteState(init)
+        # The gyro bias estimate, in the IMU frame [rad/s] (gyro_bias_time_constant).
+        self._bias = self.DeclareDiscreteState(3)
+        self._bias_gain = (
+            min(1.0, period / config.gyro_bias_time_constant)
+            if config.gyro_bias_time_constant > 0
+            else 0.0
+        )
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._recapture)
         nq, nv = plant.num_positions(), plant.num_velocities()
         self._x0 = np.zeros(nq + nv)
@@ -146,6 +162,12 @@ class BaseStateEstimator(Leaf):
         X = np.array([f.CalcPoseInWorld(ctx).GetAsMatrix34() for f in frames])
         V = np.array([f.CalcSpatialVelocityInWorld(ctx).get_coeffs() for f in frames])
         return X, V
+
+    def _calc_relative(self, context: Context, value: AbstractValue) -> None:
+        js = self._joint_in.Eval(context)
+        n = self._model.n
+        x = self._joint_template(js[:n], js[n:])
+        value.set_value((x, *self._relative(x)))
 
     def _captured(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(R_WE (k, 3, 3), p_WE (k, 3)) of the captured poses, cached while the poses
@@ -194,15 +216,16 @@ class BaseStateEstimator(Leaf):
     def _estimate(self, context: Context, valid_mask: np.ndarray) -> np.ndarray:
         """The estimated state (``core.estimation.estimated_state``) with the contacts'
         weights times ``valid_mask``, and the relative poses it used (Psi, 3, 4)."""
-        js = self._joint_in.Eval(context)
-        n = self._model.n
-        x = self._joint_template(js[:n], js[n:])
-        X_BE, V_BE = self._relative(x)
+        x, X_BE, V_BE = self._relative_entry.Eval(context)
         poses = context.get_discrete_state(self._poses).get_value()
         R_WE, p_WE = self._captured(poses)
+        imu = self._imu_in.Eval(context)
+        if self._bias_gain > 0.0:
+            imu = imu.copy()
+            imu[4:7] -= context.get_discrete_state(self._bias).get_value()
         out = estimated_state(
             x, self._qs, self._vs, self._alpha(context) * valid_mask, self._cfg.alpha_imu,
-            R_WE, p_WE, X_BE, V_BE, self._imu_in.Eval(context), self._R_BI,
+            R_WE, p_WE, X_BE, V_BE, imu, self._R_BI,
         )  # fmt: skip
         return out, X_BE
 
@@ -210,9 +233,28 @@ class BaseStateEstimator(Leaf):
         valid = context.get_discrete_state(self._poses).get_value()[7 * self._n_ee :]
         output.SetFromVector(self._estimate(context, valid)[0])
 
+    def _update_bias(
+        self, context: Context, discrete: DiscreteValues, weights: list[float]
+    ) -> None:
+        """One step of the gyro bias filter: toward the gyro's reading minus the angular
+        velocity the captured contacts measure (a contact that does not rotate in the
+        world gives w_B = -w_BE, no bias), in the IMU frame."""
+        valid = context.get_discrete_state(self._poses).get_value()[7 * self._n_ee :]
+        a = np.asarray(weights) * valid
+        total = a.sum()
+        if not total > 0.0:
+            return  # (nothing measures the rate without the gyro: the estimate holds)
+        _, _, V_BE = self._relative_entry.Eval(context)
+        w_B_kin = -(a @ V_BE[:, 0:3]) / total
+        w_I_kin = self._R_BI.T @ w_B_kin
+        bias = discrete.get_mutable_vector(self._bias).get_mutable_value()
+        bias += self._bias_gain * (self._imu_in.Eval(context)[4:7] - w_I_kin - bias)
+
     def _recapture(self, context: Context, discrete: DiscreteValues) -> EventStatus:
         current = context.get_discrete_state(self._poses).get_value()
         weights = self._weights(context)
+        if self._bias_gain > 0.0:
+            self._update_bias(context, discrete, weights)
         # The flags are 0 or 1: compared as lists (the common case: they match).
         if [1.0 if a > 0.0 else 0.0 for a in weights] == current[7 * self._n_ee :].tolist():
             return SUCCEEDED  # nothing to capture or drop: the state holds

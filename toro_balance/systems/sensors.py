@@ -226,7 +226,9 @@ class Imu(Leaf):
             2 * (a * d - w * b), 2 * (b * d + w * a), 1 - 2 * (a * a + b * b),
         )  # fmt: skip
         # The walk holds between samples: at t_k it has k steps, just after t_k k + 1.
-        bias = self._walk.at(math.ceil(t / self._dt - 1e-6))
+        walk = self._walk.at(math.ceil(t / self._dt - 1e-6))
+        b0, b1, b2 = self._cfg.gyro_bias
+        bias = (walk[0] + b0, walk[1] + b1, walk[2] + b2)
         output.SetFromVector(
             [
                 mw * s,
