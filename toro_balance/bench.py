@@ -219,17 +219,19 @@ def _startup() -> dict[str, float]:
     return out
 
 
+def _machine() -> dict[str, Any]:
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "python": platform.python_version(),
+        "cpus": os.cpu_count(),
+        **allocator.describe(),
+    }
+
+
 def bench(quick: bool = False) -> dict[str, Any]:
     """Run every benchmark; ``quick`` shortens them (for the test suite)."""
-    out: dict[str, Any] = {
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-            "python": platform.python_version(),
-            "cpus": os.cpu_count(),
-            **allocator.describe(),
-        },
-    }
+    out: dict[str, Any] = {"machine": _machine()}
     out["compiled"] = compiled.status()
     # 1. Controller tick (estimator + balancer incl. the QP, without the simulated
     # sensors' time) while standing.
@@ -346,13 +348,7 @@ def bench_scenario(scenario: str, quick: bool = False) -> dict[str, Any]:
     PD (``controller.type=joint_pd``) in interleaved runs."""
     out: dict[str, Any] = {
         "scenario": scenario,
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-            "python": platform.python_version(),
-            "cpus": os.cpu_count(),
-            **allocator.describe(),
-        },
+        "machine": _machine(),
         "compiled": compiled.status(),
     }
     n_ticks = 500 if quick else 5000
@@ -383,6 +379,14 @@ def bench_scenario(scenario: str, quick: bool = False) -> dict[str, Any]:
     return out
 
 
+def _tick_line(tick: dict[str, Any]) -> str:
+    return (
+        f"tick p50 {tick['p50']:.0f} us, p99 {tick['p99']:.0f} us, max {tick['max']:.0f} us "
+        f"({tick['ticks']} ticks); breakdown p50 "
+        + ", ".join(f"{k} {v:.0f} us" for k, v in tick["breakdown"].items())
+    )
+
+
 def main(quick: bool = False, scenario: str | None = None) -> dict[str, Any]:
     """Run every benchmark (or, with ``scenario``, that scenario's tick and real-time
     factor) and print the figures; returns them (``--json`` writes them)."""
@@ -391,10 +395,7 @@ def main(quick: bool = False, scenario: str | None = None) -> dict[str, Any]:
         tick = result["controller_tick_us"]
         base = result["baseline"]
         print(
-            f"{scenario}: controller tick p50 {tick['p50']:.0f} us, p99 {tick['p99']:.0f} us "
-            f"({tick['ticks']} ticks); breakdown p50 "
-            + ", ".join(f"{k} {v:.0f} us" for k, v in tick["breakdown"].items())
-            + f"; real-time factor {result['real_time_factor']:.2f}x, the robot under joint "
+            f"{scenario}: {_tick_line(tick)}; real-time factor {result['real_time_factor']:.2f}x, the robot under joint "
             f"PD {base['joint_pd_real_time_factor']:.2f}x; wall time / the baseline's "
             f"{base['wall_over_baseline']:.2f}"
         )
@@ -404,9 +405,7 @@ def main(quick: bool = False, scenario: str | None = None) -> dict[str, Any]:
     tick = result["controller_tick_us"]
     iso = result["controller_tick_isolated_us"]
     print(
-        f"controller tick: p50 {tick['p50']:.0f} us, p99 {tick['p99']:.0f} us, "
-        f"max {tick['max']:.0f} us ({tick['ticks']} ticks); breakdown p50 "
-        + ", ".join(f"{k} {v:.0f} us" for k, v in tick["breakdown"].items())
+        f"controller {_tick_line(tick)}"
         + f" (estimator's recapture event {tick['estimator_update_p50']:.0f} us of it)"
         + f"; sensors (excluded) {tick['sensors_excluded_p50']:.0f} us; "
         f"isolated (no simulator between ticks) {iso['total']:.0f} us"

@@ -159,16 +159,9 @@ def set_standing_posture(
     Returns:
         X_WP, the pelvis pose.
     """
-    for name, angle in posture.joints.items():
-        if not plant.HasJointNamed(name, robot):
-            raise ConfigError(f"'posture.joints.{name}': the robot has no joint '{name}'")
-        joint = plant.GetJointByName(name, robot)
-        lo, hi = joint.position_lower_limits()[0], joint.position_upper_limits()[0]
-        if not lo <= angle <= hi:
-            raise ConfigError(
-                f"'posture.joints.{name}': {angle} rad is outside the joint's limits [{lo}, {hi}]"
-            )
-        joint.set_default_angle(angle)
+    from .loading import set_default_angles  # noqa: PLC0415
+
+    set_default_angles(plant, robot, posture.joints)
     if step is not None and step.enabled:
         _raise_sole(plant, robot, step.foot, step.height)
     pelvis = plant.GetBodyByName("pelvis", robot)

@@ -32,6 +32,7 @@ from pydrake.multibody.tree import ModelInstanceIndex
 
 from .config import CONTACT_TYPES, BalancerConfig, ContactSite, EndEffectorConfig, _hand_defaults
 from .errors import ConfigError
+from .loading import robot_instance
 
 
 def pd_damping_range(K: float, inertia: float, dt: float) -> tuple[float, float] | None:
@@ -129,7 +130,7 @@ def derive_balancer_config(
     """
     if not plant.is_finalized():
         raise ConfigError("derive_balancer_config: finalize the plant first")
-    instance = _robot_instance(plant, model_instance)
+    instance = robot_instance(plant, model_instance, "derive_balancer_config")
     if not plant.HasBodyNamed(base_body, instance):
         raise ConfigError(f"derive_balancer_config: the robot has no body '{base_body}'")
     if not contacts:
@@ -219,21 +220,6 @@ def _com_damping(table1: BalancerConfig, s_m: float, mass: float) -> list[float]
     if d[2] == 0.0:
         d[2] = 2.0 * zeta_x * math.sqrt(s_m * K[2] * mass)
     return d
-
-
-def _robot_instance(plant: MultibodyPlant, model_instance: ModelInstanceIndex | None) -> Any:
-    if model_instance is not None:
-        return model_instance
-    candidates = [
-        ModelInstanceIndex(i)
-        for i in range(plant.num_model_instances())
-        if plant.num_velocities(ModelInstanceIndex(i)) > 0
-    ]
-    if len(candidates) != 1:
-        raise ConfigError(
-            "the plant has several model instances with degrees of freedom; pass model_instance="
-        )
-    return candidates[0]
 
 
 def _stable_null_gains(

@@ -206,6 +206,48 @@ def load_robot(
     return result
 
 
+def set_default_angles(
+    plant: MultibodyPlant, instance: ModelInstanceIndex, joints: dict[str, float]
+) -> None:
+    """The default angles of the named 1-DoF joints [rad].
+
+    Raises:
+        ConfigError: an unknown joint or an angle outside its limits, naming
+            ``posture.joints.NAME``.
+    """
+    for name, angle in joints.items():
+        if not plant.HasJointNamed(name, instance):
+            raise ConfigError(f"'posture.joints.{name}': the robot has no joint '{name}'")
+        joint = plant.GetJointByName(name, instance)
+        lo, hi = joint.position_lower_limits()[0], joint.position_upper_limits()[0]
+        if not lo <= angle <= hi:
+            raise ConfigError(
+                f"'posture.joints.{name}': {angle} rad is outside the joint's limits [{lo}, {hi}]"
+            )
+        joint.set_default_angle(angle)
+
+
+def robot_instance(plant: MultibodyPlant, model_instance: ModelInstanceIndex | None, who: str):
+    """``model_instance``, or the plant's only model instance with degrees of freedom.
+
+    Raises:
+        ConfigError: several candidates (``who`` names the caller).
+    """
+    if model_instance is not None:
+        return model_instance
+    candidates = [
+        ModelInstanceIndex(i)
+        for i in range(plant.num_model_instances())
+        if plant.num_velocities(ModelInstanceIndex(i)) > 0
+    ]
+    if len(candidates) != 1:
+        raise ConfigError(
+            f"{who}: the plant has several model instances with degrees of freedom; "
+            "pass model_instance="
+        )
+    return candidates[0]
+
+
 def stand_on_ground(
     plant: MultibodyPlant,
     instance: ModelInstanceIndex,
@@ -223,16 +265,7 @@ def stand_on_ground(
     Raises:
         ConfigError: an unknown joint or an angle outside its limits.
     """
-    for name, angle in joints.items():
-        if not plant.HasJointNamed(name, instance):
-            raise ConfigError(f"'posture.joints.{name}': the robot has no joint '{name}'")
-        joint = plant.GetJointByName(name, instance)
-        lo, hi = joint.position_lower_limits()[0], joint.position_upper_limits()[0]
-        if not lo <= angle <= hi:
-            raise ConfigError(
-                f"'posture.joints.{name}': {angle} rad is outside the joint's limits [{lo}, {hi}]"
-            )
-        joint.set_default_angle(angle)
+    set_default_angles(plant, instance, joints)
     base = plant.GetBodyByName(base_body, instance)
     plant.SetDefaultFloatingBaseBodyPose(base, RigidTransform())
     ctx = plant.CreateDefaultContext()

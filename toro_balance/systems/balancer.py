@@ -21,6 +21,7 @@ from pydrake.systems.framework import (
 from ..balancing import BalancerAlgorithm, TickOutput
 from ..config import BalancerConfig, ConfigError, PlannerConfig, validate_balancer
 from ..core.contact import closest_point_in_polygon, newly_lost, support_polygon
+from ..loading import robot_instance
 from ..robot import RobotModel
 from ..signals import DIAG, ReferenceLayout
 from .leaf import SUCCEEDED, Leaf
@@ -384,18 +385,7 @@ def AddBalancingController(
 
     if not plant.is_finalized():
         raise ConfigError("AddBalancingController: finalize the plant first")
-    if model_instance is None:
-        candidates = [
-            ModelInstanceIndex(i)
-            for i in range(plant.num_model_instances())
-            if plant.num_velocities(ModelInstanceIndex(i)) > 0
-        ]
-        if len(candidates) != 1:
-            raise ConfigError(
-                "AddBalancingController: the plant has several model instances with "
-                "degrees of freedom; pass model_instance= (and a controller_plant)"
-            )
-        model_instance = candidates[0]
+    model_instance = robot_instance(plant, model_instance, "AddBalancingController")
     if controller_plant is None:
         if plant.num_velocities() != plant.num_velocities(model_instance):
             raise ConfigError(
