@@ -59,3 +59,45 @@ def test_the_scenario_logs_the_estimate_through_a_sampler_when_ticks_divide_the_
     for name in ("estimated_state", "ankle_ft"):
         assert isinstance(sources[name], TickSampler) == sampled, name
     assert not isinstance(sources["state"], TickSampler)
+
+
+def test_long_runs_move_their_logs_to_disk_and_get_them_back_whole(monkeypatch):
+    """analysis.simulate moves the loggers' samples to disk every LOG_FLUSH_PERIOD of
+    simulated time (memory bounded by one period of samples) and returns them
+    memory-mapped: the same samples as one run that keeps them all in Drake's sinks."""
+    from toro_balance import analysis
+    from toro_balance.config import load_scenario
+    from toro_balance.diagram import build_diagram
+    from toro_balance.resources import scenario_path
+
+    def logs_of(period: float):
+        monkeypatch.setattr(analysis, "LOG_FLUSH_PERIOD", period)
+        held = []
+        flush = analysis._LogSpool.flush
+
+        def counting(self):
+            held.append(
+                max(lg.FindLog(self._context).num_samples() for lg in self._loggers.values())
+            )
+            flush(self)
+
+        monkeypatch.setattr(analysis._LogSpool, "flush", counting)
+        scenario = load_scenario(scenario_path("stand"), ["duration=1.2"])
+        result = analysis.simulate(build_diagram(scenario), 1.2)
+        monkeypatch.setattr(analysis._LogSpool, "flush", flush)
+        return result.logs, held
+
+    whole, _ = logs_of(100.0)
+    spooled, held = logs_of(0.3)
+    # At most 0.3 s of 5 ms samples (+ the one at the start) sat in a sink at a flush.
+    assert len(held) >= 4 and max(held) <= 0.3 / 0.005 + 2, held
+    assert set(whole) == set(spooled)
+    from toro_balance.signals import DIAG
+
+    wall = [DIAG.index("tick_time_s"), DIAG.index("qp_solve_time_s")]  # (wall-clock times)
+    for name, (t, x) in whole.items():
+        t2, x2 = spooled[name]
+        np.testing.assert_array_equal(t, t2)
+        keep = np.setdiff1d(np.arange(x.shape[1]), wall if name == "diagnostics" else [])
+        np.testing.assert_array_equal(x[:, keep], x2[:, keep])
+        assert isinstance(x2, np.memmap)

@@ -5,6 +5,9 @@ from __future__ import annotations
 import contextlib
 import gc
 import math
+import os
+import shutil
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -43,6 +46,60 @@ def frozen_gc() -> Iterator[None]:
         gc.unfreeze()
 
 
+class _LogSpool:
+    """The loggers' samples moved out of Drake's sinks into files as the run goes
+    (:meth:`flush`), so that a long run's memory does not grow with its duration; read
+    back as memory-mapped arrays (:meth:`arrays`, copy-on-write), whose files are
+    unlinked at once (the mappings keep them until the arrays go)."""
+
+    def __init__(self, station: Station, context: Any) -> None:
+        self._loggers = station.loggers
+        self._context = context
+        self._dir = tempfile.mkdtemp(prefix="toro_balance_logs_")
+        self._files = {
+            name: (
+                open(os.path.join(self._dir, f"{name}.t"), "wb"),  # noqa: SIM115
+                open(os.path.join(self._dir, f"{name}.x"), "wb"),  # noqa: SIM115
+            )
+            for name in self._loggers
+        }
+
+    def flush(self) -> None:
+        for name, logger in self._loggers.items():
+            log = logger.FindLog(self._context)
+            if log.num_samples() == 0:
+                continue
+            ft, fx = self._files[name]
+            ft.write(np.ascontiguousarray(log.sample_times(), dtype=np.float64).tobytes())
+            fx.write(np.ascontiguousarray(log.data().T, dtype=np.float64).tobytes())
+            log.Clear()
+
+    def arrays(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        self.flush()
+        out = {}
+        try:
+            for name, logger in self._loggers.items():
+                width = logger.get_input_port().size()
+                for f in self._files[name]:
+                    f.close()
+                ft, fx = (f.name for f in self._files[name])
+                n = os.path.getsize(ft) // 8
+                if n == 0:
+                    out[name] = (np.zeros(0), np.zeros((0, width)))
+                    continue
+                times = np.memmap(ft, dtype=np.float64, mode="c", shape=(n,))
+                data = np.memmap(fx, dtype=np.float64, mode="c", shape=(n, width))
+                out[name] = (times, data)
+        finally:
+            shutil.rmtree(self._dir, ignore_errors=True)
+        return out
+
+
+# Simulated time between moves of the logs to disk [s] (a 10 s chunk of stand's logs
+# is about 6 MB).
+LOG_FLUSH_PERIOD = 10.0
+
+
 def _pelvis_z(station: Station, context: Any) -> float:
     plant_ctx = station.plant.GetMyContextFromRoot(context)
     pelvis = station.plant.GetBodyByName(station.base_body, station.robot)
@@ -61,6 +118,8 @@ def simulate(
 
     With ``stop_on_fall`` the run ends early once the pelvis is below
     ``analysis.fall_height_ratio`` of its start height (a fallen robot stays fallen).
+    The logs are moved to disk every ``LOG_FLUSH_PERIOD`` of simulated time and come
+    back memory-mapped (``RunResult.logs``): memory does not grow with the run.
     """
     scenario = station.scenario
     assert scenario is not None
@@ -72,11 +131,16 @@ def simulate(
     simulator.Initialize()
     t = 0.0
     fell_height = False
+    spool = _LogSpool(station, context)
+    next_flush = LOG_FLUSH_PERIOD
     with frozen_gc():
         wall0 = time.perf_counter()
         while t < duration - 1e-12:
             t = min(duration, t + chunk)
             simulator.AdvanceTo(t)
+            if t >= next_flush:
+                spool.flush()
+                next_flush += LOG_FLUSH_PERIOD
             if progress is not None:
                 wall = time.perf_counter() - wall0
                 progress(t, duration, t / wall if wall > 0 else float("inf"))
@@ -85,10 +149,7 @@ def simulate(
                 if stop_on_fall:
                     break
         wall = time.perf_counter() - wall0
-    logs = {}
-    for name, logger in station.loggers.items():
-        log = logger.FindLog(context)
-        logs[name] = (log.sample_times().copy(), log.data().T.copy())
+    logs = spool.arrays()
     illegal = logs["illegal_contact"][1]
     fell = fell_height or bool(illegal.size and illegal.max() > 0.5)
     return RunResult(station, t, wall, fell, fell_height and t < duration, logs)
