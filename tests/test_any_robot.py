@@ -269,3 +269,39 @@ def test_a_described_robot_is_refused_in_one_line(override, needle):
     assert p.returncode == 2, (p.stdout, p.stderr)
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], p.stderr
+
+
+def test_a_described_robots_servo_joints_are_the_balancers(tmp_path):
+    """The plant's PD holds exactly the joints the balancer leaves at zero torque: the
+    robot section's servo_joints for a derived balancer, the settings file's for one
+    given by a settings file."""
+    import shutil
+
+    from toro_balance.config import load_scenario
+    from toro_balance.diagram import MakeStation
+
+    def pd_joints(station):
+        plant = station.plant
+        return {
+            plant.get_joint_actuator(i).joint().name()
+            for i in plant.GetJointActuatorIndices(station.robot)
+            if plant.get_joint_actuator(i).has_controller()
+        }
+
+    scenario = tmp_path / "g1.yaml"
+    shutil.copy(G1_SCENARIO, scenario)
+    derived = load_scenario(scenario, ["robot.servo_joints=[waist_yaw_joint]"])
+    station = MakeStation(derived)
+    assert station.balancer.config.servo_joints == ["waist_yaw_joint"]
+    assert pd_joints(station) == {"waist_yaw_joint"}
+    (tmp_path / "settings.yaml").write_text(
+        "controller:\n  balancer:\n    base_body: pelvis\n"
+        "    servo_joints: [waist_roll_joint]\n    D_null: 0.1\n"
+        "    end_effectors:\n"
+        "      - {name: left_foot, frame: left_sole, cop_x: [-0.05, 0.12], cop_y: [-0.025, 0.025]}\n"
+        "      - {name: right_foot, frame: right_sole, cop_x: [-0.05, 0.12], cop_y: [-0.025, 0.025]}\n"
+    )
+    given = load_scenario(scenario, ["robot.settings=settings.yaml", "robot.servo_joints=[]"])
+    station = MakeStation(given)
+    assert station.balancer.config.servo_joints == ["waist_roll_joint"]
+    assert pd_joints(station) == {"waist_roll_joint"}

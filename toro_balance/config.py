@@ -615,15 +615,7 @@ def validate_scenario(s: Scenario) -> None:
     if r.model:
         need(bool(r.base_body), "robot.base_body", "set the floating base body of the model")
         need(bool(r.imu_frame), "robot.imu_frame", "set the frame the IMU sits on")
-        need(len(r.contacts) >= 1, "robot.contacts", "needs at least one contact")
-        for i, site in enumerate(r.contacts):
-            need(bool(site.name and site.frame), f"robot.contacts[{i}]", "needs a name and a frame")
-            need(
-                site.contact in CONTACT_TYPES,
-                f"robot.contacts[{i}].contact",
-                f"unknown contact type '{site.contact}' ({', '.join(CONTACT_TYPES)})",
-            )
-            need(len(site.offset) == 3, f"robot.contacts[{i}].offset", "needs 3 numbers")
+        validate_contact_sites(r.contacts, "robot.contacts")
         need(
             not (s.scene.box.enabled or s.scene.support_bar.enabled or s.scene.step.enabled),
             "scene",
@@ -698,6 +690,31 @@ def validate_scenario(s: Scenario) -> None:
         need(len(p.offset_B) == 3, f"{key}.offset_B", "needs 3 numbers")
         need(p.duration > 0, f"{key}.duration", "must be > 0")
         need(p.start_time >= 0, f"{key}.start_time", "must be >= 0")
+
+
+def validate_contact_sites(sites: list[ContactSite], key: str = "contacts") -> None:
+    """At least one site; each named (uniquely) with a frame, a known contact type, a
+    3-number offset and, for a rectangle, ``cop_x``/``cop_y`` as [min, max]."""
+
+    def need(ok: bool, sub: str, msg: str) -> None:
+        if not ok:
+            raise ConfigError(f"'{key}{sub}': {msg}")
+
+    need(len(sites) >= 1, "", "needs at least one contact")
+    names = [c.name for c in sites]
+    need(len(set(names)) == len(names), "", f"duplicate names in {names}")
+    for i, site in enumerate(sites):
+        need(bool(site.name and site.frame), f"[{i}]", "needs a name and a frame")
+        need(
+            site.contact in CONTACT_TYPES,
+            f"[{i}].contact",
+            f"unknown contact type '{site.contact}' ({', '.join(CONTACT_TYPES)})",
+        )
+        need(len(site.offset) == 3, f"[{i}].offset", "needs 3 numbers")
+        if site.contact == "rectangle":
+            for name in ("cop_x", "cop_y"):
+                v = getattr(site, name)
+                need(len(v) == 2 and v[0] < v[1], f"[{i}].{name}", "must be [min, max], min < max")
 
 
 def validate_estimator(e: EstimatorConfig, key: str = "estimator") -> None:

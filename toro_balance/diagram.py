@@ -294,7 +294,8 @@ class _Robot:
     planner: BalancePlanner
     balancer: Any | None
     estimator: Any | None
-    ft: Any | None  # the F/T or contact-load output the estimator reads (logged)
+    ft: Any | None  # the F/T or contact-load output the estimator reads (logged) ...
+    ft_log: str  # ... under this name
     ee_cfg: list  # the balancer's end effectors (empty under the joint PD)
     ee_names: list[str]
     ee_frames: list[str]
@@ -440,6 +441,7 @@ def _toro(scenario: Scenario, interactive: bool) -> _Robot:
         balancer=balancer,
         estimator=estimator,
         ft=sensor_ports.get("ft"),
+        ft_log="ankle_ft",
         ee_cfg=ee_cfg,
         ee_names=ee_names,
         ee_frames=ee_frames,
@@ -467,7 +469,10 @@ def _described(scenario: Scenario, interactive: bool) -> _Robot:
     robot = loaded.instance
     add_ground(plant, scenario.scene)
     ctrl = scenario.controller
-    servo = r.servo_joints if ctrl.type == "balancer" else []
+    # The servo joints: the settings file's, or for a derived balancer the robot's.
+    servo: list[str] = []
+    if ctrl.type == "balancer":
+        servo = ctrl.balancer.servo_joints if r.settings else r.servo_joints
     if ctrl.type == "joint_pd":
         _joint_pd_gains(plant, robot, PdControllerGains(p=ctrl.joint_pd.kp, d=ctrl.joint_pd.kd))
     elif servo:
@@ -526,6 +531,7 @@ def _described(scenario: Scenario, interactive: bool) -> _Robot:
         balancer=balancer,
         estimator=estimator,
         ft=loads,
+        ft_log="contact_loads",
         ee_cfg=ee_cfg,
         ee_names=ee_names,
         ee_frames=ee_frames,

@@ -30,7 +30,13 @@ import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 
-from .config import CONTACT_TYPES, BalancerConfig, ContactSite, EndEffectorConfig, _hand_defaults
+from .config import (
+    BalancerConfig,
+    ContactSite,
+    EndEffectorConfig,
+    _hand_defaults,
+    validate_contact_sites,
+)
 from .errors import ConfigError
 from .loading import robot_instance
 
@@ -133,24 +139,10 @@ def derive_balancer_config(
     instance = robot_instance(plant, model_instance, "derive_balancer_config")
     if not plant.HasBodyNamed(base_body, instance):
         raise ConfigError(f"derive_balancer_config: the robot has no body '{base_body}'")
-    if not contacts:
-        raise ConfigError("derive_balancer_config: give at least one contact")
-    names = [c.name for c in contacts]
-    if len(set(names)) != len(names) or not all(names):
-        raise ConfigError(f"derive_balancer_config: contact names must be unique and set: {names}")
+    validate_contact_sites(contacts)
     for i, c in enumerate(contacts):
         if not plant.HasFrameNamed(c.frame, instance):
             raise ConfigError(f"'contacts[{i}].frame': the robot has no frame '{c.frame}'")
-        if c.contact not in CONTACT_TYPES:
-            raise ConfigError(
-                f"'contacts[{i}].contact': unknown contact type '{c.contact}' "
-                f"({', '.join(CONTACT_TYPES)})"
-            )
-        if c.contact == "rectangle" and not (
-            len(c.cop_x) == 2 and len(c.cop_y) == 2 and c.cop_x[0] < c.cop_x[1]
-            and c.cop_y[0] < c.cop_y[1]
-        ):  # fmt: skip
-            raise ConfigError(f"'contacts[{i}]': cop_x and cop_y must be [min, max], min < max")
     ctx = plant.CreateDefaultContext()
     bodies = list(plant.GetBodyIndices(instance))
     mass = plant.CalcTotalMass(ctx, [instance])

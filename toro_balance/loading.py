@@ -23,7 +23,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import FixedOffsetFrame, JointIndex, ModelInstanceIndex
 
-from .config import ContactSite
+from .config import ContactSite, validate_contact_sites
 from .errors import ConfigError
 
 # What Drake 1.51.1 can use as collision meshes (point contact: convex hulls).
@@ -146,6 +146,7 @@ def load_robot(
     Raises:
         ConfigError: an unreadable file, an unknown package, an unknown contact frame.
     """
+    validate_contact_sites(contacts)
     text, fmt, dropped, efforts = _filtered_text(path)
     parser = Parser(plant)
     for pkg, where in (packages or {}).items():

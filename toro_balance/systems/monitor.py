@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.math import SpatialForce
@@ -11,6 +13,26 @@ from pydrake.systems.framework import BasicVector, Context, ValueProducer
 
 from ..core.spatial import cross
 from .leaf import Leaf
+
+
+def environment_contacts(
+    results: ContactResults, robot: set[int]
+) -> Iterator[tuple[int, float, float, float, float, float, float]]:
+    """Each point contact between a robot body (``robot``: body indices as ints) and
+    anything else: (the robot's body, the force on it fx, fy, fz [N] in world, the
+    contact point px, py, pz [m] in world). In floats: a handful of contact points costs
+    less than numpy's per-call overhead."""
+    for k in range(results.num_point_pair_contacts()):
+        info = results.point_pair_contact_info(k)
+        a, b = int(info.bodyA_index()), int(info.bodyB_index())
+        a_robot, b_robot = a in robot, b in robot
+        if a_robot == b_robot:
+            continue  # the robot on itself, or the environment on itself
+        fx, fy, fz = info.contact_force().tolist()
+        if a_robot:  # the force is on B: on A it is the opposite
+            fx, fy, fz = -fx, -fy, -fz
+        px, py, pz = info.contact_point().tolist()
+        yield (a if a_robot else b), fx, fy, fz, px, py, pz
 
 
 class ContactMonitor(Leaf):
@@ -106,25 +128,12 @@ class ContactMonitor(Leaf):
         numpy's per-call overhead."""
         results: ContactResults = self._contacts.Eval(context)
         sums: dict[int, list[float]] = {}
-        robot, allowed, ee_of = self._robot_bodies, self._allowed, self._ee_of
+        allowed, ee_of = self._allowed, self._ee_of
         bad = False
-        for k in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(k)
-            a, b = int(info.bodyA_index()), int(info.bodyB_index())
-            a_robot, b_robot = a in robot, b in robot
-            if a_robot == b_robot:
-                continue  # the robot on itself, or the environment on itself
-            mine = a if a_robot else b
+        for mine, fx, fy, fz, px, py, pz in environment_contacts(results, self._robot_bodies):
             if mine not in allowed:
                 bad = True
-            touched = ee_of.get(mine)
-            if touched is None:
-                continue
-            fx, fy, fz = info.contact_force().tolist()
-            if mine == a:  # the force is on B: on A it is the opposite
-                fx, fy, fz = -fx, -fy, -fz
-            px, py, pz = info.contact_point().tolist()
-            for i in touched:
+            for i in ee_of.get(mine, ()):
                 acc = sums.setdefault(i, [0.0] * 6)
                 acc[0] += fx
                 acc[1] += fy

@@ -29,6 +29,7 @@ from pydrake.systems.primitives import MatrixGain
 from ..config import EncoderConfig, FtConfig, ImuConfig, SensorsConfig
 from ..errors import ConfigError
 from .leaf import Leaf
+from .monitor import environment_contacts
 
 _IMU, _ENC, _FT, _BIAS = 1, 2, 3, 4
 
@@ -419,17 +420,10 @@ class ContactLoadSensor(Leaf):
         self.DeclareVectorOutputPort("contact_loads", len(ee_frames), self._calc)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
-        results = self._contacts.Eval(context)
         f = np.zeros((len(self._frames), 3))
-        for k in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(k)
-            a, b = int(info.bodyA_index()), int(info.bodyB_index())
-            if (a in self._robot) == (b in self._robot):
-                continue
-            mine = a if a in self._robot else b
+        for mine, fx, fy, fz, *_ in environment_contacts(self._contacts.Eval(context), self._robot):
             for i in self._ee_of.get(mine, ()):
-                # (the force is on B; on A it is the opposite)
-                f[i] += -info.contact_force() if mine == a else info.contact_force()
+                f[i] += (fx, fy, fz)
         self._plant.SetPositions(self._ctx, self._state.Eval(context)[: self._nq])
         loads = [
             float(frame.CalcPoseInWorld(self._ctx).rotation().matrix()[:, 2] @ f[i])
