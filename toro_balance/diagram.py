@@ -334,15 +334,22 @@ def MakeStation(
 build_diagram = MakeStation
 
 
-def _posture_servos(builder: DiagramBuilder, plant: MultibodyPlant, robot: Any) -> int:
+def _plant_pd(
+    builder: DiagramBuilder, plant: MultibodyPlant, robot: Any, joint_pd: bool, servos: bool
+) -> None:
     """The plant's PD actuators hold the default posture (desired state: the default
-    positions, zero velocity); returns the number of actuators."""
+    positions, zero velocity) for the joint-PD baseline (whose feed-forward torque is
+    then zero) or the servo joints; nothing otherwise."""
+    if not (joint_pd or servos):
+        return
     q0 = plant.GetDefaultPositions()
     act = [plant.get_joint_actuator(i).joint() for i in plant.GetJointActuatorIndices(robot)]
     xd = np.array([q0[j.position_start()] for j in act] + [0.0] * len(act))
     src = builder.AddNamedSystem("posture", ConstantVectorSource(xd))
     builder.Connect(src.get_output_port(), plant.get_desired_state_input_port(robot))
-    return len(act)
+    if joint_pd:
+        zero = builder.AddNamedSystem("zero_torque", ConstantVectorSource(np.zeros(len(act))))
+        builder.Connect(zero.get_output_port(), plant.get_actuation_input_port(robot))
 
 
 def _joint_pd_gains(plant: MultibodyPlant, robot: Any, gains: PdControllerGains, only=None):
@@ -401,14 +408,10 @@ def _toro(scenario: Scenario, interactive: bool) -> _Robot:
             com_offset_input=interactive,
         ),
     )
-    if ctrl.type == "joint_pd" or _servo_joints(scenario):
-        n_act = _posture_servos(builder, plant, robot)
+    _plant_pd(builder, plant, robot, ctrl.type == "joint_pd", bool(_servo_joints(scenario)))
     balancer = estimator = None
     sensor_ports: dict = {}
-    if ctrl.type == "joint_pd":
-        zero = builder.AddNamedSystem("zero_torque", ConstantVectorSource(np.zeros(n_act)))
-        builder.Connect(zero.get_output_port(), plant.get_actuation_input_port(robot))
-    else:
+    if ctrl.type != "joint_pd":
         balancer, estimator, sensor_ports = _add_controller_stack(
             builder, plant, robot, scenario, planner, init
         )
@@ -501,13 +504,9 @@ def _described(scenario: Scenario, interactive: bool) -> _Robot:
             com_offset_input=interactive,
         ),
     )
-    if ctrl.type == "joint_pd" or servo:
-        n_act = _posture_servos(builder, plant, robot)
+    _plant_pd(builder, plant, robot, ctrl.type == "joint_pd", bool(servo))
     balancer = estimator = loads = None
-    if ctrl.type == "joint_pd":
-        zero = builder.AddNamedSystem("zero_torque", ConstantVectorSource(np.zeros(n_act)))
-        builder.Connect(zero.get_output_port(), plant.get_actuation_input_port(robot))
-    else:
+    if ctrl.type != "joint_pd":
         use_estimator = scenario.estimator.enabled
         ports = AddBalancingController(
             builder, plant, cfg, model_instance=robot, planner=planner,
