@@ -33,8 +33,6 @@ posture:
     l_wrist: 1.0
 controller:
   type: balancer
-  balancer:
-    D_c: [270.0, 270.0, 380.0]  # see stand.yaml
 planner:
   end_effectors:
     - name: r_hand

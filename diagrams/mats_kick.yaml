@@ -6,8 +6,6 @@ scene:
   ground: mats
 controller:
   type: balancer
-  balancer:
-    D_c: [270.0, 270.0, 380.0]  # see stand.yaml
 disturbances:
   pushes:
     - {body: pelvis, start_time: 1.0, duration: 0.1, force_W: [0.0, -150.0, 0.0]}

@@ -23,8 +23,6 @@ posture:
     r_wrist: 1.35
 controller:
   type: balancer
-  balancer:
-    D_c: [270.0, 270.0, 380.0]  # see stand.yaml
 planner:
   com_waypoints:
     - {time: 1.0, offset_W: [0.0, 0.0, 0.0]}

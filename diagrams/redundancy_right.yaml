@@ -4,7 +4,18 @@
 # y = -0.17 m in the world frame W (midway between the feet, as in the paper), beyond
 # the right foot's outer edge at y = -0.158 m, and holds. With the right arm stretched
 # to the bar the initial CoM is already at y = -0.0296 m, so the offset is -0.1404 m.
-description: "CoM 0.17 m right, beyond the right foot; the hand on the bar carries the moment (paper 5.1, Fig. 8b)"
+#
+# The planner's desired distribution F^d_bal (27) is the one it gives every scenario: the
+# weight split evenly over the fully balancing end effectors (the feet), 0 for the hand
+# (it balances in one DoF only). How much the bar carries, the feet's split and the CoPs
+# are the QP's own choice under Table 1's weights (README, "Results").
+# The variant with the static equilibrium as F^d (the bar carrying the CoM's whole
+# moment, m g 0.17 m / 1.421 m = 89.7 N, the feet taking its reaction in friction):
+#   toro-balance run redundancy_right \
+#     --set 'planner.end_effectors[r_hand].wrenches=[{time: 1, F_W: [0, 0, 0, 0, 0, 0]}, {time: 4, F_W: [0, 89.7, 0, 0, 0, 0]}]' \
+#     --set 'planner.end_effectors[r_foot].wrenches=[{time: 1, F_W: [0, 0, 0, 0, 0, 0]}, {time: 4, F_W: [0, -44.85, 0, 0, 0, 0]}]' \
+#     --set 'planner.end_effectors[l_foot].wrenches=[{time: 1, F_W: [0, 0, 0, 0, 0, 0]}, {time: 4, F_W: [0, -44.85, 0, 0, 0, 0]}]'
+description: "CoM 0.17 m right, beyond the right foot; feet and the hand on the bar share the moment (paper 5.1, Fig. 8b)"
 duration: 8.0
 scene:
   support_bar: {enabled: true, hand: r_hand}
@@ -25,8 +36,6 @@ posture:
     r_wrist: 0.9
 controller:
   type: balancer
-  balancer:
-    D_c: [270.0, 270.0, 380.0]  # see stand.yaml
 planner:
   com_waypoints:
     - {time: 1.0, offset_W: [0.0, 0.0, 0.0]}
@@ -35,25 +44,6 @@ planner:
     - name: r_hand
       assignment:
         - {time: 0.2, balance: [0, 0, 1, 0, 0, 0], duration: 0.5}
-      # The planner's desired distribution F^d_bal (27) for the target pose: the static
-      # equilibrium in which the bar's push carries the CoM's moment about W's x axis,
-      # m g 0.17 m / 1.421 m (the pad's height) = 76.4 * 9.81 * 0.17 / 1.421 = 89.7 N
-      # along +y (the bar pushes the hand toward
-      # the robot's left), ramped with the CoM shift; the feet keep their even share of
-      # m g and take the reaction in friction, -44.9 N each. With F^d_bal = 0 for the hand
-      # instead, Table 1's weights (hand 1/40, feet 1e-3) settle at ~72 N and feet
-      # ~510 / 240 N (README, "Redundancy").
-      wrenches:
-        - {time: 1.0, F_W: [0, 0, 0, 0, 0, 0]}
-        - {time: 4.0, F_W: [0, 89.7, 0, 0, 0, 0]}
-    - name: r_foot
-      wrenches:
-        - {time: 1.0, F_W: [0, 0, 0, 0, 0, 0]}
-        - {time: 4.0, F_W: [0, -44.85, 0, 0, 0, 0]}
-    - name: l_foot
-      wrenches:
-        - {time: 1.0, F_W: [0, 0, 0, 0, 0, 0]}
-        - {time: 4.0, F_W: [0, -44.85, 0, 0, 0, 0]}
     - name: l_hand
       # The free hand (impedance task) moves with the body: a hand held at its initial
       # world position would be pulled 0.14 m out of reach and its impedance force,

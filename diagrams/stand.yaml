@@ -4,12 +4,6 @@ duration: 10.0
 controller:
   type: balancer
   balancer:
-    # Table 1 has D_c = diag(169, 102, 0) N s/m: TORO's joint friction adds the rest of
-    # its damping (paper, section 5: "no need for damping along the vertical axis ...
-    # joint friction"). The simulated robot has no joint friction, so the CoM damping
-    # is raised to a damping ratio of ~0.4 with m = 76.4 kg:
-    # horizontal 2 * 0.4 * sqrt(1500 * 76.4) = 270, vertical 2 * 0.4 * sqrt(3000 * 76.4) = 380 N s/m.
-    D_c: [270.0, 270.0, 380.0]
     # Q_c (29): Table 1 weighs all six CoM wrench rows 1e6. Here the moment rows weigh
     # 1e7, so when a push saturates the feet's CoP (32) the QP gives up CoM force before
     # CoM moment: the robot recovers on its ankles (the inverted pendulum's CoP) instead

@@ -9,8 +9,6 @@ scene:
   step: {enabled: true, foot: l_sole, height: 0.02}
 controller:
   type: balancer
-  balancer:
-    D_c: [270.0, 270.0, 380.0]  # see stand.yaml
 planner:
   com_waypoints:
     - {time: 1.0, offset_W: [0.0, 0.0, 0.0]}

@@ -6,8 +6,6 @@ description: "CoM sinusoid along y, 1/3 Hz, 0.06 m (paper 5.3, Fig. 10)"
 duration: 21.0
 controller:
   type: balancer
-  balancer:
-    D_c: [270.0, 270.0, 380.0]  # see stand.yaml
 planner:
   com_sine:
     amplitude: 0.06

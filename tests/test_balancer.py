@@ -32,7 +32,13 @@ def test_ports_and_isolated_evaluation():
     names_in = [bal.get_input_port(i).get_name() for i in range(bal.num_input_ports())]
     names_out = [bal.get_output_port(i).get_name() for i in range(bal.num_output_ports())]
     assert names_in == ["estimated_state", "reference", "task_assignment"]
-    assert names_out == ["actuation", "contact_wrench_command", "diagnostics", "contact_lost"]
+    assert names_out == [
+        "actuation",
+        "contact_wrench_command",
+        "diagnostics",
+        "contact_lost",
+        "torque_limit_excess",
+    ]
     assert bal.GetOutputPort("actuation").size() == 27
     assert bal.GetOutputPort("contact_wrench_command").size() == 24
     # FixValue every input and run the update once.
@@ -90,8 +96,36 @@ def test_stands_ten_seconds():
     assert s["hip_error_max_deg"] < 0.2
     fz = s["contacts"]["r_foot"]["fz_final"] + s["contacts"]["l_foot"]["fz_final"]
     assert fz == pytest.approx(MG, rel=0.01)  # contact forces sum to m g within 1 %
-    assert s["torque_limit_violations"] == 0
+    assert all(g["ticks"] == 0 for g in s["torque_limit_excess"].values())  # (33) held
     assert s["qp_failures"] == 0
+
+
+def test_torques_beyond_the_limits_are_counted_before_the_clamp():
+    """Limits at 5 % of the actuators' make standing infeasible: the QP (its rows (33))
+    fails, the fallback's torques exceed the limits, and the summary counts those ticks
+    per limb with the excess, although every applied torque is within the limits."""
+    from toro_balance.analysis import simulate, summarize
+
+    scale = 0.05
+    sc = load_scenario(
+        scenario_path("stand"),
+        ["duration=0.5", f"controller.balancer.torque_limit_scale={scale}"],
+    )
+    st = build_diagram(sc)
+    result = simulate(st, sc.duration)
+    s = summarize(result)
+    assert s["qp_failures"] > 0
+    ex = s["torque_limit_excess"]
+    assert set(ex) == {"r_foot", "l_foot", "r_hand", "l_hand", "other"}
+    assert ex["r_foot"]["ticks"] > 0 and ex["l_foot"]["ticks"] > 0
+    for leg in ("r_foot", "l_foot"):
+        assert ex[leg]["max_excess_Nm"] > 0.0 and ex[leg]["joint"].startswith(leg[0] + "_")
+    # What the balancer applied is clamped (the neck's columns are the plant's own servo).
+    _, U = result.logs["actuation"]
+    model = st.balancer.model
+    mine = model.B_joint.T @ (~st.balancer.algorithm.servo).astype(float) > 0.5
+    u_limit = model.u_limit * scale
+    assert np.all(np.abs(U[:, mine]) <= u_limit[None, mine] + 1e-9)
 
 
 @pytest.mark.slow

@@ -129,7 +129,7 @@ def test_stand_with_the_baseline_does_not_fall(tmp_path):
         "estimator_orientation_error_max_deg",
         "qp_failures",
         "contacts_lost",
-        "torque_limit_violations",
+        "torque_limit_excess",
         "contacts",
         "controller_tick_us",
         "real_time_factor",

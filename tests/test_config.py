@@ -82,9 +82,44 @@ def test_override_nested_and_list(tmp_path):
     assert s.disturbances.pushes[0].force_W == [0.0, 300.0, 0.0]
 
 
+def test_override_list_items_by_name_and_index():
+    """``key[NAME]`` selects a list item by name (also in the robot's settings, which are
+    merged first), ``key[N]`` by index; the other items and fields are kept."""
+    s = load_scenario(
+        scenario_path("redundancy_right"),
+        [
+            "planner.end_effectors[r_hand].wrenches=[{time: 4, F_W: [0, 89.7, 0, 0, 0, 0]}]",
+            "controller.balancer.end_effectors[l_hand].K=[300, 300, 300]",
+            "controller.balancer.end_effectors[0].f_min=60",
+            "planner.end_effectors[r_foot]={wrenches: [{time: 4, F_W: [0, -44.85, 0, 0, 0, 0]}]}",
+        ],
+    )
+    plan = {e.name: e for e in s.planner.end_effectors}
+    assert plan["r_hand"].wrenches[0].F_W[1] == 89.7
+    assert plan["r_hand"].assignment[0].balance == [0, 0, 1, 0, 0, 0]  # kept
+    assert plan["r_foot"].wrenches[0].F_W[1] == -44.85  # appended
+    assert plan["l_hand"].waypoints  # kept
+    bal = {e.name: e for e in s.controller.balancer.end_effectors}
+    assert list(bal) == ["r_foot", "l_foot", "r_hand", "l_hand"]
+    assert bal["l_hand"].K == [300.0, 300.0, 300.0] and bal["l_hand"].f_min == 20.0
+    assert bal["r_foot"].f_min == 60.0 and bal["r_hand"].K == [600.0, 600.0, 600.0]
+
+
 @pytest.mark.parametrize(
     "override, needle",
     [
+        ("planner.end_effectors[9].wrenches=[]", "'planner.end_effectors[9]': no item 9"),
+        ("planner.com_sine[0].amplitude=1", "'com_sine' is not a list of sections"),
+        ("planner.end_effectors[r_hand]=3", "'planner.end_effectors[r_hand]' expects a mapping"),
+        (
+            "planner.end_effectors[r_hand].wrench=[]",
+            "unknown key 'planner.end_effectors[r_hand].wrench'",
+        ),
+        (
+            "controller.balancer.end_effectors[l_hand].K=-1",
+            "--set: 'controller.balancer.end_effectors[3].K'",
+        ),
+        ("planner.end_effectors[].x=1", "bad key"),
         ("controler.type=joint_pd", "unknown key 'controler'"),
         ("controller.balancer.Kc=[1, 2, 3]", "unknown key 'controller.balancer.Kc'"),
         ("duration=abc", "'duration': expected a number"),

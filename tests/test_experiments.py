@@ -9,6 +9,7 @@ asserts what it does reach and says so; the README's results table reports both.
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from conftest import run_cli, run_scenario
 
 from toro_balance.analysis import com_trajectory, hip_error_deg
 from toro_balance.resources import scenario_names
+from toro_balance.signals import DIAG
 
 MG = 76.4 * 9.81
 RIGHT_FOOT_OUTER_EDGE_Y = -0.11295 - 0.045  # [m] sole centre line minus half width
@@ -39,27 +41,71 @@ def test_redundancy_left():
     assert s["com_error_final_m"] < 0.01
 
 
+def static_distribution(y_com: float, y_feet: tuple[float, float], z_hand: float):
+    """The optimum of (26) for a robot at rest with the CoM at ``y_com`` over feet at
+    ``y_feet`` (right, left) and a hand pushed along +y at height ``z_hand`` by a bar:
+    Table 1's weights (feet 1e-3 on forces and 1 on torques, the hand 1/40), F^d the
+    even split of m g over the feet and 0 for the hand, subject to the lateral force,
+    vertical force and moment about x of (25) balancing gravity. Returns (right foot f_z,
+    left foot f_z, hand force) [N]."""
+    # x = (f_R, f_L, fy_R, fy_L, f_hand, tau_R, tau_L)
+    Q = np.diag([1e-3, 1e-3, 1e-3, 1e-3, 1 / 40, 1.0, 1.0])
+    x_d = np.array([MG / 2, MG / 2, 0, 0, 0, 0, 0])
+    A = np.array(
+        [
+            [1, 1, 0, 0, 0, 0, 0],
+            [0, 0, 1, 1, 1, 0, 0],
+            [y_feet[0], y_feet[1], 0, 0, -z_hand, 1, 1],
+        ]
+    )
+    b = np.array([MG, 0.0, MG * y_com])
+    kkt = np.block([[2 * Q, A.T], [A, np.zeros((3, 3))]])
+    x = np.linalg.solve(kkt, np.concatenate([2 * Q @ x_d, b]))
+    return x[0], x[1], x[4]
+
+
 @pytest.mark.slow
 def test_redundancy_right():
+    """The planner's F^d is the feet's even split (the hand 0): the bar's share, the feet's
+    split and the CoPs are the QP's own choice. They must be the optimum of (26) for this
+    geometry (``static_distribution``, ~66 N and ~510 / 240 N with Table 1's weights; the
+    paper reports 65 N and equal feet)."""
     result, s = run_scenario("redundancy_right")
     assert not s["fell"]
     t, com, des = com_trajectory(result)
     y_final = com[t >= t[-1] - 0.5, 1].mean()
     assert y_final < RIGHT_FOOT_OUTER_EDGE_Y  # beyond the right foot's outer edge
     assert s["com_error_final_m"] < 0.01  # paper: 0.03 m static error (joint friction)
-    hand = s["contacts"]["r_hand"]["fz_final"]
-    assert 45.0 <= hand <= 95.0  # paper: 65 N
-    # Equal loads (paper): within 25 % of each other, summing to m g.
-    fr, fl = s["contacts"]["r_foot"]["fz_final"], s["contacts"]["l_foot"]["fz_final"]
-    assert abs(fr - fl) <= 0.25 * max(fr, fl)
+    st = result.station
+    x_end = result.logs["state"][1][-1]
+    ctx = st.robot_plant.CreateDefaultContext()
+    st.robot_plant.SetPositionsAndVelocities(ctx, x_end)
+    pose = {f: st.robot_plant.GetFrameByName(f).CalcPoseInWorld(ctx) for f in st.ee_frames}
+    y_feet = tuple(pose[f].translation()[1] for f in ("r_sole", "l_sole"))
+    z_hand = pose["r_hand_contact"].translation()[2]
+    fr_opt, fl_opt, hand_opt = static_distribution(y_final, y_feet, z_hand)
+    c = s["contacts"]
+    # The QP's commands: the static optimum up to the CoM impedance's residual force
+    # (K_c times the ~1 mm static error, a few N) and the feed-forward of the shift.
+    assert c["r_hand"]["fz_command_final"] == pytest.approx(hand_opt, abs=5.0)
+    assert c["r_foot"]["fz_command_final"] == pytest.approx(fr_opt, abs=15.0)
+    assert c["l_foot"]["fz_command_final"] == pytest.approx(fl_opt, abs=15.0)
+    # Measured: the bar carries what was commanded (within 5 N, README "Results"), in
+    # the paper's range for this pose (65 N); the feet carry m g.
+    assert c["r_hand"]["fz_final"] == pytest.approx(c["r_hand"]["fz_command_final"], abs=5.0)
+    assert 45.0 <= c["r_hand"]["fz_final"] <= 95.0
+    fr, fl = c["r_foot"]["fz_final"], c["l_foot"]["fz_final"]
     assert fr + fl == pytest.approx(MG, rel=0.02)
-    # Centred CoPs (paper, Fig. 8c plots p_y): |p_y| < 1 cm about the sole's centre line.
-    # Sagittally the CoP follows the CoM's x, which stays where the standing posture put
-    # it, 24 mm ahead of the ankles; within 1.5 cm of the sole rectangle's centre (+0.03 m).
+    assert fr == pytest.approx(fr_opt, abs=25.0)
+    # CoPs: laterally within 1 cm of the sole's centre line (the feet's torques are 1
+    # N m of the optimum: 2-5 mm). Sagittally the bar's force (along y) has no moment
+    # about y, so at rest the load-weighted CoP is under the CoM (within 5 mm).
     for foot in ("r_foot", "l_foot"):
-        px, py = s["contacts"][foot]["cop_final"]
-        assert abs(py) < 0.01
-        assert abs(px - SOLE_CENTRE_X) < 0.015
+        assert abs(c[foot]["cop_final"][1]) < 0.01
+    x_com = com[t >= t[-1] - 0.5, 0].mean()
+    x_sole = np.mean([pose[f].translation()[0] for f in ("r_sole", "l_sole")])
+    cop_x = (fr * c["r_foot"]["cop_final"][0] + fl * c["l_foot"]["cop_final"][0]) / (fr + fl)
+    assert cop_x + x_sole == pytest.approx(x_com, abs=0.005)
 
 
 @pytest.mark.slow
@@ -86,6 +132,29 @@ def test_box_lift():
         assert cop_after - cop_before > 0.02
 
 
+def assert_tracking_failure_mechanism(result) -> None:
+    """The paper's sequence (5.3) before the robot fails: the right foot's commanded normal
+    force reaches its f_min (50 N) and both feet's commanded CoPs reach their lateral
+    edge (-0.045 m, shrunk by ``cop_margin``), before any contact is declared lost, a QP
+    fails or the robot falls."""
+    st = result.station
+    b = st.scenario.controller.balancer
+    feet = {e.name: e for e in b.end_effectors}
+    tw, W = result.logs["wrench_command"]
+    td, D = result.logs["diagnostics"]
+    bad = (D[:, DIAG.index("contacts_lost")] > 0) | (D[:, DIAG.index("qp_failures_total")] > 0)
+    t_fail = td[np.flatnonzero(bad)[0]] if bad.any() else result.duration_s
+    before = tw < t_fail
+    i_r = st.ee_names.index("r_foot")
+    assert W[before, 6 * i_r + 2].min() <= feet["r_foot"].f_min + 0.5
+    for name in ("r_foot", "l_foot"):
+        i = st.ee_names.index(name)
+        fz = W[before, 6 * i + 2]
+        cop_y = W[before, 6 * i + 3][fz > 1.0] / fz[fz > 1.0]
+        edge = feet[name].cop_y[0] + b.cop_margin
+        assert cop_y.min() <= edge + 1e-3, name
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "amplitude, feedforward, falls, max_error",
@@ -105,7 +174,8 @@ def test_tracking(amplitude, feedforward, falls, max_error):
         duration=duration,
     )
     if falls:
-        assert s["fell"] or s["qp_failures"] > 0
+        assert s["fell"]
+        assert_tracking_failure_mechanism(result)
         return
     assert not s["fell"]
     if max_error is not None:
@@ -125,10 +195,30 @@ def test_tracking_feedforward_halves_the_error():
 
 @pytest.mark.slow
 def test_mats_baseline_tips_over_without_a_kick():
-    _, s = run_scenario(
+    """Joint PD on the mats: both soles tip about their heel edge (x = -0.07 m, Table 1):
+    the measured CoPs reach the edge (within 5 mm: the sole sinks into the mats) while the
+    soles pitch by more than 5 deg, and the robot falls."""
+    result, s = run_scenario(
         "mats_kick", "controller.type=joint_pd", "disturbances.pushes=[]", duration=5.0
     )
     assert s["fell"]
+    st = result.station
+    plant = st.robot_plant
+    ctx = plant.CreateDefaultContext()
+    ts, X = result.logs["state"]
+    tw, Wm = result.logs["contact_wrenches"]
+    heel = -0.07
+    for i, sole in ((0, "r_sole"), (1, "l_sole")):
+        tipping = []
+        for k in range(0, len(ts), 10):
+            fz = Wm[k, 6 * i + 2]
+            if fz < 50.0:
+                continue
+            plant.SetPositionsAndVelocities(ctx, X[k])
+            pitch = plant.GetFrameByName(sole).CalcPoseInWorld(ctx).rotation().ToRollPitchYaw()
+            cop_x = -Wm[k, 6 * i + 4] / fz
+            tipping.append(abs(pitch.pitch_angle()) > math.radians(5) and cop_x < heel + 0.005)
+        assert any(tipping), sole
 
 
 @pytest.mark.slow

@@ -9,6 +9,7 @@ import os
 import shutil
 import tempfile
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -30,6 +31,9 @@ class RunResult:
     fell: bool
     stopped_early: bool
     logs: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (times, data (n, k))
+    # The balancer's ``torque_limit_excess`` at the end (ticks and largest excess per
+    # joint, cumulative), or None without a balancer.
+    torque_limit_excess: np.ndarray | None = None
 
 
 @contextlib.contextmanager
@@ -152,7 +156,11 @@ def simulate(
     logs = spool.arrays()
     illegal = logs["illegal_contact"][1]
     fell = fell_height or bool(illegal.size and illegal.max() > 0.5)
-    return RunResult(station, t, wall, fell, fell_height and t < duration, logs)
+    excess = None
+    if station.balancer is not None:
+        port = station.balancer.GetOutputPort("torque_limit_excess")
+        excess = np.array(port.Eval(station.balancer.GetMyContextFromRoot(context)))
+    return RunResult(station, t, wall, fell, fell_height and t < duration, logs, excess)
 
 
 def _window(times: np.ndarray, t0: float, t1: float) -> np.ndarray:
@@ -210,6 +218,64 @@ def estimator_errors(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndar
     qt = xs[:n, qs : qs + 4] / np.linalg.norm(xs[:n, qs : qs + 4], axis=1, keepdims=True)
     dot = np.clip(np.abs(np.sum(qe * qt, axis=1)), 0.0, 1.0)
     return ts[:n], pos, np.degrees(2.0 * np.arccos(dot))
+
+
+def joint_groups(station: Station) -> dict[str, list[str]]:
+    """The balancer's joints by limb: for each end effector the joints between the base
+    and its frame that no other end effector's chain shares (``ee_names``); the rest
+    (a waist shared by both arms, a neck) under "other"."""
+    plant = station.robot_plant
+    base = plant.GetBodyByName(station.base_body)
+    names = station.balancer.model.joint_names()  # type: ignore[union-attr]
+    chains: dict[str, list[str]] = {}
+    for ee, frame in zip(station.ee_names, station.ee_frames, strict=True):
+        body = plant.GetFrameByName(frame).body()
+        chain = []
+        while body.index() != base.index() and body.index() != plant.world_body().index():
+            joint = plant.GetJointByName(_inboard_joint_name(plant, body))
+            if joint.name() in names:
+                chain.append(joint.name())
+            body = joint.parent_body()
+        chains[ee] = chain[::-1]
+    uses = Counter(j for chain in chains.values() for j in chain)
+    groups = {ee: [j for j in chain if uses[j] == 1] for ee, chain in chains.items()}
+    groups["other"] = [n for n in names if uses[n] != 1]
+    return groups
+
+
+def _inboard_joint_name(plant: Any, body: Any) -> str:
+    for i in plant.GetJointIndices():
+        joint = plant.get_joint(i)
+        if joint.child_body().index() == body.index():
+            return joint.name()
+    raise ValueError(f"no joint into body '{body.name()}'")
+
+
+def torque_limit_excess(result: RunResult) -> dict[str, Any] | None:
+    """Per joint group (:func:`joint_groups`): the ticks in which some joint's commanded
+    torque exceeded its limit before the balancer clamped it (``ticks``: the largest
+    count of one joint), the largest excess [N m] and its joint. None without a
+    balancer."""
+    ex = result.torque_limit_excess
+    st = result.station
+    if ex is None or st.balancer is None:
+        return None
+    names = st.balancer.model.joint_names()
+    n = len(names)
+    count, worst = ex[:n], ex[n:]
+    index = {name: k for k, name in enumerate(names)}
+    out: dict[str, Any] = {}
+    for group, joints in joint_groups(st).items():
+        ks = [index[j] for j in joints]
+        if not ks:
+            continue
+        k = max(ks, key=lambda j: worst[j])
+        out[group] = {
+            "ticks": int(max(count[j] for j in ks)),
+            "max_excess_Nm": float(worst[k]),
+            "joint": names[k] if worst[k] > 0 else None,
+        }
+    return out
 
 
 def _stat(x: np.ndarray, f: Callable[[np.ndarray], Any]) -> float | None:
@@ -270,14 +336,17 @@ def summarize(result: RunResult) -> dict[str, Any]:
                     "p99": float(np.percentile(ticks, 99)),
                 }
 
-    ta, U = result.logs["actuation"]
-    limits = np.array(
-        [
-            st.plant.get_joint_actuator(i).effort_limit()
-            for i in st.plant.GetJointActuatorIndices(st.robot)
-        ]
-    )
-    violations = int(np.sum(np.abs(U) > limits[None, :] * (1 + 1e-9) + 1e-9)) if len(U) else 0
+    if "wrench_command" in result.logs:
+        tc, Wc = result.logs["wrench_command"]
+        last_c = _window(tc, T - 0.5, T)
+        for i, name in enumerate(st.ee_names):
+            Fc = Wc[last_c, 6 * i : 6 * i + 6].mean(axis=0) if last_c.any() else None
+            contacts[name]["fz_command_final"] = None if Fc is None else float(Fc[2])
+            contacts[name]["cop_command_final"] = (
+                [float(-Fc[4] / Fc[2]), float(Fc[3] / Fc[2])]
+                if Fc is not None and Fc[2] > 1.0
+                else None
+            )
 
     return {
         "scenario": sc.description,
@@ -292,7 +361,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "estimator_orientation_error_max_deg": est_rot,
         "qp_failures": qp_failures,
         "contacts_lost": contacts_lost,
-        "torque_limit_violations": violations,
+        "torque_limit_excess": torque_limit_excess(result),
         "contacts": contacts,
         "controller_tick_us": tick,
         "real_time_factor": float(T / result.wall_s) if result.wall_s > 0 else None,

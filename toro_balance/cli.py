@@ -122,6 +122,18 @@ def _fmt(v: Any, unit: str = "", scale: float = 1.0, digits: int = 4) -> str:
     return f"{v * scale:.{digits}g}{unit}"
 
 
+def _excess_text(excess: dict[str, Any] | None) -> str:
+    """The torque-limit excess per joint group, or "none"."""
+    if excess is None:
+        return "-"
+    hit = [
+        f"{g} {e['ticks']} ticks, {e['max_excess_Nm']:.3g} N m ({e['joint']})"
+        for g, e in excess.items()
+        if e["ticks"] > 0
+    ]
+    return "; ".join(hit) if hit else "none"
+
+
 def print_summary(summary: dict[str, Any], out=sys.stdout) -> None:
     rows = [
         ("scenario", summary["scenario"]),
@@ -142,22 +154,31 @@ def print_summary(summary: dict[str, Any], out=sys.stdout) -> None:
         ),
         ("QP failures", _fmt(summary["qp_failures"])),
         ("contacts lost", _fmt(summary["contacts_lost"])),
-        ("torque limit violations", _fmt(summary["torque_limit_violations"])),
+        ("torque limit excess", _excess_text(summary.get("torque_limit_excess"))),
         (
             "controller tick p50 / p99",
             f"{_fmt(summary['controller_tick_us']['p50'], ' us', 1.0, 3)} / {_fmt(summary['controller_tick_us']['p99'], ' us', 1.0, 3)}",
         ),
         ("real-time factor", _fmt(summary["real_time_factor"], "x", 1.0, 3)),
     ]
+
+    def cop_text(cop: list[float] | None) -> str:
+        return "-" if cop is None else f"({cop[0] * 1e3:.1f}, {cop[1] * 1e3:.1f}) mm"
+
     for name, c in summary["contacts"].items():
-        cop = c["cop_final"]
-        cop_s = "-" if cop is None else f"({cop[0] * 1e3:.1f}, {cop[1] * 1e3:.1f}) mm"
         rows.append(
             (
                 f"{name} fz min/max/final, CoP",
-                f"{_fmt(c['fz_min'], ' N', 1, 4)} / {_fmt(c['fz_max'], ' N', 1, 4)} / {_fmt(c['fz_final'], ' N', 1, 4)}, {cop_s}",
+                f"{_fmt(c['fz_min'], ' N', 1, 4)} / {_fmt(c['fz_max'], ' N', 1, 4)} / {_fmt(c['fz_final'], ' N', 1, 4)}, {cop_text(c['cop_final'])}",
             )
         )
+        if "fz_command_final" in c:
+            rows.append(
+                (
+                    f"{name} commanded final",
+                    f"{_fmt(c['fz_command_final'], ' N', 1, 4)}, {cop_text(c['cop_command_final'])}",
+                )
+            )
     width = max(len(r[0]) for r in rows)
     for name, value in rows:
         out.write(f"  {name:<{width}}  {value}\n")

@@ -543,37 +543,80 @@ def _parse_yaml(text: str, source: str) -> Any:
         raise ConfigError(f"{source}: malformed YAML: {problem}") from None
 
 
+_ITEM = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[([^\[\]]+)\])?$")
+
+
 def apply_override(data: dict, assignment: str) -> None:
-    """Apply one ``dotted.key=YAML`` override to raw scenario data in place."""
+    """Apply one ``dotted.key=YAML`` override to raw scenario data in place.
+
+    A part ``key[NAME]`` selects the item of the list ``key`` whose ``name`` is NAME (a
+    new item ``{name: NAME}`` is appended when there is none), ``key[N]`` the item at
+    index N: ``planner.end_effectors[r_hand].wrenches=[...]``,
+    ``controller.balancer.end_effectors[l_hand].K=[300, 300, 300]``.
+    """
     if "=" not in assignment:
         raise ConfigError(f"--set expects dotted.key=VALUE, got '{assignment}'")
     dotted, _, text = assignment.partition("=")
     dotted = dotted.strip()
-    if not dotted or any(not p for p in dotted.split(".")):
+    parts = dotted.split(".")
+    if not dotted or any(_ITEM.match(p) is None for p in parts):
         raise ConfigError(f"--set: bad key '{dotted}'")
     value = _parse_yaml(text, f"--set {dotted}")
     schema: Any = Scenario
     node = data
-    parts = dotted.split(".")
     for i, part in enumerate(parts):
+        key, sel = _ITEM.match(part).groups()  # type: ignore[union-attr]
+        here = ".".join(parts[: i + 1])
         if typing.get_origin(schema) is dict:  # free-form mapping (e.g. posture.joints)
-            hints = {part: typing.get_args(schema)[1]}
+            hints = {key: typing.get_args(schema)[1]}
         elif dc.is_dataclass(schema):
             hints = typing.get_type_hints(schema)
         else:  # Drake's own config structs (MultibodyPlantConfig) list their __fields__
             hints = {f.name: f.type for f in getattr(schema, "__fields__", ())}
-        if part not in hints:
+        if key not in hints:
             known = ", ".join(sorted(hints)) if hints else "(none)"
-            raise ConfigError(f"--set: unknown key '{'.'.join(parts[: i + 1])}' (known: {known})")
+            where = ".".join([*parts[:i], key])
+            raise ConfigError(f"--set: unknown key '{where}' (known: {known})")
+        schema = hints[key]
+        if sel is not None:
+            item_schema = typing.get_args(schema)[0] if typing.get_origin(schema) is list else None
+            if item_schema is None or not dc.is_dataclass(item_schema):
+                raise ConfigError(f"--set: '{here}': '{key}' is not a list of sections")
+            items = node.get(key)
+            if items is None:
+                items = node[key] = []
+            if not isinstance(items, list):
+                raise ConfigError(f"--set: '{here}': '{key}' is not a list")
+            node, schema = _list_item(items, sel, here), item_schema
+            if i == len(parts) - 1:
+                if not isinstance(value, dict):
+                    raise ConfigError(f"--set: '{here}' expects a mapping, got {value!r}")
+                node.update(value)
+                return
+            continue
         if i == len(parts) - 1:
-            node[part] = value
+            node[key] = value
             return
-        schema = hints[part]
-        child = node.get(part)
+        child = node.get(key)
         if not isinstance(child, dict):
             child = {}
-            node[part] = child
+            node[key] = child
         node = child
+
+
+def _list_item(items: list, sel: str, here: str) -> dict:
+    """The item of ``items`` that ``[sel]`` selects (by index or by ``name``)."""
+    if sel.lstrip("-").isdigit():
+        k = int(sel)
+        if not -len(items) <= k < len(items) or not isinstance(items[k], dict):
+            raise ConfigError(f"--set: '{here}': no item {k} (the list has {len(items)})")
+        return items[k]
+    for item in items:
+        if isinstance(item, dict) and item.get("name") == sel:
+            return item
+    item = {"name": sel}
+    items.append(item)
+    return item
 
 
 def validate_scenario(s: Scenario) -> None:
@@ -857,9 +900,18 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: a scenario file must be a YAML mapping")
-    for ov in overrides or []:
-        apply_override(data, ov)
-    set_keys = [ov.partition("=")[0].strip() for ov in overrides or []]
+    overrides = list(overrides or [])
+    # The robot's settings are merged before the other overrides, so that these can
+    # address the settings' lists by item (``controller.balancer.end_effectors[r_hand]``).
+    for ov in overrides:
+        if ov.lstrip().startswith("robot."):
+            apply_override(data, ov)
+    if any(not ov.lstrip().startswith("robot.") for ov in overrides):
+        data = with_robot_settings(data, str(path))
+    for ov in overrides:
+        if not ov.lstrip().startswith("robot."):
+            apply_override(data, ov)
+    set_keys = [ov.partition("=")[0].strip().partition("[")[0] for ov in overrides]
     return scenario_from_data(data, source=str(path), set_keys=set_keys)
 
 

@@ -58,7 +58,10 @@ class MultiContactBalancer(Leaf):
     mode outputs the last valid torques decaying with ``safe_mode_decay`` plus joint
     damping (``safe_mode`` / ``nan_input`` flags); control resumes with the next valid
     tick. Outputs are never NaN.
-    Torques are clamped to the actuator limits (``torque_saturated`` counts the joints).
+    Torques are clamped to the actuator limits (``torque_saturated`` counts the joints);
+    ``torque_limit_excess`` holds, per joint in the paper's order (``model.joint_names()``),
+    the number of ticks whose commanded torque exceeded its limit before the clamp and
+    the largest excess [N m] (n counts, then n excesses).
     Contact supervision (``contact_loss_distance`` > 0): a balancing contact whose frame
     leaves its reference by more than that is declared lost (latched, ``contacts_lost``):
     it blends to interaction within ``contact_loss_blend_time``, its F^d is dropped, the
@@ -78,6 +81,7 @@ class MultiContactBalancer(Leaf):
         - contact_wrench_command
         - diagnostics
         - contact_lost
+        - torque_limit_excess
     """
 
     def __init__(
@@ -126,6 +130,9 @@ class MultiContactBalancer(Leaf):
         self._mem = self.DeclareDiscreteState(mem0)
         # The contact supervision's lost flags (1 per end effector, latched).
         self._lost = self.DeclareDiscreteState(n_ee)
+        # Torque limits: per joint (paper order), the ticks whose commanded torque (35) +
+        # (37) exceeded the limit before the clamp, and the largest excess [N m].
+        self._excess = self.DeclareDiscreteState(2 * self._model.n)
         self._none_lost = np.zeros(n_ee, dtype=bool)  # (read only: no contact lost)
         self._none_lost.flags.writeable = False
         self.DeclareStateOutputPort("actuation", self._u)
@@ -135,6 +142,7 @@ class MultiContactBalancer(Leaf):
         # (no feedthrough): the estimator sets their weights alpha_i to 0 (section 4.2:
         # "if one end effector is not in contact ... alpha_i = 0").
         self.DeclareStateOutputPort("contact_lost", self._lost)
+        self.DeclareStateOutputPort("torque_limit_excess", self._excess)
         self.DeclarePeriodicDiscreteUpdateEvent(config.control_period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
 
@@ -152,12 +160,14 @@ class MultiContactBalancer(Leaf):
 
     def _safe_torques(self, x: np.ndarray, u_valid: np.ndarray, elapsed: float) -> np.ndarray:
         """Safe mode: last valid torques decaying with ``safe_mode_decay`` plus joint
-        damping ``-safe_mode_damping qdot`` (where qdot is finite), clamped."""
+        damping ``-safe_mode_damping qdot`` (where qdot is finite), clamped to the
+        limits of (33) (``torque_limit_scale`` times the actuators')."""
         m = self._model
         qd = np.nan_to_num(x[m.nq + m.joint_v], nan=0.0, posinf=0.0, neginf=0.0)
         u = u_valid * np.exp(-elapsed / self._cfg.safe_mode_decay)
         u = u + m.actuation_from_joint_torques(-self._cfg.safe_mode_damping * qd)
-        return np.clip(u, -m.u_limit, m.u_limit)
+        limit = m.u_limit * self._cfg.torque_limit_scale
+        return np.clip(u, -limit, limit)
 
     def _detect_lost(
         self, out: TickOutput, ref: np.ndarray, w_eff: np.ndarray, lost: np.ndarray
@@ -330,6 +340,13 @@ class MultiContactBalancer(Leaf):
         diag[_TICK] = time.perf_counter() - t0
         discrete.get_mutable_vector(self._u).SetFromVector(u)
         discrete.get_mutable_vector(self._F).SetFromVector(out.F_local)
+        if out.saturated:
+            excess = np.abs(out.tau_cmd) - self._alg.tau_max
+            over = excess > 1e-9
+            ex = discrete.get_mutable_vector(self._excess).get_mutable_value()
+            nj = excess.size
+            ex[:nj][over] += 1.0
+            ex[nj:] = np.maximum(ex[nj:], np.where(over, excess, 0.0))
         return SUCCEEDED
 
 
