@@ -43,12 +43,17 @@ def test_bench_quick_writes_complete_json(tmp_path):
         assert tick["estimator_update_p50"] > 0  # the recapture event is in the tick
         iso = b[key.replace("_us", "_isolated_us")]
         assert iso["total"] == pytest.approx(iso["estimator"] + iso["balancer"])
+    assert b["qp"]["instances"]["nominal"] > 0 and b["qp"]["instances"]["saturated"] > 0
     for backend in ("daqp", "osqp", "clarabel"):
-        q = b["qp"][backend]
-        assert {"p50_us", "p99_us", "max_error_N", "max_violation_N"} <= q.keys()
-        # Accuracy is a property, not a time: every back end within 1 N of the
-        # reference with at most 0.5 N violation (design.md section 8).
-        assert q["max_error_N"] < 1.0 and q["max_violation_N"] <= 0.5
+        assert b["qp"]["reference"][backend].split()[0] != backend  # another method
+        for key in ("nominal", "saturated"):
+            q = b["qp"][backend][key]
+            # Accuracy is a property, not a time: every back end solves every recorded QP,
+            # within 1 N and 0.2 N m of the reference, with at most 0.5 N violation
+            # (design.md section 8); each reference solved.
+            assert q["failures"] == 0 and q["reference_failures"] == 0
+            assert q["max_force_error_N"] < 1.0 and q["max_moment_error_Nm"] < 0.2
+            assert q["max_violation"] <= 0.5
     assert set(b["real_time_factor"]) == {"stand", "tracking"}
     runs = b["real_time_factor_runs"]
     assert set(runs) == {"stand", "tracking", "stand_joint_pd"}

@@ -306,6 +306,32 @@ def test_qp_meets_hard_constraints_within_tolerance(backend, rng):
         assert max_violation(qp, sol.x) < tol
 
 
+def test_the_slack_form_has_the_condensed_minimizer(rng):
+    """delta_c as a variable with the rows G F - delta_c = W_c (the form every back end
+    solves) has the minimizer of the condensed cost |G F - W_c|^2_Qc + (27) + (28) under
+    the same inequalities, also where (29) cannot be met (the CoM beyond the feet)."""
+    import daqp
+
+    for y in (0.0, 0.15, 0.4):  # 0.4 m: beyond the feet, delta_c far from 0
+        qp, G, W_c = _static_qp(np.array([0.02, y, 0.96]), tau_rows=True)
+        sol = WrenchQpSolver("daqp", 12, qp.A.shape[0]).solve(qp)
+        assert sol.success
+        Q_c = np.diag(qp.H[12:, 12:])
+        eq = qp.blocks["com"]
+        H = qp.H[:12, :12] + G.T @ np.diag(Q_c) @ G
+        g = qp.g[:12] - G.T @ (Q_c * W_c)
+        rows = np.ones(qp.A.shape[0], dtype=bool)
+        rows[eq] = False
+        A = qp.A[rows, :12]
+        lo, hi = np.maximum(qp.lb[rows], -1e30), np.minimum(qp.ub[rows], 1e30)
+        x, _, flag, _ = daqp.solve(H, g, A, hi, lo, np.zeros(A.shape[0], dtype=np.int32))
+        assert flag >= 1
+        np.testing.assert_allclose(sol.x, x, atol=1e-4 * max(1.0, np.abs(x).max()))
+        np.testing.assert_allclose(sol.delta_c, G @ sol.x - W_c, atol=1e-6)
+        if y == 0.4:
+            assert np.linalg.norm(sol.delta_c) > 1.0
+
+
 def test_static_case_of_remark_4():
     """Remark 4 / (21): at rest the balancing wrenches generate the whole CoM wrench
     (delta_c = 0 up to the soft weighting) and, with the CoM between the feet, F_bal is
@@ -476,11 +502,17 @@ def test_qp_builder_reuses_its_caches_correctly(rng):
         b = WrenchQpBuilder(specs).build(*args, Fb, Fi, J=J, tau_max=tau_max)
         for name in ("H", "g", "A", "lb", "ub", "x_shift"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
-        # and the per-block definition of (27)/(28): H_ii = Rb diag(qb + qi) Rb^T + (G^T Qc G)_ii
+        # and the per-block definition of (27)/(28): H_ii = Rb diag(qb + qi) Rb^T; (29) is
+        # Q_c on delta_c, and its rows G F - delta_c = W_c close A.
         qb, qi = task_weights(w[1], specs[1].Q_bal, specs[1].Q_int)
         Rb = block_rotation(R[1])
-        Hii = Rb @ np.diag(qb + qi) @ Rb.T + (G.T @ np.diag(np.full(6, 1e6)) @ G)[6:12, 6:12]
-        np.testing.assert_allclose(a.H[6:12, 6:12], Hii, rtol=1e-12, atol=1e-6)
+        Hii = Rb @ np.diag(qb + qi) @ Rb.T
+        np.testing.assert_allclose(a.H[6:12, 6:12], Hii, rtol=1e-12, atol=1e-9)
+        np.testing.assert_array_equal(a.H[18:, 18:], np.diag(np.full(6, 1e6)))
+        np.testing.assert_array_equal(a.A[a.blocks["com"], :18], G)
+        np.testing.assert_array_equal(a.A[a.blocks["com"], 18:], -np.eye(6))
+        np.testing.assert_array_equal(a.lb[a.blocks["com"]], args[1])
+        np.testing.assert_array_equal(a.ub[a.blocks["com"]], args[1])
 
 
 def test_newly_lost_never_drops_the_last_support():

@@ -110,7 +110,8 @@ class BalancerAlgorithm:
                 "or list them in servo_joints"
             )
         self.K_null, self.D_null = self._null_gains(model, cfg, self.servo)
-        n_rows = ROWS_PER_CONTACT * model.num_ee + self.torque_rows.size
+        # Contact rows (30)-(32), torque rows (33), and the 6 rows of (29).
+        n_rows = ROWS_PER_CONTACT * model.num_ee + self.torque_rows.size + 6
         self.solver = WrenchQpSolver(cfg.qp_solver, 6 * model.num_ee, n_rows)
         self.qp_builder = WrenchQpBuilder(
             self.specs, cfg.relax_force, cfg.relax_torque, cfg.free_weight
@@ -121,7 +122,11 @@ class BalancerAlgorithm:
         self._zero_ff = (np.zeros(6), np.zeros(6 * model.num_ee))
         self._zero_F = np.zeros(6 * model.num_ee)
         nc = ROWS_PER_CONTACT * model.num_ee
-        self._blocks = {"contact": slice(0, nc), "torque": slice(nc, n_rows)}
+        self._blocks = {
+            "contact": slice(0, nc),
+            "torque": slice(nc, n_rows - 6),
+            "com": slice(n_rows - 6, n_rows),
+        }
         # Where the desired task velocities and accelerations sit in the reference.
         r = self.layout.unpack(np.arange(self.layout.size, dtype=float))
         self._v_rows, self._a_rows = (
@@ -261,8 +266,9 @@ class BalancerAlgorithm:
             lb=lb,
             ub=ub,
             blocks=self._blocks,
+            num_wrench=6 * n_ee,
             x_shift=x_shift,
-            pinned=pinned if not np.isnan(pinned).all() else None,
+            pinned=None,  # (balance_qp decoupled them)
             dense=(g_s, lo, hi),
         )
         sol = self.solver.solve(qp, F_warm)

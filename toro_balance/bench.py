@@ -229,6 +229,74 @@ def _machine() -> dict[str, Any]:
     }
 
 
+_PUSH = (
+    "disturbances.pushes=[{body: pelvis, start_time: 1.0, duration: 0.05, force_W: [0, 400, 0]}]"
+)
+# The reference of each back end: another method at a tight tolerance.
+_REFERENCE = {"daqp": "clarabel", "osqp": "clarabel", "clarabel": "daqp"}
+
+
+def qp_accuracy(sets: dict[str, list[Any]]) -> dict[str, Any]:
+    """Per back end and set of recorded QPs: solve time (as the tick calls it) and the
+    largest error of the forces [N] and moments [N m] against a reference solved by a
+    different method (active set against interior point) at a tight tolerance (Clarabel
+    1e-12, DAQP exact); a QP whose reference failed is left out and counted."""
+    q0 = next(q for qs in sets.values() for q in qs)
+    nv, nr = q0.num_wrench, q0.A.shape[0]
+    tight = {
+        "clarabel": WrenchQpSolver("clarabel", nv, nr, clarabel_tol=1e-12),
+        "daqp": WrenchQpSolver("daqp", nv, nr),
+    }
+    out: dict[str, Any] = {
+        "instances": {k: len(v) for k, v in sets.items()},
+        "reference": {
+            b: f"{r} ({'tolerances 1e-12' if r == 'clarabel' else 'exact active set'})"
+            for b, r in _REFERENCE.items()
+        },
+    }
+    refs = {
+        method: {k: [solver.solve(q) for q in qs] for k, qs in sets.items()}
+        for method, solver in tight.items()
+    }
+    for backend in BACKENDS:
+        res: dict[str, Any] = {}
+        for key, qs in sets.items():
+            solver = WrenchQpSolver(backend, nv, nr)
+            times, own, ef, em, viols, fails, skipped, x0 = [], [], [], [], [], 0, 0, None
+            for q, r in zip(qs, refs[_REFERENCE[backend]][key], strict=True):
+                t0 = time.perf_counter()  # (the call as the tick makes it: wrapping included)
+                sol = solver.solve(q, x0)
+                times.append(time.perf_counter() - t0)
+                own.append(sol.solve_time_s)
+                if not sol.success:
+                    fails += 1
+                    x0 = None
+                    continue
+                x0 = sol.x
+                if not r.success:
+                    skipped += 1
+                    continue
+                d = (sol.x - r.x).reshape(-1, 6)
+                ef.append(float(np.abs(d[:, 0:3]).max()))
+                em.append(float(np.abs(d[:, 3:6]).max()))
+                viols.append(max_violation(q, sol.x))
+            p = _pct(times) if times else {"p50": None, "p99": None}
+            res[key] = {
+                "p50_us": p["p50"],
+                "p99_us": p["p99"],
+                # the solver's own reported time: the rest of p50_us is the wrapping
+                # (Drake's MathematicalProgram, per-solve setup, the Python calls)
+                "solver_reported_p50_us": float(np.median(own)) * 1e6 if own else None,
+                "failures": fails,
+                "reference_failures": skipped,
+                "max_force_error_N": max(ef) if ef else None,
+                "max_moment_error_Nm": max(em) if em else None,
+                "max_violation": max(viols) if viols else None,
+            }
+        out[backend] = res
+    return out
+
+
 def bench(quick: bool = False) -> dict[str, Any]:
     """Run every benchmark; ``quick`` shortens them (for the test suite)."""
     out: dict[str, Any] = {"machine": _machine()}
@@ -240,36 +308,16 @@ def bench(quick: bool = False) -> dict[str, Any]:
     out["controller_tick_us"] = _tick_summary(ticks, stages)
     out["controller_tick_isolated_us"] = _isolated_tick_p50(st, 300 if quick else 3000)
 
-    # 2. The QP alone, on QPs recorded from box_lift and tracking.
-    qps = []
+    # 2. The QP alone, on QPs recorded from box_lift and tracking (nominal) and from
+    # stand during a 20 N s push (saturated: the CoPs at their edges, delta_c != 0).
     per = 150 if quick else 1100
+    sets: dict[str, list[Any]] = {"nominal": [], "saturated": []}
     for name in ("box_lift", "tracking"):
         _, _, _, _, rec = _instrumented_run(name, per / 1000.0, record=True)
-        qps += rec or []
-    ref = WrenchQpSolver("clarabel", qps[0].A.shape[1], qps[0].A.shape[0])
-    refs = [ref.solve(q).x for q in qps]
-    out["qp"] = {
-        "instances": len(qps),
-        "reference": "clarabel, static regularization 1e-12, tolerances 1e-12",
-    }
-    for backend in BACKENDS:
-        solver = WrenchQpSolver(backend, qps[0].A.shape[1], qps[0].A.shape[0])
-        times, errs, viols, x0 = [], [], [], None
-        for q, r in zip(qps, refs, strict=True):
-            t0 = time.perf_counter()  # (the call as the tick makes it: wrapping included)
-            sol = solver.solve(q, x0)
-            times.append(time.perf_counter() - t0)
-            x0 = sol.x
-            errs.append(float(np.max(np.abs((sol.x - r).reshape(-1, 6)[:, 0:3]))))
-            viols.append(max_violation(q, sol.x))
-        p = _pct(times)
-        out["qp"][backend] = {
-            "p50_us": p["p50"],
-            "p99_us": p["p99"],
-            "max_error_N": max(errs),
-            "max_violation_N": max(viols),
-        }
-
+        sets["nominal"] += rec or []
+    _, _, _, _, rec = _instrumented_run("stand", 1.3, [_PUSH], record=True)
+    sets["saturated"] = (rec or [])[1000 : 1000 + (100 if quick else 300)]
+    out["qp"] = qp_accuracy(sets)
     # 3. Closed-loop real-time factors: the median of three interleaved runs (one with
     # quick) of 5 s each from t = 0 (the machine's speed drifts within minutes here).
     # stand_joint_pd (the plant holding TORO with its own joint PD: no Python in the
@@ -411,11 +459,18 @@ def main(quick: bool = False, scenario: str | None = None) -> dict[str, Any]:
         f"isolated (no simulator between ticks) {iso['total']:.0f} us"
     )
     for b in BACKENDS:
-        q = result["qp"][b]
-        print(
-            f"QP {b:8s}: p50 {q['p50_us']:.0f} us, p99 {q['p99_us']:.0f} us, max error {q['max_error_N']:.3g} N, "
-            f"max violation {q['max_violation_N']:.3g} N ({result['qp']['instances']} QPs)"
-        )
+        for key, q in result["qp"][b].items():
+            n = result["qp"]["instances"][key]
+            if q["max_force_error_N"] is None:
+                print(f"QP {b:8s} {key:9s}: {q['failures']} of {n} failed")
+                continue
+            print(
+                f"QP {b:8s} {key:9s}: p50 {q['p50_us']:.0f} us (solver's own "
+                f"{q['solver_reported_p50_us']:.0f}), p99 {q['p99_us']:.0f} us, "
+                f"max error {q['max_force_error_N']:.3g} N / {q['max_moment_error_Nm']:.3g} N m "
+                f"against {result['qp']['reference'][b]}, max violation "
+                f"{q['max_violation']:.3g}, {q['failures']} failed ({n} QPs)"
+            )
     runs = result["real_time_factor_runs"]
     print(
         "real-time factor (median of the runs): "

@@ -58,8 +58,9 @@ class EndEffectorConfig:
     balance: list[float] = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
     # True: in the impedance task the end effector pushes on nothing fixed (a hand in the
     # air, or holding a free object): the wrench the QP gives it beyond its impedance
-    # F_int^ctrl could only accelerate the limb, so (28) gets BalancerConfig.free_weight
-    # instead of Q_int and is not relaxed for the CoM wrench (29). (Table 1's Q_c = 1e6
+    # F_int^ctrl could only accelerate the limb, so (28) holds exactly while it is wholly
+    # in the impedance task (weighted BalancerConfig.free_weight while it is blended
+    # towards balancing) and is not relaxed for the CoM wrench (29). (Table 1's Q_c = 1e6
     # against Q_int = 1e3 would relax it first: the paper's "choosing the ratio between
     # Q_c and Q_int", section 3.3.) False for one touching a wall or a table.
     free: bool = False
@@ -115,9 +116,10 @@ class BalancerConfig:
     contact_loss_distance: float = 0.02
     contact_loss_blend_time: float = 0.05
     contact_loss_polygon_margin: float = 0.03  # [m] inside the (margin-shrunk) rectangles
-    # Q_int of (28) for the end effectors marked ``free`` and for contacts declared lost:
-    # far above Q_c, so the QP keeps their wrench at the impedance's F_int^ctrl instead
-    # of relaxing (28) to meet (29) (see EndEffectorConfig.free).
+    # Q_int of (28) for the end effectors marked ``free`` and for contacts declared lost
+    # while their assignment blends towards balancing (wholly in the impedance task
+    # their wrench is held exactly at F_int^ctrl): far above Q_c, so the QP does not
+    # relax (28) to meet (29) (see EndEffectorConfig.free).
     free_weight: float = 1e8
     K_null: float = 20.0  # [N m/rad] (39), on every joint not in K_null_joints
     D_null: float = 2.0  # [N m s/rad], on every joint not in D_null_joints

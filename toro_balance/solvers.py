@@ -23,15 +23,17 @@ from pydrake.solvers import (
     SolverOptions,
 )
 
-from .core.wrench_qp import QpData, shifted_qp
+from .core.wrench_qp import QpData, shifted_qp, with_slack
 
 BACKENDS = ("daqp", "osqp", "clarabel")
+_DAQP_EQUALITY = 5  # DAQP's constraint sense: ACTIVE (1) + IMMUTABLE (4)
 
 
 @dataclass(slots=True)
 class QpSolution:
-    x: np.ndarray  # the solution [N, N m]
+    x: np.ndarray  # the wrenches F of the solution [N, N m] (6 Psi,)
     y: np.ndarray  # the same in the QP's shifted variables, x - QpData.x_shift
+    delta_c: np.ndarray  # the CoM task's slack of (29) [N, N m] (6,)
     success: bool
     iterations: int
     solve_time_s: float  # as the solver reports it
@@ -43,28 +45,40 @@ class WrenchQpSolver:
 
     Args:
         backend: "daqp", "osqp" or "clarabel".
-        num_vars, num_rows: problem size (fixed per contact layout).
+        num_vars, num_rows: problem size (fixed per contact layout): the wrench
+            variables (6 Psi; the QP has 6 more, delta_c) and the rows of A.
         osqp_eps: absolute and relative tolerance of OSQP. With warm starts, the
             pinned wrenches decoupled and the shifted variables of ``QpData``, 1e-5
             keeps the forces within 0.05 N of the exact active-set answer on recorded
             QPs of ``tracking`` (``toro-balance bench``).
     """
 
-    def __init__(self, backend: str, num_vars: int, num_rows: int, osqp_eps: float = 1e-5) -> None:
+    def __init__(
+        self,
+        backend: str,
+        num_vars: int,
+        num_rows: int,
+        osqp_eps: float = 1e-5,
+        clarabel_tol: float = 1e-8,
+    ) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"unknown QP backend '{backend}' (choose from {', '.join(BACKENDS)})")
         self.backend = backend
         self.num_vars = num_vars
         self.num_rows = num_rows
+        nz = num_vars + 6
+        self._nz = nz
         if backend == "daqp":
+            # The last 6 rows, (29), are equalities (DAQP: active and immutable).
             self._sense = np.zeros(num_rows, dtype=np.int32)
+            self._sense[num_rows - 6 :] = _DAQP_EQUALITY
             self._model: daqp.Model | None = None
             return
         prog = MathematicalProgram()
-        x = prog.NewContinuousVariables(num_vars, "F")
-        self._cost = prog.AddQuadraticCost(np.eye(num_vars), np.zeros(num_vars), x, is_convex=True)
+        x = prog.NewContinuousVariables(nz, "z")
+        self._cost = prog.AddQuadraticCost(np.eye(nz), np.zeros(nz), x, is_convex=True)
         self._con = prog.AddLinearConstraint(
-            np.zeros((num_rows, num_vars)), -np.ones(num_rows), np.ones(num_rows), x
+            np.zeros((num_rows, nz)), -np.ones(num_rows), np.ones(num_rows), x
         )
         self._prog = prog
         self._x = x
@@ -76,46 +90,49 @@ class WrenchQpSolver:
                 ("eps_abs", osqp_eps),
                 ("eps_rel", osqp_eps),
                 ("polishing", 0),  # (it only prints "not needed" here)
-                ("max_iter", 20000),
+                ("max_iter", 200000),  # saturated pushes take up to ~1e5 (README)
                 ("adaptive_rho", 1),
             ):
                 self._options.SetOption(sid, name, value)
         else:
-            # Clarabel's default static regularization (1e-8) perturbs this QP, whose
-            # Hessian spans Q_c = 1e6 to Q_bal = 1e-3, by tens of newtons; 1e-12 and tight
-            # tolerances make it agree with the active-set solution to 1e-3 N.
             self._solver = ClarabelSolver()
             sid = ClarabelSolver.id()
             for name, value in (
-                ("static_regularization_constant", 1e-12),
-                ("tol_gap_abs", 1e-12),
-                ("tol_gap_rel", 1e-12),
-                ("tol_feas", 1e-12),
+                ("tol_gap_abs", clarabel_tol),
+                ("tol_gap_rel", clarabel_tol),
+                ("tol_feas", clarabel_tol),
             ):
                 self._options.SetOption(sid, name, value)
 
     def solve(self, qp: QpData, x0: np.ndarray | None = None) -> QpSolution:
         """Solve ``qp``; ``x0`` is a warm start (used by OSQP)."""
-        shift = np.zeros(self.num_vars) if qp.x_shift is None else qp.x_shift
-        if self.backend == "daqp":
-            return self._solve_daqp(qp, shift)
-        # The iterative back ends take the pinned wrenches as exact (QpData.decoupled):
-        # their tolerances scale with the largest terms, and the free end effectors'
-        # weight would leave tens of newtons in them. (The shift holds the pins.)
+        shift = np.zeros(self._nz) if qp.x_shift is None else qp.x_shift
+        # Every back end solves the same problem: the pinned wrenches exact
+        # (QpData.decoupled; a no-op when the tick's balance_qp already did it).
         d = qp.decoupled()
+        if self.backend == "daqp":
+            return self._solve_daqp(d, shift)
         g, lb, ub = d.shifted()
         self._cost.evaluator().UpdateCoefficients(d.H, g, 0.0, is_convex=True)
         self._con.evaluator().UpdateCoefficients(d.A, lb, ub)
-        guess = np.zeros(self.num_vars) if x0 is None else x0 - shift
+        guess = np.zeros(self._nz)
+        if x0 is not None:  # the last solution's wrenches, and their slack here
+            guess = with_slack(d, x0) - shift
         result = self._solver.Solve(self._prog, guess, self._options)
-        y = np.asarray(result.get_x_val(), dtype=float)
-        x = y + shift
-        ok = result.is_success() and bool(np.all(np.isfinite(x)))
+        z = np.asarray(result.get_x_val(), dtype=float)
+        ok = result.is_success() and bool(np.all(np.isfinite(z)))
         details = result.get_solver_details()
         iters = int(details.iter) if self.backend == "osqp" else int(details.iterations)
-        return QpSolution(
-            x, y, ok, iters, float(details.solve_time), str(result.get_solution_result())
+        return self._solution(
+            z, shift, ok, iters, float(details.solve_time), str(result.get_solution_result())
         )
+
+    def _solution(
+        self, z: np.ndarray, shift: np.ndarray, ok: bool, iters: int, t: float, status: str
+    ) -> QpSolution:
+        n = self.num_vars
+        y = z[:n]
+        return QpSolution(y + shift[:n], y, z[n:] + shift[n:], ok, iters, t, status)
 
     def _solve_daqp(self, qp: QpData, shift: np.ndarray) -> QpSolution:
         """DAQP on the QP in the shifted variables y = x - x_shift (bounds finite, +-1e30
@@ -130,19 +147,18 @@ class WrenchQpSolver:
             model = daqp.Model()
             flag, _ = model.setup(qp.H, g_s, qp.A, hi, lo, self._sense)
             if flag < 0:
-                zero = np.zeros(self.num_vars)
-                return QpSolution(shift.copy(), zero, False, 0, 0.0, f"daqp setup exitflag {flag}")
+                zero = np.zeros(self._nz)
+                return self._solution(zero, shift, False, 0, 0.0, f"daqp setup exitflag {flag}")
             self._model = model
         else:
             model.update(H=qp.H, f=g_s, A=qp.A, bupper=hi, blower=lo)
-        y, _, exitflag, info = model.solve()
-        x = y + shift
-        ok = exitflag >= 1 and math.isfinite(x.sum())  # (a sum beyond 1e308 fails too)
+        z, _, exitflag, info = model.solve()
+        ok = exitflag >= 1 and math.isfinite((z + shift).sum())  # (beyond 1e308 fails too)
         if not ok:
             self._model = None
-        return QpSolution(
-            x,
-            y,
+        return self._solution(
+            z,
+            shift,
             ok,
             info["iterations"],
             info["solve_time"] + info["setup_time"],

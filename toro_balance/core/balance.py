@@ -24,7 +24,7 @@ from .impedance import impedance_wrenches
 from .rotation import quat_to_matrix, quats_to_matrices
 from .spatial import mat_mat, mat_t_vec, rotated_grasp_matrix
 from .torque import null_space_pd, null_space_torque, torque_mapping
-from .wrench_qp import assemble_qp, pinned_values, residuals, shift_point, shifted_qp
+from .wrench_qp import assemble_qp, decouple, pinned_values, residuals, shift_point, shifted_qp
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
@@ -204,7 +204,8 @@ def balance_qp(
 
     Returns:
         (p_WC, J (12), G (7), W_c (6,) of (25), targets (Psi, 6) = F^d + F^imp of (20),
-        tau_null (n,) of (37), the QP H, g, A, lb, ub, x_shift, pinned of ``wrench_qp``,
+        tau_null (n,) of (37), the QP H, g, A, lb, ub (the pinned wrenches decoupled,
+        ``wrench_qp.decouple``), x_shift, pinned of ``wrench_qp``,
         and its shifted form g_s, lo, hi (``wrench_qp.shifted_qp``)).
     """
     k = p_WE.shape[0]
@@ -257,6 +258,8 @@ def balance_qp(
     )  # fmt: skip
     pinned = pinned_values(w, free, targets)
     x_shift = shift_point(G, W_c, pinned)
+    if not np.isnan(pinned).all():
+        H, g, A, lb, ub = decouple(H, g, A, lb, ub, pinned)
     g_s, lo, hi = shifted_qp(H, g, A, lb, ub, x_shift)
     return p_WC, J, G, W_c, targets, tau_null, H, g, A, lb, ub, x_shift, pinned, g_s, lo, hi
 
@@ -282,8 +285,8 @@ def balance_torques(
 
     Args:
         y, x_shift: the QP's solution in shifted variables and the shift (F = y +
-            x_shift, in world); ``solved``: whether the QP succeeded; else F_fallback
-            (the last valid solution) is used.
+            x_shift over the 6 Psi wrench variables, in world); ``solved``: whether the
+            QP succeeded; else F_fallback (the last valid solution) is used.
         J, ff2, tau_null: (12), the feed-forward of (35) and the null-space torque (37).
         servo: joints that get no torque (their own position servo holds them);
             tau_max: the limits [N m].
@@ -294,7 +297,8 @@ def balance_torques(
         +-tau_max, the number of joints clamped, |delta_c| of (29), |delta_int| of (28),
         F in the local contact frames (6 Psi,)).
     """
-    F = y + x_shift if solved else F_fallback.copy()
+    nF = 6 * R_WE.shape[0]
+    F = y[:nF] + x_shift[:nF] if solved else F_fallback.copy()
     tau_cmd = torque_mapping(J, ff2, F) + tau_null
     saturated = 0
     tau = np.empty_like(tau_cmd)

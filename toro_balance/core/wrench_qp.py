@@ -1,22 +1,30 @@
 """The wrench distribution QP (26)-(33) as dense matrices (numpy only).
 
-Decision variable: F^opt = (F_1, ..., F_Psi), each F_i = (f_i, tau_i) in world [N, N m],
-about the end effector's contact frame origin. The problem is
+Decision variables: F^opt = (F_1, ..., F_Psi), each F_i = (f_i, tau_i) in world [N, N m],
+about the end effector's contact frame origin, and the CoM task's slack delta_c of (29)
+(6). With z = (F, delta_c) the problem is
 
-    min 1/2 F^T H F + g^T F   s.t.   lb <= A F <= ub
+    min 1/2 z^T H z + g^T z   s.t.   lb <= A z <= ub
 
 with the cost of (26):
 
 * wrench distribution task (27): sum_i |F_i - F_i^bal|^2 weighted by w_i Q_bal,i,
 * interaction impedance task (28): sum_i |F_i - F_i^ctrl|^2 weighted by (1 - w_i) Q_int,i
-  (Q_int,i replaced by ``free_weight`` for an end effector marked free: one that pushes
-  on nothing fixed, whose (28) must not be relaxed for (29)),
-* CoM task (29): |G~ F - W_c|^2 weighted by Q_c,
+  (for an end effector marked free, one that pushes on nothing fixed and whose (28) must
+  not be relaxed for (29): held exactly at F_i^ctrl while wholly in the impedance task,
+  :func:`decouple`; weighted ``free_weight``, moving log-linearly to Q_int,i, while it
+  is blended towards balancing),
+* CoM task (29): |delta_c|^2 weighted by Q_c, with G~ F - delta_c = W_c as 6 equality
+  rows (the last rows of A),
 
 where w_i in [0, 1]^6 is the task assignment per local wrench DoF (1 = balancing) and
 the weights act in the local contact frames. The rows of A are the contact model
-(30)-(32) of each end effector (relaxed by its assignment, ``core.contact``) and the
-joint torque limits (33) on tau = J^T (ff - F) + tau_offset.
+(30)-(32) of each end effector (relaxed by its assignment, ``core.contact``), the
+joint torque limits (33) on tau = J^T (ff - F) + tau_offset, and (29). Eliminating
+delta_c gives the same minimizer with the cost |G~ F - W_c|^2_Qc; kept as a variable,
+the Hessian is block diagonal, which the first-order back end (OSQP) needs: condensed,
+Q_c = 1e6 against Q_bal = 1e-3 makes it 1e9-conditioned. Every back end solves this
+form.
 """
 
 from __future__ import annotations
@@ -64,41 +72,25 @@ class QpData:
     lb: FloatArray
     ub: FloatArray
     blocks: dict[str, slice] = field(default_factory=dict)  # row blocks of A by name
+    num_wrench: int = 0  # the wrench variables F (6 Psi); then delta_c (6)
     # A point with G~ x = W_c exactly (the min-norm solution). Solvers work in
     # y = x - x_shift: Q_c = 1e6 against Q_bal = 1e-3 makes |g| ~ 1e9 otherwise, and
     # iterative solvers' relative tolerances then hide newtons of force.
     x_shift: FloatArray | None = None
     # Per variable, the value it is pinned at (NaN: not pinned): the wrench of a free end
-    # effector wholly in the impedance task, whose (28) weight free_weight holds it at
-    # F_int^ctrl up to Q_c / free_weight. Iterative solvers take it as exact
-    # (:meth:`decoupled`), since that weight would otherwise set their tolerances.
+    # effector wholly in the impedance task, held exactly at F_int^ctrl: every back end
+    # solves :meth:`decoupled` (the tick's QP comes decoupled already).
     pinned: FloatArray | None = None
     # (g', lb', ub') of :meth:`shifted` with infinite bounds as +-1e30 (the form dense
     # solvers take), when already computed (``shifted_qp``).
     dense: tuple[FloatArray, FloatArray, FloatArray] | None = None
 
     def decoupled(self) -> QpData:
-        """The same QP with every pinned variable fixed at its value and decoupled from
-        the others: its coupling moved into g and the bounds, its own block a unit-scale
-        quadratic with the minimum at the value, its columns of A zero (rows left without
-        coefficients dropped); ``x_shift`` kept. Without pins: the QP itself."""
+        """The same QP with every pinned variable fixed at its value (:func:`decouple`);
+        ``x_shift`` kept. Without pins: the QP itself."""
         if self.pinned is None or not np.isfinite(self.pinned).any():
             return self
-        p = np.isfinite(self.pinned)
-        r = ~p
-        t = self.pinned[p]
-        H, g, A = self.H.copy(), self.g.copy(), self.A.copy()
-        g[r] += H[np.ix_(r, p)] @ t
-        scale = float(np.median(np.diag(H)[r])) if r.any() else 1.0
-        H[np.ix_(r, p)] = 0.0
-        H[np.ix_(p, r)] = 0.0
-        H[np.ix_(p, p)] = scale * np.eye(int(p.sum()))
-        g[p] = -scale * t
-        At = A[:, p] @ t
-        lb, ub = self.lb - At, self.ub - At
-        A[:, p] = 0.0
-        empty = ~A.any(axis=1)
-        lb[empty], ub[empty] = -np.inf, np.inf
+        H, g, A, lb, ub = decouple(self.H, self.g, self.A, self.lb, self.ub, self.pinned)
         return replace(self, H=H, g=g, A=A, lb=lb, ub=ub, pinned=None, dense=None)
 
     def shifted(self) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -107,6 +99,42 @@ class QpData:
             return self.g, self.lb, self.ub
         Ax = self.A @ self.x_shift
         return self.g + self.H @ self.x_shift, self.lb - Ax, self.ub - Ax
+
+
+@jit
+def decouple(
+    H: FloatArray, g: FloatArray, A: FloatArray, lb: FloatArray, ub: FloatArray, pinned: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """(H, g, A, lb, ub) with every variable that ``pinned`` gives a value (not NaN) fixed
+    there and decoupled from the others: its coupling moved into g and the bounds, its
+    own block a unit-scale quadratic (the median of the free diagonal) with the minimum
+    at the value, its columns of A zero (rows left without coefficients unbounded).
+    Every QP back end solves this form: a pinned wrench is exact, not weighted."""
+    p = ~np.isnan(pinned)
+    r = ~p
+    pi = np.flatnonzero(p)
+    ri = np.flatnonzero(r)
+    t = pinned[pi]
+    H = H.copy()
+    g = g.copy()
+    A = A.copy()
+    g[ri] += H[ri][:, pi] @ t
+    scale = float(np.median(np.diag(H)[ri])) if ri.size else 1.0
+    for i in pi:
+        H[i, :] = 0.0
+        H[:, i] = 0.0
+        H[i, i] = scale
+        g[i] = -scale * pinned[i]
+    At = A[:, pi] @ t
+    lb = lb - At
+    ub = ub - At
+    for i in pi:
+        A[:, i] = 0.0
+    for k in range(A.shape[0]):
+        if not (A[k] != 0.0).any():
+            lb[k] = -np.inf
+            ub[k] = np.inf
+    return H, g, A, lb, ub
 
 
 @jit
@@ -186,7 +214,7 @@ def assemble_qp(
     tau_max: FloatArray,
     torque_rows: NDArray[np.intp],
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """H, g, A, lb, ub of (26)-(33) (module docstring).
+    """H, g, A, lb, ub of (26)-(33) in z = (F, delta_c) (module docstring).
 
     Args:
         G: (6, 6 Psi) rotated grasp matrix (7).
@@ -206,9 +234,10 @@ def assemble_qp(
     """
     k = R_WE.shape[0]
     nx = 6 * k
-    GQ = G.T * Q_c
-    H = GQ @ G
-    g = -(GQ @ W_c)
+    H = np.zeros((nx + 6, nx + 6))
+    g = np.zeros(nx + 6)
+    for j in range(6):
+        H[nx + j, nx + j] = Q_c[j]
     for i in range(k):
         R = R_WE[i]
         for h in range(2):  # force, torque
@@ -219,8 +248,8 @@ def assemble_qp(
             loc += qi[i, 3 * h : 3 * h + 3] * mat_t_vec(R, F_int_target[i, 3 * h : 3 * h + 3])
             g[s : s + 3] -= mat_vec(R, loc)
     n_contact = ROWS_PER_CONTACT * k
-    n_rows = n_contact + torque_rows.size
-    A = np.zeros((n_rows, nx))
+    n_rows = n_contact + torque_rows.size + 6
+    A = np.zeros((n_rows, nx + 6))
     lb = np.full(n_rows, -np.inf)
     ub = np.empty(n_rows)
     ub[:n_contact] = ub_c
@@ -233,37 +262,49 @@ def assemble_qp(
     if torque_rows.size:
         base = J.T @ ff + tau_offset  # tau = base - J^T F
         for r, j in enumerate(torque_rows):
-            A[n_contact + r] = -J[:, j]
+            A[n_contact + r, :nx] = -J[:, j]
             lb[n_contact + r] = -tau_max[j] - base[j]
             ub[n_contact + r] = tau_max[j] - base[j]
+    # (29): G~ F - delta_c = W_c.
+    e = n_rows - 6
+    A[e:, :nx] = G
+    for j in range(6):
+        A[e + j, nx + j] = -1.0
+    lb[e:] = W_c
+    ub[e:] = W_c
     H = 0.5 * (H + H.T)
     return H, g, A, lb, ub
 
 
 @jit
 def shift_point(G: FloatArray, W_c: FloatArray, pinned: FloatArray) -> FloatArray:
-    """:attr:`QpData.x_shift`: the min-norm solution of G~ x = W_c over the unpinned
-    variables with the pinned ones at their values (``pinned``: NaN where not pinned;
-    over all variables without pins, or if every end effector is pinned). Any one end
-    effector's 6 columns of G~ (7) are invertible, so the unpinned ones always have full
-    rank 6."""
-    free_cols = np.flatnonzero(np.isnan(pinned))
-    if free_cols.size == 0 or free_cols.size == pinned.size:
-        return G.T @ np.linalg.solve(G @ G.T, W_c)
-    pin_cols = np.flatnonzero(~np.isnan(pinned))
+    """:attr:`QpData.x_shift` (6 Psi + 6): the min-norm solution F of G~ F = W_c over the
+    unpinned wrenches with the pinned ones at their values (``pinned`` (6 Psi + 6): NaN
+    where not pinned; over all wrenches without pins, or if every end effector is
+    pinned), and delta_c = 0. Any one end effector's 6 columns of G~ (7) are invertible,
+    so the unpinned ones always have full rank 6."""
+    nx = G.shape[1]
+    x = np.zeros(nx + 6)
+    pf = pinned[:nx]
+    free_cols = np.flatnonzero(np.isnan(pf))
+    if free_cols.size == 0 or free_cols.size == nx:
+        x[:nx] = G.T @ np.linalg.solve(G @ G.T, W_c)
+        return x
+    pin_cols = np.flatnonzero(~np.isnan(pf))
     Gr = np.ascontiguousarray(G[:, free_cols])
     Gp = np.ascontiguousarray(G[:, pin_cols])
-    x = pinned.copy()
-    x[free_cols] = Gr.T @ np.linalg.solve(Gr @ Gr.T, W_c - Gp @ pinned[pin_cols])
+    x[:nx] = pf
+    x[free_cols] = Gr.T @ np.linalg.solve(Gr @ Gr.T, W_c - Gp @ pf[pin_cols])
     return x
 
 
 @jit
 def pinned_values(w: FloatArray, free: NDArray[np.bool_], F_int_target: FloatArray) -> FloatArray:
     """:attr:`QpData.pinned`: the world target F_int^ctrl (Psi, 6) of every free end
-    effector whose assignment is wholly interaction (w = 0), NaN elsewhere (6 Psi,)."""
+    effector whose assignment is wholly interaction (w = 0), NaN elsewhere and for
+    delta_c (6 Psi + 6,)."""
     k = w.shape[0]
-    out = np.full(6 * k, np.nan)
+    out = np.full(6 * k + 6, np.nan)
     for i in range(k):
         if free[i] and not (w[i] > 0.0).any():
             out[6 * i : 6 * i + 6] = F_int_target[i]
@@ -391,6 +432,7 @@ class WrenchQpBuilder:
         blocks = {"contact": slice(0, n_contact)}
         if rows.size:
             blocks["torque"] = slice(n_contact, n_contact + rows.size)
+        blocks["com"] = slice(A.shape[0] - 6, A.shape[0])
         pinned = pinned_values(w, free_b, F_int)
         x_shift = shift_point(G, W_c, pinned)
         return QpData(
@@ -400,6 +442,7 @@ class WrenchQpBuilder:
             lb=lb,
             ub=ub,
             blocks=blocks,
+            num_wrench=6 * k,
             x_shift=x_shift,
             pinned=pinned if np.isfinite(pinned).any() else None,
         )
@@ -482,7 +525,18 @@ def residuals(
     return math.sqrt(float(np.sum(r * r))), math.sqrt(di2)
 
 
+def with_slack(qp: QpData, F: FloatArray) -> FloatArray:
+    """z = (F, delta_c) for wrenches ``F`` (6 Psi,): delta_c = G~ F - W_c from the rows
+    of (29)."""
+    if F.size == qp.A.shape[1]:
+        return F
+    n = qp.num_wrench
+    eq = qp.blocks.get("com", slice(qp.A.shape[0] - 6, qp.A.shape[0]))
+    return np.concatenate((F, qp.A[eq, :n] @ F - qp.lb[eq]))
+
+
 def max_violation(qp: QpData, x: FloatArray) -> float:
-    """Largest violation of lb <= A x <= ub (0 when feasible)."""
-    Ax = qp.A @ x
+    """Largest violation of lb <= A z <= ub (0 when feasible) for z = ``x``, or for the
+    wrenches ``x`` with their delta_c (:func:`with_slack`)."""
+    Ax = qp.A @ with_slack(qp, x)
     return float(max(0.0, np.max(Ax - qp.ub), np.max(qp.lb - Ax)))
