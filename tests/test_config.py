@@ -23,10 +23,13 @@ def test_defaults_are_table_1_and_name_no_robot():
     assert generic.controller.balancer.base_body == ""
     assert generic.controller.balancer.servo_joints == [] and generic.posture.joints == {}
     # TORO's frames, hands and posture come from its settings file, as a user's would.
+    assert generic.controller.balancer.D_c == [169.0, 102.0, 0.0]  # Table 1
     b = scenario_from_data({}).controller.balancer
     assert b.base_body == "pelvis" and b.servo_joints == ["neck_yaw", "neck_pitch"]
     assert b.K_c == [1500.0, 1500.0, 3000.0]
-    assert b.D_c == [169.0, 102.0, 0.0]
+    # TORO's settings raise the CoM damping (no joint friction in the simulation; the
+    # README's departures table).
+    assert b.D_c == [270.0, 270.0, 380.0]
     assert b.L_c == [200.0, 100.0, 100.0]
     assert b.B_c == [15.0, 17.0, 10.0]
     feet = [e for e in b.end_effectors if e.name.endswith("foot")]

@@ -101,3 +101,43 @@ def test_long_runs_move_their_logs_to_disk_and_get_them_back_whole(monkeypatch):
         keep = np.setdiff1d(np.arange(x.shape[1]), wall if name == "diagnostics" else [])
         np.testing.assert_array_equal(x[:, keep], x2[:, keep])
         assert isinstance(x2, np.memmap)
+
+
+def _resident_kB() -> int:
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS"))
+
+
+def test_the_summary_reads_the_mapped_logs_in_chunks_and_gives_their_pages_back(
+    monkeypatch, tmp_path
+):
+    """summarize reads the logs READ_CHUNK samples at a time and hands each chunk's pages
+    back (analysis.release): the same summary with any chunk size, and a mapped array
+    that was read whole no longer counts in the resident memory, with its values (and a
+    changed sample) intact."""
+    from toro_balance import analysis
+    from toro_balance.config import load_scenario
+    from toro_balance.diagram import build_diagram
+    from toro_balance.resources import scenario_path
+
+    scenario = load_scenario(scenario_path("stand"), ["duration=0.6"])
+    result = analysis.simulate(build_diagram(scenario), 0.6)
+    whole = analysis.summarize(result)
+    monkeypatch.setattr(analysis, "READ_CHUNK", 7)
+    chunked = analysis.summarize(result)
+    for key in ("real_time_factor",):
+        whole.pop(key), chunked.pop(key)
+    assert chunked == whole
+
+    path = tmp_path / "big.bin"
+    np.arange(5_000_000, dtype=np.float64).tofile(path)  # 40 MB
+    m = np.memmap(path, dtype=np.float64, mode="c", shape=(5_000_000,))
+    before = _resident_kB()
+    total = float(m.sum())
+    m[3] = -1.0
+    read = _resident_kB()
+    analysis.release(m)
+    after = _resident_kB()
+    assert read - before > 30_000  # the 40 MB are resident once read ...
+    assert read - after > 30_000  # ... and given back
+    assert m[3] == -1.0 and float(m.sum()) == total - 4.0

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import math
 import os
 import shutil
 import tempfile
@@ -167,21 +166,51 @@ def _window(times: np.ndarray, t0: float, t1: float) -> np.ndarray:
     return (times >= t0 - 1e-9) & (times <= t1 + 1e-9)
 
 
+# Samples of a log read at a time by the summary's helpers; after each chunk the pages
+# of the mapped logs go back to the kernel (``release``), so reading an hour's logs
+# does not hold them in memory.
+READ_CHUNK = 20000
+
+
+def release(*arrays: np.ndarray) -> None:
+    """Give the resident pages of memory-mapped logs back to the kernel (Linux's
+    MADV_PAGEOUT: clean pages are dropped and re-read from the file when touched, changed
+    ones kept); anything else is left alone."""
+    for a in arrays:
+        mm = getattr(a, "_mmap", None)
+        if mm is not None:
+            try:
+                mm.madvise(_MADV_PAGEOUT)
+            except (OSError, ValueError):  # (not Linux >= 5.4, or a closed map)
+                pass
+
+
+_MADV_PAGEOUT = 21  # <linux/mman.h> (Python's mmap module does not name it before 3.13)
+
+
+def _chunks(n: int) -> Iterator[slice]:
+    for i in range(0, n, READ_CHUNK):
+        yield slice(i, min(n, i + READ_CHUNK))
+
+
 def com_trajectory(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(times, measured CoM (n, 3), desired CoM (n, 3)) from the logs."""
     st = result.station
     plant = st.robot_plant
     ctx = plant.CreateDefaultContext()
     ts, xs = result.logs["state"]
-    nq = plant.num_positions()
-    com = np.empty((len(ts), 3))
-    for k, x in enumerate(xs):
-        plant.SetPositions(ctx, x[:nq])
-        com[k] = plant.CalcCenterOfMassPositionInWorld(ctx)
     tr, ref = result.logs["reference"]
-    des = ref[:, 0:3]
+    nq = plant.num_positions()
     n = min(len(ts), len(tr))
-    return ts[:n], com[:n], des[:n]
+    com = np.empty((n, 3))
+    des = np.empty((n, 3))
+    for c in _chunks(n):
+        for k, x in enumerate(xs[c], start=c.start):
+            plant.SetPositions(ctx, x[:nq])
+            com[k] = plant.CalcCenterOfMassPositionInWorld(ctx)
+        des[c] = ref[c, 0:3]
+        release(xs, ref)
+    return np.array(ts[:n]), com, des
 
 
 def hip_error_deg(result: RunResult) -> tuple[np.ndarray, np.ndarray]:
@@ -193,11 +222,15 @@ def hip_error_deg(result: RunResult) -> tuple[np.ndarray, np.ndarray]:
     ).floating_positions_start()
     n = min(len(ts), len(ref))
     err = np.empty(n)
-    for k in range(n):
-        q = xs[k, qs : qs + 4] / np.linalg.norm(xs[k, qs : qs + 4])
-        qd = ref[k, 9:13] / np.linalg.norm(ref[k, 9:13])
-        err[k] = math.degrees(2.0 * math.acos(min(1.0, abs(float(q @ qd)))))
-    return ts[:n], err
+    for c in _chunks(n):
+        q = np.array(xs[c, qs : qs + 4])
+        qd = np.array(ref[c, 9:13])
+        release(xs, ref)
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        qd /= np.linalg.norm(qd, axis=1, keepdims=True)
+        dot = np.minimum(1.0, np.abs(np.sum(q * qd, axis=1)))
+        err[c] = np.degrees(2.0 * np.arccos(dot))
+    return np.array(ts[:n]), err
 
 
 def estimator_errors(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -213,11 +246,16 @@ def estimator_errors(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndar
     base = plant.GetBodyByName(st.base_body)
     qs = base.floating_positions_start()
     # Both logs hold the state of TORO alone (the controller plant's layout).
-    pos = np.linalg.norm(xe[:n, qs + 4 : qs + 7] - xs[:n, qs + 4 : qs + 7], axis=1)
-    qe = xe[:n, qs : qs + 4] / np.linalg.norm(xe[:n, qs : qs + 4], axis=1, keepdims=True)
-    qt = xs[:n, qs : qs + 4] / np.linalg.norm(xs[:n, qs : qs + 4], axis=1, keepdims=True)
-    dot = np.clip(np.abs(np.sum(qe * qt, axis=1)), 0.0, 1.0)
-    return ts[:n], pos, np.degrees(2.0 * np.arccos(dot))
+    pos = np.empty(n)
+    rot = np.empty(n)
+    for c in _chunks(n):
+        e, x = np.array(xe[c, qs : qs + 7]), np.array(xs[c, qs : qs + 7])
+        release(xe, xs)
+        pos[c] = np.linalg.norm(e[:, 4:7] - x[:, 4:7], axis=1)
+        qe = e[:, 0:4] / np.linalg.norm(e[:, 0:4], axis=1, keepdims=True)
+        qt = x[:, 0:4] / np.linalg.norm(x[:, 0:4], axis=1, keepdims=True)
+        rot[c] = np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(qe * qt, axis=1)), 0.0, 1.0)))
+    return np.array(ts[:n]), pos, rot
 
 
 def joint_groups(station: Station) -> dict[str, list[str]]:
@@ -278,6 +316,15 @@ def torque_limit_excess(result: RunResult) -> dict[str, Any] | None:
     return out
 
 
+def _columns(x: np.ndarray, cols: slice | int) -> np.ndarray:
+    """A copy of ``x[:, cols]``, read in chunks (``release`` after each)."""
+    out = np.empty((x.shape[0],) + np.empty((1, x.shape[1]))[:, cols].shape[1:])
+    for c in _chunks(x.shape[0]):
+        out[c] = x[c, cols]
+        release(x)
+    return out
+
+
 def _stat(x: np.ndarray, f: Callable[[np.ndarray], Any]) -> float | None:
     return float(f(x)) if x.size else None
 
@@ -299,9 +346,10 @@ def summarize(result: RunResult) -> dict[str, Any]:
     tw, W = result.logs["contact_wrenches"]
     after_w = tw >= settle
     last_w = _window(tw, T - 0.5, T)
+    fz_all = _columns(W, slice(2, None, 6))
     for i, name in enumerate(st.ee_names):
         Fi = W[:, 6 * i : 6 * i + 6]
-        fz = Fi[:, 2]
+        fz = fz_all[:, i]
         entry: dict[str, Any] = {
             "fz_min": _stat(fz[after_w], np.min),
             "fz_max": _stat(fz[after_w], np.max),
@@ -328,7 +376,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
         if len(D):
             qp_failures = int(D[-1, DIAG.index("qp_failures_total")])
             contacts_lost = int(D[-1, DIAG.index("contacts_lost")])
-            ticks = D[:, DIAG.index("tick_time_s")] * 1e6
+            ticks = _columns(D, DIAG.index("tick_time_s")) * 1e6
             ticks = ticks[ticks > 0]
             if ticks.size:
                 tick = {
@@ -348,6 +396,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
                 else None
             )
 
+    release(*(x for _, x in result.logs.values()))
     return {
         "scenario": sc.description,
         "controller": sc.controller.type,
@@ -369,9 +418,14 @@ def summarize(result: RunResult) -> dict[str, Any]:
 
 
 def save_log(result: RunResult, path: str) -> None:
-    """All logged signals as an ``.npz`` (``<name>_t`` times, ``<name>`` samples x k)."""
-    arrays = {}
-    for name, (t, x) in result.logs.items():
-        arrays[f"{name}_t"] = t
-        arrays[name] = x
-    np.savez_compressed(path, **arrays)
+    """All logged signals as an ``.npz`` (``<name>_t`` times, ``<name>`` samples x k),
+    compressed as ``numpy.savez_compressed`` writes it; one array at a time, the pages of
+    the mapped logs given back after each (``release``)."""
+    import zipfile  # noqa: PLC0415
+
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+        for name, (t, x) in result.logs.items():
+            for key, a in ((f"{name}_t", t), (name, x)):
+                with zf.open(key + ".npy", "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.asarray(a), allow_pickle=False)
+                release(a)
