@@ -161,6 +161,25 @@ def test_headless_chromium_renders_the_robot(replay, tmp_path):
     centre = img[h // 4 : 3 * h // 4, 2 * w // 5 : 3 * w // 5]
     corner = img[5:40, 5:40].reshape(-1, 3).mean(axis=0)
     assert np.abs(centre - corner).sum(axis=2).max() > 0.3
+    # The default camera frames the robot (front left, 3 m): its blue legs and dark
+    # joints (nothing else in the scene has those colours) span over a quarter of the
+    # picture's height, around its middle; from 10 m they would span less than 10 %.
+    r, b = img[..., 0], img[..., 2]
+    robot = ((b > 0.45) & (b - r > 0.25)) | (img.max(axis=2) < 0.3)
+    robot[:25] = False  # (Meshcat's "Open Controls" bar)
+    ys, xs = np.nonzero(robot)
+    assert robot.mean() > 0.002
+    assert (ys.max() - ys.min()) / h > 0.25
+    assert 0.2 < ys.mean() / h < 0.8 and 0.2 < xs.mean() / w < 0.8
+
+
+def test_force_arrows_draw_the_weight_shorter_than_the_robot():
+    """Measured (Drake's ContactVisualizer) and commanded forces share one scale, at
+    which TORO's weight is less than its height (1.7 m)."""
+    from toro_balance.systems import visualization as vis
+
+    assert vis.FORCE_SCALE == 1.0 / vis.NEWTONS_PER_METER
+    assert 76.4 * 9.81 / vis.NEWTONS_PER_METER < 1.7
 
 
 def test_live_example_is_importable():

@@ -619,11 +619,9 @@ def _finish(p: _Robot, scenario: Scenario, meshcat: Meshcat | None, interactive:
         )
 
     if meshcat is not None:
-        from pydrake.visualization import AddDefaultVisualization
+        from .systems.visualization import BalanceVisualizer, add_robot_visualization
 
-        from .systems.visualization import BalanceVisualizer
-
-        AddDefaultVisualization(builder, meshcat=meshcat)
+        add_robot_visualization(builder, plant, meshcat, p.base_body)
         if p.balancer is not None:
             vis = builder.AddNamedSystem(
                 "balance_visualizer", BalanceVisualizer(meshcat, p.robot_plant, p.ee_cfg)

@@ -10,11 +10,28 @@ import numpy as np  # noqa: E402
 
 from .analysis import RunResult, com_trajectory  # noqa: E402
 
+# The measured wrench is averaged over this window before its CoP is taken: a point
+# contact that jumps between a pad's corners (a hand on the bar) has a CoP only on
+# average; the feet's, already smooth, do not change at the paper's time scale.
+MEASURED_COP_WINDOW = 0.1  # [s]
+
+
+def _moving_mean(t: np.ndarray, x: np.ndarray, window: float) -> np.ndarray:
+    """Centred moving mean of the rows of ``x`` over ``window`` seconds (uniform ``t``)."""
+    if len(t) < 2:
+        return x
+    k = max(1, int(round(window / float(t[1] - t[0]))))
+    kernel = np.ones(k) / k
+    return np.column_stack([np.convolve(c, kernel, mode="same") for c in x.T])
+
 
 def plot_result(result: RunResult, path: str) -> None:
     """CoM (desired dashed, measured red), and per end effector the normal force and
-    CoP in its local frame (commanded blue, measured red), as in Figs. 8c-11c. A grasp
-    (the box's welds) is bilateral: its measured force is drawn, but no measured CoP."""
+    CoP in its local frame (measured red, commanded blue drawn over it), as in Figs.
+    8c-11c. A CoP is drawn only while its contact carries at least half its f_min (below
+    it the CoP is ill-conditioned, the paper's remark in 5.4); the measured one from the
+    wrench averaged over ``MEASURED_COP_WINDOW``. A grasp (the box's welds) is bilateral:
+    its measured force is drawn, but no measured CoP."""
     st = result.station
     ts, com, des = com_trajectory(result)
     n_ee = len(st.ee_names)
@@ -28,19 +45,22 @@ def plot_result(result: RunResult, path: str) -> None:
     tw, W = result.logs["contact_wrenches"]
     cmd = result.logs.get("wrench_command")
     grasped = set(st.monitor.grasped)
+    f_min = {e.name: e.f_min for e in st.scenario.controller.balancer.end_effectors}
     for i, name in enumerate(st.ee_names):
-        Fm = W[:, 6 * i : 6 * i + 6]
-        series = [("measured", "r-", tw, Fm)]
+        Fm = np.array(W[:, 6 * i : 6 * i + 6])
+        series = [("measured", "r-", 1.6, tw, _moving_mean(tw, Fm, MEASURED_COP_WINDOW), Fm)]
         if cmd is not None:
-            series.insert(0, ("commanded", "b-", cmd[0], cmd[1][:, 6 * i : 6 * i + 6]))
-        for label, style, t, F in series:
-            fz = F[:, 2]
-            safe = np.where(np.abs(fz) > 5.0, fz, np.nan)
-            axes[0, 1 + i].plot(t, fz, style, label=label)
+            Fc = np.array(cmd[1][:, 6 * i : 6 * i + 6])
+            series.append(("commanded", "b-", 1.0, cmd[0], Fc, Fc))
+        load = 0.5 * f_min.get(name, 10.0)
+        for label, style, lw, t, F_cop, F in series:
+            axes[0, 1 + i].plot(t, F[:, 2], style, lw=lw, label=label)
             if label == "measured" and i in grasped:
                 continue
-            axes[1, 1 + i].plot(t, -F[:, 4] / safe, style)
-            axes[2, 1 + i].plot(t, F[:, 3] / safe, style)
+            fz = F_cop[:, 2]
+            safe = np.where(fz >= load, fz, np.nan)
+            axes[1, 1 + i].plot(t, -F_cop[:, 4] / safe, style, lw=lw)
+            axes[2, 1 + i].plot(t, F_cop[:, 3] / safe, style, lw=lw)
         axes[0, 1 + i].set_title(name)
         axes[0, 1 + i].set_ylabel("f_z [N]")
         axes[1, 1 + i].set_ylabel("CoP x [m]")

@@ -3,15 +3,18 @@
 Each layer lives under its own Meshcat path, so it can be toggled in the viewer's
 scene tree (Open Controls -> Scene -> toro_balance):
 
-* ``/toro_balance/wrench_cmd/<ee>``: F^opt's force at each end effector (1 mm per N);
+* ``/toro_balance/wrench_cmd/<ee>``: F^opt's force at each end effector (1 m per
+  ``NEWTONS_PER_METER`` N, the measured forces' scale);
 * ``/toro_balance/com`` (red) and ``/toro_balance/com_desired`` (green), and their
   ground projections ``com_ground`` / ``com_desired_ground``;
 * ``/toro_balance/cop/<ee>``: the commanded CoP of each end effector with a normal force;
 * ``/toro_balance/support_polygon``: the convex hull of the balancing feet's rectangles
   projected on the ground.
 
-Measured contact forces are Drake's ContactVisualizer (added with the robot's
-visualizer). Everything is also written into a Meshcat recording when one is running
+Measured contact forces are Drake's ContactVisualizer (:func:`add_robot_visualization`,
+with the robot's visualizer), at the same scale: the robot's weight is 0.75 m of arrow
+in all, less than its height. The camera starts at the robot's front left, 3 m from it.
+Everything is also written into a Meshcat recording when one is running
 (``time_in_recording``), so ``--html`` replays show it.
 """
 
@@ -20,8 +23,10 @@ from __future__ import annotations
 import numpy as np
 from pydrake.geometry import Cylinder, Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import Context, EventStatus
+from pydrake.systems.framework import Context, DiagramBuilder, EventStatus
+from pydrake.visualization import ApplyVisualizationConfig, VisualizationConfig
 
 from ..config import EndEffectorConfig
 from ..core.contact import convex_hull_2d
@@ -29,7 +34,31 @@ from ..signals import ReferenceLayout
 from .leaf import SUCCEEDED, Leaf
 
 ROOT = "/toro_balance"
-FORCE_SCALE = 0.001  # [m/N]
+NEWTONS_PER_METER = 1000.0  # the scale of every force arrow [N/m]
+FORCE_SCALE = 1.0 / NEWTONS_PER_METER  # [m/N]
+NEWTON_METERS_PER_METER = 100.0  # the scale of the measured contact moments [N m/m]
+
+
+def add_robot_visualization(
+    builder: DiagramBuilder, plant: MultibodyPlant, meshcat: Meshcat, base_body: str
+) -> None:
+    """Drake's robot visualizers (``ApplyVisualizationConfig``) with the measured contact
+    forces at ``NEWTONS_PER_METER``, and the camera at the robot's front left, 3 m from
+    its base at the default pose, looking at it."""
+    ApplyVisualizationConfig(VisualizationConfig(publish_contacts=False), builder, meshcat=meshcat)
+    ContactVisualizer.AddToBuilder(
+        builder,
+        plant,
+        meshcat,
+        ContactVisualizerParams(
+            newtons_per_meter=NEWTONS_PER_METER, newton_meters_per_meter=NEWTON_METERS_PER_METER
+        ),
+    )
+    ctx = plant.CreateDefaultContext()
+    p = plant.GetBodyByName(base_body).EvalPoseInWorld(ctx).translation()
+    target = np.array([p[0], p[1], 0.8 * p[2]])
+    # Front left: along +x (the robot's forward) and +y (its left), a little above.
+    meshcat.SetCameraPose(target + np.array([2.1, 2.0, 0.6]), target)
 
 
 class BalanceVisualizer(Leaf):
