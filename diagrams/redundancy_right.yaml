@@ -8,7 +8,7 @@
 # The planner's desired distribution F^d_bal (27) is the one it gives every scenario: the
 # weight split evenly over the fully balancing end effectors (the feet), 0 for the hand
 # (it balances in one DoF only). How much the bar carries, the feet's split and the CoPs
-# are the QP's own choice under Table 1's weights (README, "Results").
+# are the QP's own choice under Table 1's weights (docs/results.md).
 # The variant with the static equilibrium as F^d (the bar carrying the CoM's whole
 # moment, m g 0.17 m / 1.421 m = 89.7 N, the feet taking its reaction in friction):
 #   toro-balance run redundancy_right \

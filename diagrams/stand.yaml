@@ -11,5 +11,5 @@ controller:
     # QP is feasible (every demo scenario's summary is unchanged). Push sweep, 8
     # directions x 6 bisection steps: ratio_min 0.82, and no fall in a scan of 0.5-0.8 of
     # the bound; with Table 1's weights ratio_min is 0.84 by bisection, but a 0.8 push
-    # at 90 deg falls (survival is not monotonic in the impulse). README, "Pushes".
+    # at 90 deg falls (survival is not monotonic in the impulse). docs/robustness.md, "Pushes".
     Q_c: [1.0e+6, 1.0e+6, 1.0e+6, 1.0e+7, 1.0e+7, 1.0e+7]

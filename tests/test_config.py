@@ -28,7 +28,7 @@ def test_defaults_are_table_1_and_name_no_robot():
     assert b.base_body == "pelvis" and b.servo_joints == ["neck_yaw", "neck_pitch"]
     assert b.K_c == [1500.0, 1500.0, 3000.0]
     # TORO's settings raise the CoM damping (no joint friction in the simulation; the
-    # README's departures table).
+    # departures table, docs/results.md).
     assert b.D_c == [270.0, 270.0, 380.0]
     assert b.L_c == [200.0, 100.0, 100.0]
     assert b.B_c == [15.0, 17.0, 10.0]

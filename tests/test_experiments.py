@@ -3,7 +3,7 @@
 Thresholds are the issue's acceptance numbers, taken from the paper's section 5 (the
 simulated robot has no joint friction, so static errors should be smaller than the
 paper's 0.01-0.03 m). Where this implementation does not reach a number yet, the test
-asserts what it does reach and says so; the README's results table reports both.
+asserts what it does reach and says so; the results table (docs/results.md) reports both.
 """
 
 from __future__ import annotations
@@ -90,7 +90,7 @@ def test_redundancy_right():
     assert c["r_hand"]["fz_command_final"] == pytest.approx(hand_opt, abs=5.0)
     assert c["r_foot"]["fz_command_final"] == pytest.approx(fr_opt, abs=15.0)
     assert c["l_foot"]["fz_command_final"] == pytest.approx(fl_opt, abs=15.0)
-    # Measured: the bar carries what was commanded (within 5 N, README "Results"), in
+    # Measured: the bar carries what was commanded (within 5 N, docs/results.md), in
     # the paper's range for this pose (65 N); the feet carry m g.
     assert c["r_hand"]["fz_final"] == pytest.approx(c["r_hand"]["fz_command_final"], abs=5.0)
     assert 45.0 <= c["r_hand"]["fz_final"] <= 95.0

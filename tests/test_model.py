@@ -168,7 +168,7 @@ def test_box_lift_posture_keeps_the_arms_away_from_their_singularity():
     hanging arms (the one-axis wrist cannot pitch the hand), which made the box lift's
     CoM drift 14 mm; box_lift.yaml's posture (forearms forward, rolled a quarter turn)
     is well conditioned. Thresholds: an order of magnitude either side of what the
-    README reports (5e-4 and 0.08)."""
+    docs/results.md reports (5e-4 and 0.08)."""
     from toro_balance.config import load_scenario
     from toro_balance.diagram import set_standing_posture
     from toro_balance.resources import scenario_path

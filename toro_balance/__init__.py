@@ -9,7 +9,7 @@ toro_balance`` and the command line do not import pydrake before they need it)::
         derive_balancer_config, load_robot, stand_on_ground, ContactSite, ConfigError,
     )
 
-See the README's "Your own robot" section for the whole path.
+See docs/your-robot.md for the whole path.
 """
 
 from __future__ import annotations

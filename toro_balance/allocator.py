@@ -4,7 +4,7 @@ Drake's contact solver allocates and frees about 2,600 heap blocks in every 1 ms
 the plant. Under glibc's allocator that is 11 % of all the instructions a closed-loop
 ``stand`` runs; under mimalloc (the ``cmeel-mimalloc`` package, a dependency on Linux
 x86_64) the same simulation runs about 13 % faster, with the same results bit for bit
-(README, "Performance"). An allocator has to be in place before the process starts, so
+(docs/performance.md). An allocator has to be in place before the process starts, so
 the command line (``toro-balance``, ``python -m toro_balance.demo``) starts itself once
 more with ``LD_PRELOAD`` naming the library, before it imports anything heavy. The
 restarted process puts ``LD_PRELOAD`` back as it was, so the programs it starts (a

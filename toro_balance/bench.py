@@ -1,7 +1,7 @@
 """``toro-balance bench``: controller tick, QP back ends, real-time factors, scaling,
 start-up.
 
-Wall-clock figures on the machine it runs on; the README reports one run and how to
+Wall-clock figures on the machine it runs on; docs/performance.md reports one run and how to
 reproduce it. Nothing here is asserted by the tests except that it runs and the JSON is
 complete. The systems carry no timing code of their own (the balancer's
 ``tick_time_s`` diagnostic aside): the bench times them from outside, by wrapping their

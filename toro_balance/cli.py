@@ -291,7 +291,7 @@ def _main(argv: list[str] | None) -> int:
         "(Henze, Roa, Ott, IJRR 2016): scenarios, benchmarks, sweeps.",
         epilog="exit codes: 0 done, 1 the run failed (--require-up and a fall), 2 bad input, "
         "141 the output's reader went away. TORO_BALANCE_ALLOCATOR=auto|mimalloc|system "
-        "chooses the allocator (README, Command line). `toro-balance COMMAND --help` for a "
+        "chooses the allocator (docs/cli.md). `toro-balance COMMAND --help` for a "
         "command's options.",
     )
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)

@@ -90,7 +90,7 @@ class WrenchQpSolver:
                 ("eps_abs", osqp_eps),
                 ("eps_rel", osqp_eps),
                 ("polishing", 0),  # (it only prints "not needed" here)
-                ("max_iter", 200000),  # saturated pushes take up to ~1e5 (README)
+                ("max_iter", 200000),  # saturated pushes take up to ~1e5 (docs/balancer.md)
                 ("adaptive_rho", 1),
             ):
                 self._options.SetOption(sid, name, value)

@@ -16,9 +16,7 @@ class Leaf(LeafSystem):
     Drake's Simulator asks every system for its witness functions. For a Python
     LeafSystem the binding first looks for a Python override of
     ``DoGetWitnessFunctions``. When it finds none it does not remember that, so the
-    failed attribute lookup is repeated for every Python system at every step. Under
-    callgrind that cost 6,700 instructions per system per step: 1.7 % of all the `stand`
-    simulation's instructions (it has nine Python systems).
+    failed attribute lookup is repeated for every Python system at every step.
 
     Here the name is bound to a C++ function, so the binding records once that the
     method is not overridden. After that it calls Drake's own
