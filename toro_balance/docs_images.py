@@ -2,8 +2,8 @@
 
 Writes ``box_lift_replay.png`` (a headless chromium screenshot of a 1 s ``box_lift``
 replay at its default camera; skipped with a note when chromium is not installed) and
-``redundancy_right.png`` (the scenario's paper-style figure) into OUT_DIR
-(``docs/images`` by default).
+the paper-style figure of each experiment (``NAME.png`` for the scenarios of
+``FIGURES``) into OUT_DIR (``docs/images`` by default).
 """
 
 from __future__ import annotations
@@ -14,15 +14,18 @@ import sys
 import tempfile
 from pathlib import Path
 
+FIGURES = ("redundancy_left", "redundancy_right", "box_lift", "tracking", "mats_kick")
+
 
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     out = Path(args[0] if args else "docs/images")
     out.mkdir(parents=True, exist_ok=True)
     cli = [sys.executable, "-m", "toro_balance.cli", "run"]
-    plot = out / "redundancy_right.png"
-    subprocess.run([*cli, "redundancy_right", "--plot", str(plot)], check=True)
-    print(f"wrote {plot}")
+    for name in FIGURES:
+        plot = out / f"{name}.png"
+        subprocess.run([*cli, name, "--plot", str(plot)], check=True, capture_output=True)
+        print(f"wrote {plot}")
     browser = shutil.which("chromium") or shutil.which("chromium-browser")
     if browser is None:
         print("chromium not found: box_lift_replay.png not regenerated")
