@@ -133,6 +133,8 @@ def test_override_list_items_by_name_and_index():
         ("controller.balancer.end_effectors=[{name: a, mu: -0.4}]", "mu': must be > 0"),
         ("controller.balancer.qp_solver=qpoases", "qp_solver"),
         ("disturbances.pushes=[{bdy: pelvis}]", "unknown key 'disturbances.pushes[0].bdy'"),
+        ("controller.balancer.end_effectors=[{frame: r_sole}]", "[0].name': set the end"),
+        ("controller.balancer.end_effectors[l_hand].name=r_hand", "'r_hand' is listed twice"),
         ("disturbances.pushes=[{force_W: [1, 2]}]", "force_W': needs 3"),
         ("controller.feedforward=sometimes", "'controller.feedforward': expected true or false"),
         ("controller.balancer.feedforward=maybe", "expected true or false"),

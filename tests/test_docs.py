@@ -60,3 +60,12 @@ def test_a_results_command_runs(command):
     p = run_cli(*args)
     assert p.returncode == 0, p.stderr[-2000:]
     assert "fell                          no" in p.stdout
+
+
+def test_the_schema_page_is_generated_from_the_code():
+    """docs/schema.md is ``python -m toro_balance.docs_schema``'s output: every key of
+    the Scenario dataclasses with its type and default."""
+    from toro_balance.docs_schema import table
+
+    assert (ROOT / "docs" / "schema.md").read_text() == table()
+    assert "| `controller.balancer.end_effectors[].K` | list[float] |" in table()

@@ -36,8 +36,8 @@ class EndEffectorConfig:
     wrench (fx, fy, fz, tx, ty, tz). Defaults: Table 1, feet column.
     """
 
-    name: str = "r_foot"
-    frame: str = "r_sole"
+    name: str = ""
+    frame: str = ""
     K: list[float] = _vec(600.0, 600.0, 600.0)  # [N/m] translational stiffness K_i
     D: list[float] = _vec(30.0, 30.0, 30.0)  # [N s/m] D_i
     L: list[float] = _vec(15.0, 15.0, 15.0)  # [N m/rad] rotational stiffness Sigma_i
@@ -788,6 +788,10 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
 
     need(b.control_period > 0, "control_period", "must be > 0")
     need(bool(b.base_body), "base_body", "set the floating base body (e.g. pelvis)")
+    names = [e.name for e in b.end_effectors]
+    for i, e in enumerate(b.end_effectors):
+        need(bool(e.name), f"end_effectors[{i}].name", "set the end effector's name")
+        need(names.count(e.name) == 1, f"end_effectors[{i}].name", f"'{e.name}' is listed twice")
     for name, n, strict in (
         ("K_c", 3, True),
         ("D_c", 3, False),
