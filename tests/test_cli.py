@@ -71,6 +71,21 @@ def test_list_names_every_scenario():
         (["run", "stand", "--log", str(ROOT)], "--log: '" + str(ROOT) + "' is a directory"),
         (["run", "stand", "--plot", "/no_such_dir/f.png"], "--plot: no directory"),
         (["run", "stand", "--html", "/no_such_dir/r.html"], "--html: no directory"),
+        (["run", "stand", "--plot", "/tmp/f.pngx"], "--plot: cannot write '/tmp/f.pngx'"),
+        (["sweep", "pushes", "--plot", "/tmp/p.xyz"], "the extension must be one of"),
+        (["run", "stand", "--port", "99999"], "--port must be in 0..65535, got 99999"),
+        (
+            ["run", "stand", "--set", "controller.balancer.control_period=1e-7"],
+            "'controller.balancer.control_period': must be >= plant.time_step (0.001 s)",
+        ),
+        (
+            ["run", "stand", "--duration", "0.5", "--set", "sensors.period=10"],
+            "'sensors.period': must be <= duration (0.5 s), got 10.0",
+        ),
+        (
+            ["run", "stand", "--set", "controller.balancer.relax_torque=-5"],
+            "'controller.balancer.relax_torque': must be > 0, got -5.0",
+        ),
         (["bench", "--json", "/no_such_dir/b.json"], "--json: no directory '/no_such_dir'"),
         (["sweep", "pushes", "--json", "/no_such_dir/p.json"], "--json: no directory"),
     ],
@@ -167,3 +182,35 @@ def test_a_closed_pipe_ends_quietly():
         os.close(w)
     assert p.returncode == 141, p.stderr
     assert p.stderr.strip() == ""
+
+
+def test_the_summary_is_strict_json_when_a_value_is_undefined(tmp_path):
+    """A CoM reference 1e300 m away overflows the controller's arithmetic: the balancer
+    goes to its safe output (nan_input), the run ends normally, and the summary is
+    strict JSON with null for the undefined errors (no Infinity or NaN)."""
+    out = tmp_path / "s.json"
+    p = _run(
+        "run",
+        "stand",
+        "--duration",
+        "0.2",
+        "--summary",
+        str(out),
+        "--set",
+        "planner.com_waypoints=[{time: 0.1, offset_W: [1e300, 0, 0]}]",
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+
+    def refuse(constant):
+        raise ValueError(f"not strict JSON: {constant}")
+
+    s = json.loads(out.read_text(), parse_constant=refuse)
+    assert s["com_error_final_m"] is None
+
+
+def test_a_key_given_twice_in_a_scenario_file_is_refused(tmp_path):
+    f = tmp_path / "dup.yaml"
+    f.write_text("duration: 1.0\nduration: 2.0\n")
+    p = _run("run", str(f))
+    assert p.returncode == 2
+    assert p.stderr.strip().endswith("key 'duration' given twice") and "Traceback" not in p.stderr

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from collections.abc import Callable
@@ -61,9 +62,37 @@ def _writing(write: Callable[[], int | None]) -> int:
     return 0 if rc is None else rc
 
 
+def _strict(value: Any) -> Any:
+    """``value`` with every NaN or infinite float replaced by None (strict JSON)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_strict(v) for v in value]
+    return value
+
+
 def _write_json(path: str | None, data: dict[str, Any]) -> None:
+    """``data`` as strict JSON (no NaN or Infinity: null where a value is undefined)."""
     if path:
-        Path(path).write_text(json.dumps(data, indent=2) + "\n")
+        Path(path).write_text(json.dumps(_strict(data), indent=2, allow_nan=False) + "\n")
+
+
+def _plot_format(path: str | None) -> str | None:
+    """Why matplotlib could not write a figure to ``path`` (its extension), or None."""
+    if not path:
+        return None
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure  # noqa: PLC0415
+
+    known = Figure().canvas.get_supported_filetypes()
+    ext = Path(path).suffix.lstrip(".").lower()
+    if ext not in known:
+        return f"--plot: cannot write '{path}': the extension must be one of {', '.join(sorted(known))}"
+    return None
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
@@ -201,9 +230,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .diagram import build_diagram
     from .resources import scenario_path
 
-    why = _unwritable(args, _RUN_OUTPUTS)
+    why = _unwritable(args, _RUN_OUTPUTS) or _plot_format(args.plot)
     if why:
         return _fail(why)
+    if args.port is not None and not 0 <= args.port <= 65535:
+        return _fail(f"--port must be in 0..65535, got {args.port}")
     try:
         path = scenario_path(args.scenario)
         overrides = list(args.set or [])
@@ -347,7 +378,11 @@ def _main(argv: list[str] | None) -> int:
     sweep.add_argument("--json", metavar="OUT.json")
     sweep.add_argument("--plot", metavar="POLAR.png")
     args = parser.parse_args(argv)
-    why = _unwritable(args, ("--json", "--plot")) if args.command in ("bench", "sweep") else None
+    why = (
+        _unwritable(args, ("--json", "--plot")) or _plot_format(getattr(args, "plot", None))
+        if args.command in ("bench", "sweep")
+        else None
+    )
     if why:
         return _fail(why)
     if args.command == "sweep":

@@ -515,7 +515,20 @@ def _check(schema: Any, data: Any, key: str) -> None:
 
 
 class _Loader(yaml.SafeLoader):
-    """PyYAML's safe loader, with YAML 1.2 floats: ``6e-5`` is a number, not a string."""
+    """PyYAML's safe loader, with YAML 1.2 floats (``6e-5`` is a number, not a string),
+    and a key given twice in one mapping refused (YAML forbids it; PyYAML keeps the
+    last silently)."""
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key '{key}' given twice", key_node.start_mark
+                )
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
 
 
 _Loader.add_implicit_resolver(
@@ -671,6 +684,21 @@ def validate_scenario(s: Scenario) -> None:
     validate_estimator(s.estimator, "estimator")
     se = s.sensors
     need(se.period > 0, "sensors.period", "must be > 0")
+    step = s.plant.time_step
+    for key, period in (
+        ("controller.balancer.control_period", c.balancer.control_period),
+        ("sensors.period", se.period),
+        ("analysis.log_period", s.analysis.log_period),
+    ):
+        # A period below the plant's step would tick many times per step (or, at 1e-7
+        # s, never finish); one above the run's duration would tick once.
+        need(
+            period >= step * (1 - 1e-9),
+            key,
+            f"must be >= plant.time_step ({step} s), got {period}",
+        )
+        if key != "analysis.log_period":  # (a run shorter than it logs its start only)
+            need(period <= s.duration, key, f"must be <= duration ({s.duration} s), got {period}")
     need(len(se.imu.gyro_bias) == 3, "sensors.imu.gyro_bias", "needs 3 numbers [rad/s]")
     for key, value in (
         ("imu.orientation_noise_deg", se.imu.orientation_noise_deg),
@@ -788,6 +816,8 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
 
     need(b.control_period > 0, "control_period", "must be > 0")
     need(bool(b.base_body), "base_body", "set the floating base body (e.g. pelvis)")
+    need(b.relax_force > 0, "relax_force", f"must be > 0, got {b.relax_force}")
+    need(b.relax_torque > 0, "relax_torque", f"must be > 0, got {b.relax_torque}")
     names = [e.name for e in b.end_effectors]
     for i, e in enumerate(b.end_effectors):
         need(bool(e.name), f"end_effectors[{i}].name", "set the end effector's name")

@@ -169,6 +169,31 @@ class MultiContactBalancer(Leaf):
         limit = m.u_limit * self._cfg.torque_limit_scale
         return np.clip(u, -limit, limit)
 
+    def _safe_tick(
+        self,
+        context: Context,
+        discrete: DiscreteValues,
+        x: np.ndarray,
+        u_valid: np.ndarray,
+        t_fault: float,
+        t0: float,
+    ) -> EventStatus:
+        """Safe output: the last valid torques, decaying, plus joint damping where the
+        velocities are finite; flagged (``safe_mode``, QP skipped). The next valid input
+        resumes control."""
+        mem = discrete.get_mutable_vector(self._mem).get_mutable_value()
+        diag = discrete.get_mutable_vector(self._diag).get_mutable_value()
+        t = context.get_time()
+        if t_fault < 0:
+            t_fault = t
+        u = self._safe_torques(x, u_valid, t - t_fault)
+        diag[_QP_STATUS] = 2.0
+        diag[_SAFE] = 1.0
+        diag[_TICK] = time.perf_counter() - t0
+        mem[12 * self._n_ee + 2] = t_fault
+        discrete.get_mutable_vector(self._u).SetFromVector(u)
+        return SUCCEEDED
+
     def _detect_lost(
         self, out: TickOutput, ref: np.ndarray, w_eff: np.ndarray, lost: np.ndarray
     ) -> np.ndarray | None:
@@ -241,18 +266,7 @@ class MultiContactBalancer(Leaf):
         finite = self._alg.inputs_finite(x, ref) and (held or math.isfinite(w_raw.sum()))
         diag[_NAN] = 0.0 if finite else 1.0
         if not finite:
-            # Safe output: the last valid torques, decaying, plus joint damping where the
-            # velocities are finite; flagged. The next valid input resumes control.
-            t = context.get_time()
-            if t_fault < 0:
-                t_fault = t
-            u = self._safe_torques(x, u_valid, t - t_fault)
-            diag[_QP_STATUS] = 2.0
-            diag[_SAFE] = 1.0
-            diag[_TICK] = time.perf_counter() - t0
-            mem[12 * n_ee + 2] = t_fault
-            discrete.get_mutable_vector(self._u).SetFromVector(u)
-            return SUCCEEDED
+            return self._safe_tick(context, discrete, x, u_valid, t_fault, t0)
 
         # Blend assignment changes continuously: at most dt / blend_time per tick. (The
         # common case, the assignment held and no contact lost, compares bytes once: a
@@ -281,14 +295,20 @@ class MultiContactBalancer(Leaf):
                 r["com_v"][:] = 0.0
                 r["com_a"][:] = 0.0
 
-        out = self._alg.tick(
-            x,
-            ref,
-            w_eff,
-            F_last if initialized else None,
-            F_last if initialized else None,
-            lost if any_lost else None,
-        )
+        try:
+            out = self._alg.tick(
+                x,
+                ref,
+                w_eff,
+                F_last if initialized else None,
+                F_last if initialized else None,
+                lost if any_lost else None,
+            )
+        except np.linalg.LinAlgError:
+            # Finite inputs whose arithmetic overflows (a reference 1e300 m away): as a
+            # non-finite input.
+            diag[_NAN] = 1.0
+            return self._safe_tick(context, discrete, x, u_valid, t_fault, t0)
         n_lost = int(np.count_nonzero(lost)) if any_lost else 0
         if self._cfg.contact_loss_distance > 0 and initialized:
             newly = self._detect_lost(out, ref, w_eff, lost)
