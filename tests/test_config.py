@@ -81,7 +81,9 @@ def test_override_nested_and_list(tmp_path):
     )
     assert s.duration == 2.5
     assert s.controller.balancer.K_c == [1000.0, 1000.0, 2000.0]
-    assert load_scenario(scenario_path("stand"), ["plant.time_step=0.0005"]).plant.time_step == 0.0005
+    assert (
+        load_scenario(scenario_path("stand"), ["plant.time_step=0.0005"]).plant.time_step == 0.0005
+    )
     assert s.disturbances.pushes[0].force_W == [0.0, 300.0, 0.0]
 
 

@@ -141,3 +141,28 @@ def test_the_summary_reads_the_mapped_logs_in_chunks_and_gives_their_pages_back(
     assert read - before > 30_000  # the 40 MB are resident once read ...
     assert read - after > 30_000  # ... and given back
     assert m[3] == -1.0 and float(m.sum()) == total - 4.0
+
+
+def test_a_run_that_fails_leaves_no_log_files(monkeypatch, tmp_path):
+    """An exception during analysis.simulate (here from the simulator) removes the
+    spooled log files and propagates."""
+    import tempfile
+
+    from toro_balance import analysis
+    from toro_balance.config import load_scenario
+    from toro_balance.diagram import build_diagram
+    from toro_balance.resources import scenario_path
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    station = build_diagram(load_scenario(scenario_path("stand"), ["duration=0.2"]))
+
+    class Boom(RuntimeError):
+        pass
+
+    def advance(self, t):
+        raise Boom("the simulator failed")
+
+    monkeypatch.setattr(analysis.Simulator, "AdvanceTo", advance)
+    with pytest.raises(Boom):
+        analysis.simulate(station, 0.2)
+    assert not list(tmp_path.glob("toro_balance_logs_*"))

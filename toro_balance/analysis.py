@@ -77,6 +77,13 @@ class _LogSpool:
             fx.write(np.ascontiguousarray(log.data().T, dtype=np.float64).tobytes())
             log.Clear()
 
+    def discard(self) -> None:
+        """Close and remove the files (a run that did not finish)."""
+        for ft, fx in self._files.values():
+            ft.close()
+            fx.close()
+        shutil.rmtree(self._dir, ignore_errors=True)
+
     def arrays(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         self.flush()
         out = {}
@@ -136,22 +143,26 @@ def simulate(
     fell_height = False
     spool = _LogSpool(station, context)
     next_flush = LOG_FLUSH_PERIOD
-    with frozen_gc():
-        wall0 = time.perf_counter()
-        while t < duration - 1e-12:
-            t = min(duration, t + chunk)
-            simulator.AdvanceTo(t)
-            if t >= next_flush:
-                spool.flush()
-                next_flush += LOG_FLUSH_PERIOD
-            if progress is not None:
-                wall = time.perf_counter() - wall0
-                progress(t, duration, t / wall if wall > 0 else float("inf"))
-            if _pelvis_z(station, context) < threshold:
-                fell_height = True
-                if stop_on_fall:
-                    break
-        wall = time.perf_counter() - wall0
+    try:
+        with frozen_gc():
+            wall0 = time.perf_counter()
+            while t < duration - 1e-12:
+                t = min(duration, t + chunk)
+                simulator.AdvanceTo(t)
+                if t >= next_flush:
+                    spool.flush()
+                    next_flush += LOG_FLUSH_PERIOD
+                if progress is not None:
+                    wall = time.perf_counter() - wall0
+                    progress(t, duration, t / wall if wall > 0 else float("inf"))
+                if _pelvis_z(station, context) < threshold:
+                    fell_height = True
+                    if stop_on_fall:
+                        break
+            wall = time.perf_counter() - wall0
+    except BaseException:
+        spool.discard()  # (a failed or interrupted run leaves no files behind)
+        raise
     logs = spool.arrays()
     illegal = logs["illegal_contact"][1]
     fell = fell_height or bool(illegal.size and illegal.max() > 0.5)
