@@ -215,7 +215,9 @@ def test_live_mode_prints_the_url_and_ctrl_c_exits_cleanly():
         lines.append(line)
         if line.startswith("running"):
             break
-    time.sleep(1.0)
+    # (3 s: the simulation loop must have started; under the full suite's load 1 s once
+    # was not enough and the interrupt came while the simulator was being built.)
+    time.sleep(3.0)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=60)
     out = "".join(lines) + out
