@@ -215,8 +215,8 @@ def test_live_mode_prints_the_url_and_ctrl_c_exits_cleanly():
         lines.append(line)
         if line.startswith("running"):
             break
-    # (3 s: the simulation loop must have started; under the full suite's load 1 s once
-    # was not enough and the interrupt came while the simulator was being built.)
+    # (3 s for the simulation loop to start: with 1 s the test once failed under the
+    # full suite's load with exit code 1; its cause was not found.)
     time.sleep(3.0)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=60)
