@@ -176,7 +176,10 @@ def test_defaults_are_stable_on_every_joint():
             lambda c: c.__setattr__("body", "") or setattr(c, "frame", "no_frame"),
             "no frame 'no_frame'",
         ),
-        (lambda c: setattr(c, "contact", "line"), "unknown contact type 'line'"),
+        (
+            lambda c: setattr(c, "contact", "line"),
+            "contact': must be one of rectangle, point, got 'line'",
+        ),
         (lambda c: setattr(c, "body", "no_such_link"), "no body 'no_such_link'"),
     ],
 )

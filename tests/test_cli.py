@@ -22,7 +22,7 @@ def test_list_names_every_scenario():
         (["run", "no_such_scenario"], "unknown scenario 'no_such_scenario'"),
         (["run", "stand", "--set", "controller.bogus=1"], "unknown key 'controller.bogus'"),
         (["run", "stand", "--set", "duration=fast"], "'duration': expected a number"),
-        (["run", "stand", "--duration", "-3"], "--duration must be > 0"),
+        (["run", "stand", "--duration", "-3"], "--duration: 'duration': must be > 0 [s], got -3.0"),
         (["run", "stand", "--set", "posture.joints.r_knee=-1.0"], "posture.joints.r_knee"),
         (["run", "stand", "--set", "posture.joints.r_kne=0.1"], "no joint 'r_kne'"),
         (["run", "stand", "--frobnicate"], "unrecognized arguments"),
@@ -51,7 +51,7 @@ def test_list_names_every_scenario():
         ),
         (
             ["run", "stand", "--set", "controller.balancer.free_weight=-1e8"],
-            "'controller.balancer.free_weight': must be a finite number > 0",
+            "--set: 'controller.balancer.free_weight': must be > 0, got -100000000.0",
         ),
         (
             ["run", "stand", "--set", "estimator.load_range=[60, 10]"],
@@ -60,8 +60,8 @@ def test_list_names_every_scenario():
         # A QP back end that does not exist (an old scenario's native) is refused.
         (
             ["run", "stand", "--set", "controller.balancer.qp_solver=native"],
-            "'controller.balancer.qp_solver': 'native' is not a QP back end; "
-            "choose daqp, osqp or clarabel",
+            "--set: 'controller.balancer.qp_solver': must be one of daqp, osqp, clarabel, "
+            "got 'native'",
         ),
         # Output paths are checked before anything runs (a mistyped one costs no run).
         (
@@ -84,7 +84,7 @@ def test_list_names_every_scenario():
         ),
         (
             ["run", "stand", "--set", "controller.balancer.relax_torque=-5"],
-            "'controller.balancer.relax_torque': must be > 0, got -5.0",
+            "--set: 'controller.balancer.relax_torque': must be > 0 [N m], got -5.0",
         ),
         (["bench", "--json", "/no_such_dir/b.json"], "--json: no directory '/no_such_dir'"),
         (["sweep", "pushes", "--json", "/no_such_dir/p.json"], "--json: no directory"),

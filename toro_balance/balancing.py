@@ -178,17 +178,23 @@ class BalancerAlgorithm:
         for key, gains in (("K_null_joints", K), ("D_null_joints", D)):
             for joint, value in getattr(cfg, key).items():
                 if joint not in names:
-                    raise ValueError(f"{key}: the robot has no joint '{joint}'")
+                    raise ValueError(f"'{key}.{joint}': the robot has no joint '{joint}'")
                 gains[names.index(joint)] = float(value)
         inertia = joint_inertias(model.plant.CalcMassMatrix(model.ctx), model.joint_v)
         dt = cfg.control_period
         for j in np.flatnonzero(~servo):
             problem = null_gain_problem(float(K[j]), float(D[j]), float(inertia[j]), dt)
             if problem:
+                which = problem.split()[0]  # "K_null" or "D_null": the gain at fault
+                key = (
+                    f"{which}_joints.{names[j]}"
+                    if names[j] in getattr(cfg, f"{which}_joints")
+                    else which
+                )
                 raise ValueError(
-                    f"null-space gains of joint '{names[j]}' (inertia {inertia[j]:.3g} kg m^2, "
-                    f"control period {dt:g} s): {problem}; set K_null_joints / D_null_joints "
-                    f"for it"
+                    f"'{key}': null-space gains of joint '{names[j]}' (inertia "
+                    f"{inertia[j]:.3g} kg m^2, control period {dt:g} s): {problem}; set "
+                    "K_null_joints / D_null_joints for it"
                 )
         return K, D
 

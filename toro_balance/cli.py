@@ -73,6 +73,15 @@ def _strict(value: Any) -> Any:
     return value
 
 
+def _yaml_number(x: float) -> str:
+    """``x`` as YAML writes it (``.nan``, ``.inf``: Python's ``nan`` is a string there)."""
+    if math.isnan(x):
+        return ".nan"
+    if math.isinf(x):
+        return ".inf" if x > 0 else "-.inf"
+    return repr(x)
+
+
 def _write_json(path: str | None, data: dict[str, Any]) -> None:
     """``data`` as strict JSON (no NaN or Infinity: null where a value is undefined)."""
     if path:
@@ -237,12 +246,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return _fail(f"--port must be in 0..65535, got {args.port}")
     try:
         path = scenario_path(args.scenario)
-        overrides = list(args.set or [])
+        flags = {}
         if args.duration is not None:
-            if args.duration <= 0:
-                return _fail(f"--duration must be > 0, got {args.duration}")
-            overrides.append(f"duration={args.duration}")
-        scenario = load_scenario(path, overrides)
+            flags["--duration"] = f"duration={_yaml_number(args.duration)}"
+        scenario = load_scenario(path, list(args.set or []), flags)
         if not scenario.description:
             scenario.description = Path(path).stem
         meshcat = None

@@ -3,9 +3,18 @@
 Defaults are the paper's (Henze, Roa, Ott 2016): Table 1 for the balancer and Table 2
 for the estimator. A scenario file in ``diagrams/`` overrides only what it names;
 unknown keys, wrong types and out-of-range values are rejected with a
-:class:`ConfigError` naming the dotted key (see :func:`load_scenario`).
+:class:`ConfigError` naming the dotted key and where it came from (the scenario file,
+the robot's settings file, ``--set`` or a flag; see :func:`load_scenario`).
+
+Every numeric field declares its unit and range beside its default (:func:`num`,
+:func:`vec`, :class:`Spec`; a string field its choices, :func:`choice`): the range
+checks (:func:`check_specs`), their messages and the docs' schema table
+(``toro_balance/docs_schema.py``) all read that one declaration. What involves several
+fields (periods against the plant's step, one end effector per frame) is checked in
+:func:`validate_scenario` and its helpers.
 """
 
+import copy
 import dataclasses as dc
 import math
 import re
@@ -23,11 +32,164 @@ from .errors import ConfigError
 CONTACT_TYPES = ("rectangle", "point")
 
 
-def _vec(*x: float) -> Any:
-    return dc.field(default_factory=lambda: list(x))
+# ----------------------------------------------------------------------------- specs
+@dc.dataclass(frozen=True)
+class Spec:
+    """A field's unit and allowed values. Numbers: bounds ``ge`` (>=), ``gt`` (>), ``le``
+    (<=), ``lt`` (<); for a list they hold for each item and ``size`` is its length; for
+    a mapping (joint name -> gain) they hold for each value. Strings: ``choices``.
+    ``source``: where the default comes from (e.g. "Table 1")."""
+
+    unit: str = ""
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+    size: int | None = None
+    choices: tuple[str, ...] = ()
+    source: str = ""
+
+    def range_text(self) -> str:
+        """The allowed values as the docs and the messages write them."""
+        if self.choices:
+            return " / ".join(self.choices)
+        lo = (
+            f"[{self.ge:g}"
+            if self.ge is not None
+            else (f"({self.gt:g}" if self.gt is not None else "")
+        )
+        hi = (
+            f"{self.le:g}]"
+            if self.le is not None
+            else (f"{self.lt:g})" if self.lt is not None else "")
+        )
+        if lo and hi:
+            return f"{lo}, {hi}"
+        if lo:
+            return (">= " if lo[0] == "[" else "> ") + lo[1:]
+        if hi:
+            return ("<= " if hi[-1] == "]" else "< ") + hi[:-1]
+        return ""
+
+    def _number_ok(self, x: float) -> bool:
+        if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+            return False
+        return not (
+            (self.ge is not None and not x >= self.ge)
+            or (self.gt is not None and not x > self.gt)
+            or (self.le is not None and not x <= self.le)
+            or (self.lt is not None and not x < self.lt)
+        )
+
+    def _bad(self, x: Any) -> str:
+        if isinstance(x, bool) or not isinstance(x, int | float):
+            return f"expected a number, got {x!r}"
+        if not math.isfinite(x):
+            return f"must be finite, got {x!r}"
+        unit = f" [{self.unit}]" if self.unit else ""
+        rng = self.range_text()
+        if rng.startswith(("[", "(")):
+            rng = f"in {rng}"
+        return f"must be {rng}{unit}, got {x!r}"
+
+    def check(self, value: Any, key: str) -> None:
+        """Raise ConfigError naming ``key`` (``key[i]`` for a list's item) when ``value``
+        is outside the spec."""
+        if self.choices:
+            if value not in self.choices:
+                raise ConfigError(
+                    f"'{key}': must be one of {', '.join(self.choices)}, got {value!r}"
+                )
+            return
+        if isinstance(value, dict):
+            for k, x in value.items():
+                if not self._number_ok(x):
+                    raise ConfigError(f"'{key}.{k}': {self._bad(x)}")
+            return
+        if isinstance(value, list):
+            if self.size is not None and len(value) != self.size:
+                unit = f" [{self.unit}]" if self.unit else ""
+                raise ConfigError(
+                    f"'{key}': needs {self.size} numbers{unit}, got {len(value)}: {value!r}"
+                )
+            for i, x in enumerate(value):
+                if not self._number_ok(x):
+                    raise ConfigError(f"'{key}[{i}]': {self._bad(x)}")
+            return
+        if not self._number_ok(value):
+            raise ConfigError(f"'{key}': {self._bad(value)}")
+
+
+def spec_of(f: dc.Field) -> Spec | None:
+    """The :class:`Spec` a dataclass field declares, or None."""
+    return f.metadata.get("spec")
+
+
+def num(default: float, unit: str = "", *, source: str = "", **bounds: float) -> Any:
+    """A number field: its default, unit and bounds (``ge``, ``gt``, ``le``, ``lt``)."""
+    return dc.field(default=default, metadata={"spec": Spec(unit, source=source, **bounds)})
+
+
+def vec(*x: float, unit: str = "", source: str = "", **bounds: float) -> Any:
+    """A fixed-length list of numbers (the default's length), each within ``bounds``."""
+    spec = Spec(unit, size=len(x), source=source, **bounds)
+    return dc.field(default_factory=lambda: list(x), metadata={"spec": spec})
+
+
+def gains(unit: str = "", **bounds: float) -> Any:
+    """A mapping name -> number (default empty), each value within ``bounds``."""
+    return dc.field(default_factory=dict, metadata={"spec": Spec(unit, **bounds)})
+
+
+def choice(default: str, *choices: str) -> Any:
+    """A string field that must be one of ``choices``."""
+    return dc.field(default=default, metadata={"spec": Spec(choices=choices)})
+
+
+# Drake's MultibodyPlantConfig is not ours to annotate: its fields' specs live here.
+PLANT_SPECS: dict[str, Spec] = {
+    "time_step": Spec("s", gt=0.0),
+    "penetration_allowance": Spec("m", gt=0.0),
+    "stiction_tolerance": Spec("m/s", gt=0.0),
+    # (Drake aborts the process on a negative threshold instead of raising.)
+    "sap_near_rigid_threshold": Spec(ge=0.0),
+    "contact_model": Spec(choices=("point", "hydroelastic", "hydroelastic_with_fallback")),
+    "discrete_contact_approximation": Spec(choices=("sap", "tamsi", "similar", "lagged")),
+    "contact_surface_representation": Spec(choices=("polygon", "triangle")),
+}
+
+
+def check_specs(obj: Any, key: str = "", skip: tuple[str, ...] = ()) -> None:
+    """Check every field of the config ``obj`` (recursively) against its :class:`Spec`;
+    ``skip``: dotted keys not to descend into.
+
+    Raises:
+        ConfigError: naming the dotted key (``key[i]`` for a list's item).
+    """
+    if isinstance(obj, MultibodyPlantConfig):
+        for name, spec in PLANT_SPECS.items():
+            spec.check(getattr(obj, name), f"{key}.{name}" if key else name)
+        return
+    for f in dc.fields(obj):
+        sub = f"{key}.{f.name}" if key else f.name
+        if sub in skip:
+            continue
+        value = getattr(obj, f.name)
+        spec = spec_of(f)
+        if spec is not None:
+            spec.check(value, sub)
+        elif dc.is_dataclass(value) or isinstance(value, MultibodyPlantConfig):
+            check_specs(value, sub, skip)
+        elif isinstance(value, list):
+            for i, item in enumerate(value):
+                if dc.is_dataclass(item):
+                    check_specs(item, f"{sub}[{i}]", skip)
 
 
 # ----------------------------------------------------------------------------- balancer
+T1 = "Table 1"
+
+
 @dc.dataclass
 class EndEffectorConfig:
     """One end effector: its contact frame, impedance (20), QP weights and contact model.
@@ -38,24 +200,25 @@ class EndEffectorConfig:
 
     name: str = ""
     frame: str = ""
-    K: list[float] = _vec(600.0, 600.0, 600.0)  # [N/m] translational stiffness K_i
-    D: list[float] = _vec(30.0, 30.0, 30.0)  # [N s/m] D_i
-    L: list[float] = _vec(15.0, 15.0, 15.0)  # [N m/rad] rotational stiffness Sigma_i
-    B: list[float] = _vec(0.5, 0.5, 0.5)  # [N m s/rad] B_i
-    Q_bal: list[float] = _vec(1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0)  # wrench distribution task
-    Q_int: list[float] = _vec(1e3, 1e3, 1e3, 1e3, 1e3, 1e3)  # impedance task
-    f_min: float = 50.0  # [N] (30)
-    mu: float = 0.4  # pyramid coefficient of (31)
+    K: list[float] = vec(600.0, 600.0, 600.0, unit="N/m", gt=0.0, source=T1)  # K_i of (20)
+    D: list[float] = vec(30.0, 30.0, 30.0, unit="N s/m", ge=0.0, source=T1)  # D_i
+    L: list[float] = vec(15.0, 15.0, 15.0, unit="N m/rad", gt=0.0, source=T1)  # Sigma_i
+    B: list[float] = vec(0.5, 0.5, 0.5, unit="N m s/rad", ge=0.0, source=T1)  # B_i
+    # Weights of the wrench distribution task (27) and of the impedance task (28).
+    Q_bal: list[float] = vec(1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0, gt=0.0, source=T1)
+    Q_int: list[float] = vec(1e3, 1e3, 1e3, 1e3, 1e3, 1e3, gt=0.0, source=T1)
+    f_min: float = num(50.0, "N", ge=0.0, source=T1)  # (30)
+    mu: float = num(0.4, gt=0.0, source=T1)  # pyramid coefficient of (31)
     # "rectangle": the CoP rectangle S_i of (32) (cop_x, cop_y) with its yaw rows;
     # "point": a point contact (a foot without a sole, a fingertip, a quadruped's foot):
     # (30) and (31) only, no moment (the rectangle shrunk to the frame origin;
     # cop_x, cop_y and cop_margin do not apply).
-    contact: str = "rectangle"
-    cop_x: list[float] = _vec(-0.07, 0.13)  # [m] rectangle S_i of (32)
-    cop_y: list[float] = _vec(-0.045, 0.045)  # [m]
+    contact: str = choice("rectangle", *CONTACT_TYPES)
+    cop_x: list[float] = vec(-0.07, 0.13, unit="m", source=T1)  # rectangle S_i of (32)
+    cop_y: list[float] = vec(-0.045, 0.045, unit="m", source=T1)
     torsional_friction: bool = True  # |tz| <= mu r fz rows (an extension, core/contact.py)
     # Default task assignment per local wrench DoF: 1 = balancing, 0 = interaction.
-    balance: list[float] = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+    balance: list[float] = vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, ge=0.0, le=1.0)
     # True: in the impedance task the end effector pushes on nothing fixed (a hand in the
     # air, or holding a free object): the wrench the QP gives it beyond its impedance
     # F_int^ctrl could only accelerate the limb, so (28) holds exactly while it is wholly
@@ -88,68 +251,74 @@ def _hand_defaults() -> EndEffectorConfig:
 class BalancerConfig:
     """MultiContactBalancer parameters; defaults are Table 1 of the paper."""
 
-    control_period: float = 0.001  # [s]
+    control_period: float = num(0.001, "s", gt=0.0)
     base_body: str = ""  # the floating base body (the paper's hip frame B); required
-    K_c: list[float] = _vec(1500.0, 1500.0, 3000.0)  # [N/m]
-    D_c: list[float] = _vec(169.0, 102.0, 0.0)  # [N s/m]
-    L_c: list[float] = _vec(200.0, 100.0, 100.0)  # [N m/rad] hip rotational stiffness
-    B_c: list[float] = _vec(15.0, 17.0, 10.0)  # [N m s/rad]
-    Q_c: list[float] = _vec(1e6, 1e6, 1e6, 1e6, 1e6, 1e6)
+    K_c: list[float] = vec(1500.0, 1500.0, 3000.0, unit="N/m", gt=0.0, source=T1)  # (21)
+    D_c: list[float] = vec(169.0, 102.0, 0.0, unit="N s/m", ge=0.0, source=T1)
+    L_c: list[float] = vec(200.0, 100.0, 100.0, unit="N m/rad", gt=0.0, source=T1)  # hip
+    B_c: list[float] = vec(15.0, 17.0, 10.0, unit="N m s/rad", ge=0.0, source=T1)
+    Q_c: list[float] = vec(1e6, 1e6, 1e6, 1e6, 1e6, 1e6, gt=0.0, source=T1)  # (29)
     # The end effectors, in the order of the balancer's ports (required).
     end_effectors: list[EndEffectorConfig] = dc.field(default_factory=list)
     feedforward: bool = True
     # How C(q, v) v_d is evaluated for mu v_d: "polarization" (exact bilinear form from
     # two bias evaluations) or "bias_at_desired" (C(q, v_d) v_d, one evaluation).
-    coriolis_feedforward: str = "polarization"
-    qp_solver: str = "daqp"  # "daqp" | "osqp" | "clarabel"
-    pinv_damping: float = 0.01  # rho of (36)
+    coriolis_feedforward: str = choice("polarization", "polarization", "bias_at_desired")
+    qp_solver: str = choice("daqp", "daqp", "osqp", "clarabel")  # the QP back end
+    pinv_damping: float = num(0.01, ge=0.0)  # rho of (36)
     # rho^2 I added to Lambda^-1 in (38); 0 is (38) exactly. The damping keeps the
     # projector well conditioned near a singular arm (with the nominal posture's hanging
     # arms, box_lift's hip error was 0.9 deg with 0.01 and 2.3 deg with 0 - 0.003; in
     # box_lift's own posture both give 0.26 deg).
-    null_space_damping: float = 0.01
+    null_space_damping: float = num(0.01, ge=0.0)
     # Contact supervision (an extension): a balancing end effector whose estimated
     # position leaves its reference by more than this [m] is declared lost: its
     # assignment blends to interaction within contact_loss_blend_time [s], its desired
     # wrench F^d is dropped, and the CoM reference holds at the CoM's position, moved
     # into the remaining feet's support polygon. 0 disables it.
-    contact_loss_distance: float = 0.02
-    contact_loss_blend_time: float = 0.05
-    contact_loss_polygon_margin: float = 0.03  # [m] inside the (margin-shrunk) rectangles
+    contact_loss_distance: float = num(0.02, "m", ge=0.0)
+    contact_loss_blend_time: float = num(0.05, "s", gt=0.0)
+    contact_loss_polygon_margin: float = num(0.03, "m", ge=0.0)  # inside the rectangles
     # Q_int of (28) for the end effectors marked ``free`` and for contacts declared lost
     # while their assignment blends towards balancing (wholly in the impedance task
     # their wrench is held exactly at F_int^ctrl): far above Q_c, so the QP does not
     # relax (28) to meet (29) (see EndEffectorConfig.free).
-    free_weight: float = 1e8
-    K_null: float = 20.0  # [N m/rad] (39), on every joint not in K_null_joints
-    D_null: float = 2.0  # [N m s/rad], on every joint not in D_null_joints
+    free_weight: float = num(1e8, gt=0.0)
+    K_null: float = num(20.0, "N m/rad", ge=0.0)  # (39), on every joint not in K_null_joints
+    D_null: float = num(2.0, "N m s/rad", ge=0.0)  # on every joint not in D_null_joints
     # Per-joint null-space gains by joint name (they replace K_null / D_null there).
     # Every joint's pair must be stable at control_period (gains.py): a gain beyond
     # that joint's discrete-time limit is refused with the joint, the value and the limit.
-    K_null_joints: dict[str, float] = dc.field(default_factory=dict)
-    D_null_joints: dict[str, float] = dc.field(default_factory=dict)
+    K_null_joints: dict[str, float] = gains("N m/rad", ge=0.0)
+    D_null_joints: dict[str, float] = gains("N m s/rad", ge=0.0)
     # Joints driven by position servos in the plant (TORO's neck): the balancer leaves
     # them at zero torque; the plant's PD holds them.
     servo_joints: list[str] = dc.field(default_factory=list)
-    servo_kp: float = 20.0  # [N m/rad]
-    servo_kd: float = 0.5  # [N m s/rad]
-    torque_limit_scale: float = 1.0  # tau_max of (33) = scale * actuator effort limit
-    assignment_blend_time: float = 0.5  # [s] a 0 -> 1 change of a task weight takes this long
-    max_failed_solves: int = 20  # QP failures reusing the last solution before safe mode
-    # Safety margin [m] by which the QP shrinks every contact rectangle of Table 1 on
+    servo_kp: float = num(20.0, "N m/rad", ge=0.0)
+    servo_kd: float = num(0.5, "N m s/rad", ge=0.0)
+    # tau_max of (33) = scale * actuator effort limit
+    torque_limit_scale: float = num(1.0, gt=0.0)
+    # A 0 -> 1 change of a task weight takes this long.
+    assignment_blend_time: float = num(0.5, "s", ge=0.0)
+    # QP failures reusing the last solution before safe mode.
+    max_failed_solves: int = num(20, ge=0)
+    # Safety margin by which the QP shrinks every contact rectangle of Table 1 on
     # each side (0 = the paper's rectangles). A CoP commanded exactly on the sole's edge
     # leaves no room for the model errors of Remark 5: in simulation a lightly loaded
     # foot then rolls over that edge under a lateral push.
-    cop_margin: float = 0.01
+    cop_margin: float = num(0.01, "m", ge=0.0)
     # Model error of the controller's own plant (fault studies): every link mass and
     # inertia scaled by model_mass_scale, the base body's COM moved by model_com_offset
-    # [m] (in its frame). 1.0 / zero = the simulated robot's model.
-    model_mass_scale: float = 1.0
-    model_com_offset: list[float] = _vec(0.0, 0.0, 0.0)
-    safe_mode_decay: float = 0.2  # [s] safe mode: last valid torques decay with this time constant
-    safe_mode_damping: float = 2.0  # [N m s/rad] ... plus joint damping
-    relax_force: float = 2000.0  # [N] bound slack of (30)/(31) rows when not balancing
-    relax_torque: float = 500.0  # [N m] bound slack of (32) rows when not balancing
+    # (in its frame). 1.0 / zero = the simulated robot's model.
+    model_mass_scale: float = num(1.0, ge=0.2, le=5.0)
+    model_com_offset: list[float] = vec(0.0, 0.0, 0.0, unit="m")
+    # Safe mode: the last valid torques decay with this time constant, plus joint damping.
+    safe_mode_decay: float = num(0.2, "s", gt=0.0)
+    safe_mode_damping: float = num(2.0, "N m s/rad", ge=0.0)
+    relax_force: float = num(
+        2000.0, "N", gt=0.0
+    )  # bound slack of (30)/(31) rows when not balancing
+    relax_torque: float = num(500.0, "N m", gt=0.0)  # bound slack of (32) rows when not balancing
 
 
 @dc.dataclass
@@ -167,10 +336,10 @@ class ContactSite:
     name: str = ""
     frame: str = ""
     body: str = ""
-    offset: list[float] = _vec(0.0, 0.0, 0.0)
-    contact: str = "rectangle"
-    cop_x: list[float] = _vec(-0.05, 0.05)
-    cop_y: list[float] = _vec(-0.03, 0.03)
+    offset: list[float] = vec(0.0, 0.0, 0.0, unit="m")
+    contact: str = choice("rectangle", *CONTACT_TYPES)
+    cop_x: list[float] = vec(-0.05, 0.05, unit="m")
+    cop_y: list[float] = vec(-0.03, 0.03, unit="m")
     balancing: bool = True
 
 
@@ -179,31 +348,31 @@ class ContactSite:
 class ImuConfig:
     """IMU on the pelvis frame ``imu``: white noise, gyro bias random walk, yaw drift."""
 
-    orientation_noise_deg: float = 0.05  # [deg] std. dev. per sample, each axis
-    gyro_noise: float = 0.002  # [rad/s] std. dev. per sample
-    gyro_bias_walk: float = 1e-4  # [rad/s/sqrt(s)]
-    gyro_bias: list[float] = _vec(0.0, 0.0, 0.0)  # [rad/s] constant, in the IMU frame
-    yaw_drift_rate: float = 0.0  # [rad/s] about the world's vertical
+    orientation_noise_deg: float = num(0.05, "deg", ge=0.0)  # std. dev. per sample, each axis
+    gyro_noise: float = num(0.002, "rad/s", ge=0.0)  # std. dev. per sample
+    gyro_bias_walk: float = num(1e-4, "rad/s/sqrt(s)", ge=0.0)
+    gyro_bias: list[float] = vec(0.0, 0.0, 0.0, unit="rad/s")  # constant, in the IMU frame
+    yaw_drift_rate: float = num(0.0, "rad/s")  # about the world's vertical
 
 
 @dc.dataclass
 class EncoderConfig:
-    position_noise: float = 2e-5  # [rad] std. dev. per sample
-    velocity_noise: float = 2e-3  # [rad/s]
+    position_noise: float = num(2e-5, "rad", ge=0.0)  # std. dev. per sample
+    velocity_noise: float = num(2e-3, "rad/s", ge=0.0)
 
 
 @dc.dataclass
 class FtConfig:
-    force_noise: float = 0.5  # [N]
-    torque_noise: float = 0.05  # [N m]
+    force_noise: float = num(0.5, "N", ge=0.0)
+    torque_noise: float = num(0.05, "N m", ge=0.0)
 
 
 @dc.dataclass
 class SensorsConfig:
     """Sensor models (``sensors.*``); ``seed`` makes the noise reproducible."""
 
-    seed: int = 0
-    period: float = 0.001  # [s] sample period
+    seed: int = num(0, ge=0)
+    period: float = num(0.001, "s", gt=0.0)  # sample period
     imu: ImuConfig = dc.field(default_factory=ImuConfig)
     encoders: EncoderConfig = dc.field(default_factory=EncoderConfig)
     ft: FtConfig = dc.field(default_factory=FtConfig)
@@ -216,21 +385,21 @@ class EstimatorConfig:
     balancer gets the simulator's true state."""
 
     enabled: bool = True
-    alpha_imu: float = 1.0
+    alpha_imu: float = num(1.0, ge=0.0, le=1.0, source="Table 2")
     # Load weighting (an extension within Table 2's alpha_i in [0, 1]): each alpha_i is
     # scaled by the measured normal load f of its contact (``contact_loads`` input, the
-    # ankle F/T), linearly from 0 at load_range[0] to 1 at load_range[1] [N]. A foot that
+    # ankle F/T), linearly from 0 at load_range[0] to 1 at load_range[1]. A foot that
     # unloads and starts to lift or tip stops moving the base estimate, and is captured
     # again (section 4.2's repositioning) when it carries load again. Unmeasured
     # contacts (NaN) keep their alpha_i.
     load_weighting: bool = True
-    load_range: list[float] = _vec(10.0, 60.0)
+    load_range: list[float] = vec(10.0, 60.0, unit="N", ge=0.0)
     # Gyro bias estimate (an extension of Table 2's alpha_IMU = 1, which takes the base's
     # angular velocity from the gyro alone, bias included): while contacts hold, the
     # gyro's reading minus the kinematic angular velocity of the standing feet (which
-    # has no bias) is low-pass filtered with this time constant [s] and subtracted from
+    # has no bias) is low-pass filtered with this time constant and subtracted from
     # the gyro. 0 disables it (Table 2 as written).
-    gyro_bias_time_constant: float = 5.0
+    gyro_bias_time_constant: float = num(5.0, "s", ge=0.0)
 
 
 # ----------------------------------------------------------------------------- planner
@@ -239,8 +408,8 @@ class Waypoint:
     """A position offset [m] (world frame, from the initial CoM or end-effector position)
     reached at ``time`` [s]: the planner's CoM and end-effector waypoints."""
 
-    time: float = 0.0
-    offset_W: list[float] = _vec(0.0, 0.0, 0.0)
+    time: float = num(0.0, "s", ge=0.0)
+    offset_W: list[float] = vec(0.0, 0.0, 0.0, unit="m")
 
 
 @dc.dataclass
@@ -251,13 +420,13 @@ class ComSine:
     s; ramps are minimum-jerk (smooth) so the reference acceleration has no spikes.
     """
 
-    amplitude: float = 0.0  # [m]
-    frequency: float = 1.0 / 3.0  # [Hz]
-    axis: list[float] = _vec(0.0, 1.0, 0.0)
-    start_time: float = 0.0
-    ramp_up: float = 5.0
-    hold: float = 10.0
-    ramp_down: float = 5.0
+    amplitude: float = num(0.0, "m")
+    frequency: float = num(1.0 / 3.0, "Hz", gt=0.0)
+    axis: list[float] = vec(0.0, 1.0, 0.0)  # a direction (normalized; not zero)
+    start_time: float = num(0.0, "s", ge=0.0)
+    ramp_up: float = num(5.0, "s", ge=0.0)
+    hold: float = num(10.0, "s", ge=0.0)
+    ramp_down: float = num(5.0, "s", ge=0.0)
 
 
 @dc.dataclass
@@ -265,17 +434,17 @@ class WrenchWaypoint:
     """Desired wrench F^d (f, tau) [N, N m] in world reached at ``time`` (ramped
     minimum-jerk from the previous waypoint), added to the default distribution."""
 
-    time: float = 0.0
-    F_W: list[float] = _vec(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    time: float = num(0.0, "s", ge=0.0)
+    F_W: list[float] = vec(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, unit="N, N m")
 
 
 @dc.dataclass
 class AssignmentChange:
     """From ``time`` on, blend the task assignment to ``balance`` over ``duration`` s."""
 
-    time: float = 0.0
-    balance: list[float] = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
-    duration: float = 0.5
+    time: float = num(0.0, "s", ge=0.0)
+    balance: list[float] = vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, ge=0.0, le=1.0)
+    duration: float = num(0.5, "s", ge=0.0)
 
 
 @dc.dataclass
@@ -294,7 +463,7 @@ class PlannerConfig:
 
     # "minimum_jerk" (zero velocity and acceleration at each waypoint) or "step"
     # (a raw setpoint jump at each waypoint time).
-    com_interpolation: str = "minimum_jerk"
+    com_interpolation: str = choice("minimum_jerk", "minimum_jerk", "step")
     com_waypoints: list[Waypoint] = dc.field(default_factory=list)
     com_sine: ComSine = dc.field(default_factory=ComSine)
     end_effectors: list[EeSchedule] = dc.field(default_factory=list)
@@ -307,10 +476,10 @@ class Push:
     empty ``body`` in a scenario is the robot's base body."""
 
     body: str = ""
-    start_time: float = 1.0
-    duration: float = 0.1
-    force_W: list[float] = _vec(0.0, 0.0, 0.0)
-    offset_B: list[float] = _vec(0.0, 0.0, 0.0)
+    start_time: float = num(1.0, "s", ge=0.0)
+    duration: float = num(0.1, "s", gt=0.0)
+    force_W: list[float] = vec(0.0, 0.0, 0.0, unit="N")
+    offset_B: list[float] = vec(0.0, 0.0, 0.0, unit="m")
 
 
 @dc.dataclass
@@ -324,12 +493,12 @@ class BarConfig:
 
     enabled: bool = False
     hand: str = "r_hand"
-    # The support gives way at release_time [s] (< 0: never): the bar, on a stiff
-    # PD-held slide, is pulled release_distance [m] away from the hand at release_speed
-    # [m/s], out of the arm's reach.
-    release_time: float = -1.0
-    release_distance: float = 0.5
-    release_speed: float = 2.0
+    # The support gives way at release_time (< 0: never): the bar, on a stiff
+    # PD-held slide, is pulled release_distance away from the hand at release_speed,
+    # out of the arm's reach.
+    release_time: float = num(-1.0, "s")
+    release_distance: float = num(0.5, "m", gt=0.0)
+    release_speed: float = num(2.0, "m/s", gt=0.0)
 
 
 @dc.dataclass
@@ -341,12 +510,12 @@ class BoxConfig:
 
 @dc.dataclass
 class StepConfig:
-    """A flat block of ``height`` [m] under one sole (issue "one foot on a 2 cm step"):
+    """A flat block of ``height`` under one sole (issue "one foot on a 2 cm step"):
     the robot starts with that leg bent more, both soles flat on their surfaces."""
 
     enabled: bool = False
-    foot: str = "l_sole"  # the sole frame standing on the step: "l_sole" or "r_sole"
-    height: float = 0.02
+    foot: str = choice("l_sole", "l_sole", "r_sole")  # the sole frame standing on the step
+    height: float = num(0.02, "m", gt=0.0, le=0.05)
 
 
 @dc.dataclass
@@ -354,11 +523,15 @@ class SceneConfig:
     """The environment. ``ground``: "flat" (a rigid floor) or "mats" (three layers of
     gym mats, section 5.4: a compliant floor of ``mats_stiffness`` per contact point)."""
 
-    ground: str = "flat"
-    ground_friction: float = 0.8  # Coulomb coefficient between soles and floor
-    ground_stiffness: float = 1e6  # [N/m] point-contact stiffness per contact point
-    mats_stiffness: float = 1e4  # [N/m] per contact point (8 sole corners: ~1 cm sink)
-    mats_dissipation: float = 20.0  # [s/m] Hunt-Crossley; relaxation time 0.02 s for SAP
+    ground: str = choice("flat", "flat", "mats")
+    ground_friction: float = num(0.8, gt=0.0)  # Coulomb coefficient between soles and floor
+    ground_stiffness: float = num(1e6, "N/m", gt=0.0)  # point-contact stiffness per point
+    mats_stiffness: float = num(
+        1e4, "N/m", gt=0.0
+    )  # per contact point (8 sole corners: ~1 cm sink)
+    mats_dissipation: float = num(
+        20.0, "s/m", ge=0.0
+    )  # Hunt-Crossley; relaxation time 0.02 s for SAP
     support_bar: BarConfig = dc.field(default_factory=BarConfig)
     box: BoxConfig = dc.field(default_factory=BoxConfig)
     step: StepConfig = dc.field(default_factory=StepConfig)
@@ -369,22 +542,22 @@ class PostureConfig:
     """Initial joint angles [rad] (others 0); the robot is placed with its soles flat
     on the ground and the world origin midway between the soles (section 5)."""
 
-    joints: dict[str, float] = dc.field(default_factory=dict)
+    joints: dict[str, float] = gains("rad")
 
 
 @dc.dataclass
 class JointPdConfig:
     """Baseline joint-space PD posture controller (plant PD actuators, implicit in SAP)."""
 
-    kp: float = 2000.0  # [N m/rad]
-    kd: float = 40.0  # [N m s/rad]
+    kp: float = num(2000.0, "N m/rad", ge=0.0)
+    kd: float = num(40.0, "N m s/rad", ge=0.0)
 
 
 @dc.dataclass
 class ControllerConfig:
     """``type``: "balancer" (the paper's controller) or "joint_pd" (baseline)."""
 
-    type: str = "balancer"
+    type: str = choice("balancer", "balancer", "joint_pd")
     # Shorthand for balancer.feedforward (section 5.3: the feed-forward of (25) and (35)
     # on or off); when set it wins.
     feedforward: bool | None = None
@@ -394,9 +567,21 @@ class ControllerConfig:
 
 @dc.dataclass
 class AnalysisConfig:
-    settle_time: float = 0.5  # [s] skipped by the error metrics
-    fall_height_ratio: float = 0.7  # fell = pelvis below this fraction of its start height
-    log_period: float = 0.005  # [s]
+    """How a run is judged (docs/robustness.md#what-counts-as-a-fall) and logged."""
+
+    settle_time: float = num(0.5, "s", ge=0.0)  # skipped by the error metrics
+    # Fell: the base body below this fraction of its start height, ...
+    fall_height_ratio: float = num(0.7, gt=0.0, lt=1.0)
+    # ... or faster than this (a robot that is standing, or can still be stopped over
+    # its feet, moves far slower: docs/robustness.md) ...
+    fall_speed: float = num(2.0, "m/s", gt=0.0)
+    # ... or no end effector carrying more than 5 % of the robot's weight (in flight)
+    # for longer than this ...
+    fall_unsupported_time: float = num(0.2, "s", gt=0.0)
+    # ... or the CoM's ground projection more than this outside the support polygon
+    # (the convex hull of the loaded end effectors' contact areas) for fall_unsupported_time.
+    fall_com_margin: float = num(0.1, "m", gt=0.0)
+    log_period: float = num(0.005, "s", gt=0.0)
 
 
 def _plant_default() -> MultibodyPlantConfig:
@@ -439,7 +624,7 @@ class Scenario:
 
     description: str = ""
     robot: RobotConfig = dc.field(default_factory=RobotConfig)
-    duration: float = 5.0
+    duration: float = num(5.0, "s", gt=0.0)
     plant: MultibodyPlantConfig = dc.field(default_factory=_plant_default)
     scene: SceneConfig = dc.field(default_factory=SceneConfig)
     posture: PostureConfig = dc.field(default_factory=PostureConfig)
@@ -635,41 +820,17 @@ def _list_item(items: list, sel: str, here: str) -> dict:
 
 
 def validate_scenario(s: Scenario) -> None:
-    """Range and consistency checks that the type check cannot do."""
+    """Every field against its declared :class:`Spec` (:func:`check_specs`), then the
+    checks that involve several fields."""
 
     def need(ok: bool, key: str, msg: str) -> None:
         if not ok:
             raise ConfigError(f"'{key}': {msg}")
 
-    need(s.duration > 0, "duration", f"must be > 0, got {s.duration}")
-    need(s.plant.time_step > 0, "plant.time_step", "must be > 0 (a discrete plant)")
-    # (Drake aborts the process on these two instead of raising.)
-    need(s.plant.sap_near_rigid_threshold >= 0, "plant.sap_near_rigid_threshold", "must be >= 0")
-    need(s.plant.stiction_tolerance > 0, "plant.stiction_tolerance", "must be > 0")
-    need(s.plant.penetration_allowance > 0, "plant.penetration_allowance", "must be > 0")
-    need(
-        s.scene.ground in ("flat", "mats"),
-        "scene.ground",
-        f"unknown ground '{s.scene.ground}' (flat, mats)",
-    )
-    need(s.scene.mats_stiffness > 0, "scene.mats_stiffness", "must be > 0")
-    need(s.scene.mats_dissipation >= 0, "scene.mats_dissipation", "must be >= 0")
-    need(s.scene.ground_friction > 0, "scene.ground_friction", "must be > 0")
-    need(s.scene.ground_stiffness > 0, "scene.ground_stiffness", "must be > 0")
-    st = s.scene.step
-    need(
-        st.foot in ("l_sole", "r_sole"),
-        "scene.step.foot",
-        f"unknown sole '{st.foot}' (l_sole, r_sole)",
-    )
-    need(0.0 < st.height <= 0.05, "scene.step.height", "must be in (0, 0.05] m")
-    bar = s.scene.support_bar
-    need(bar.release_distance > 0, "scene.support_bar.release_distance", "must be > 0")
-    need(bar.release_speed > 0, "scene.support_bar.release_speed", "must be > 0")
-    c = s.controller
-    need(c.type in ("balancer", "joint_pd"), "controller.type", "must be balancer or joint_pd")
-    need(c.joint_pd.kp >= 0 and c.joint_pd.kd >= 0, "controller.joint_pd", "gains must be >= 0")
     r = s.robot
+    derived = bool(r.model and not r.settings)  # (a derived balancer is checked when derived)
+    check_specs(s, skip=("controller.balancer",) if derived else ())
+    c = s.controller
     if r.model:
         need(bool(r.base_body), "robot.base_body", "set the floating base body of the model")
         need(bool(r.imu_frame), "robot.imu_frame", "set the frame the IMU sits on")
@@ -679,15 +840,13 @@ def validate_scenario(s: Scenario) -> None:
             "scene",
             "the box, the support bar and the step are TORO's scenes (robot.model is set)",
         )
-    if not (r.model and not r.settings):  # (a derived balancer is checked when derived)
+    if not derived:
         validate_balancer(c.balancer, "controller.balancer")
     validate_estimator(s.estimator, "estimator")
-    se = s.sensors
-    need(se.period > 0, "sensors.period", "must be > 0")
     step = s.plant.time_step
     for key, period in (
         ("controller.balancer.control_period", c.balancer.control_period),
-        ("sensors.period", se.period),
+        ("sensors.period", s.sensors.period),
         ("analysis.log_period", s.analysis.log_period),
     ):
         # A period below the plant's step would tick many times per step (or, at 1e-7
@@ -699,75 +858,41 @@ def validate_scenario(s: Scenario) -> None:
         )
         if key != "analysis.log_period":  # (a run shorter than it logs its start only)
             need(period <= s.duration, key, f"must be <= duration ({s.duration} s), got {period}")
-    need(len(se.imu.gyro_bias) == 3, "sensors.imu.gyro_bias", "needs 3 numbers [rad/s]")
-    for key, value in (
-        ("imu.orientation_noise_deg", se.imu.orientation_noise_deg),
-        ("imu.gyro_noise", se.imu.gyro_noise),
-        ("imu.gyro_bias_walk", se.imu.gyro_bias_walk),
-        ("encoders.position_noise", se.encoders.position_noise),
-        ("encoders.velocity_noise", se.encoders.velocity_noise),
-        ("ft.force_noise", se.ft.force_noise),
-        ("ft.torque_noise", se.ft.torque_noise),
-    ):
-        need(value >= 0, f"sensors.{key}", f"must be >= 0, got {value}")
-    need(s.analysis.settle_time >= 0, "analysis.settle_time", "must be >= 0")
-    need(0 < s.analysis.fall_height_ratio < 1, "analysis.fall_height_ratio", "must be in (0, 1)")
-    need(s.analysis.log_period > 0, "analysis.log_period", "must be > 0")
-    need(
-        s.planner.com_interpolation in ("minimum_jerk", "step"),
-        "planner.com_interpolation",
-        "must be minimum_jerk or step",
-    )
-    for i, w in enumerate(s.planner.com_waypoints):
-        need(len(w.offset_W) == 3, f"planner.com_waypoints[{i}].offset_W", "needs 3 numbers")
-        need(w.time >= 0, f"planner.com_waypoints[{i}].time", "must be >= 0")
     times = [w.time for w in s.planner.com_waypoints]
     need(times == sorted(times), "planner.com_waypoints", "times must be increasing")
     names = [e.name for e in s.controller.balancer.end_effectors]
     for i, sched in enumerate(s.planner.end_effectors):
         key = f"planner.end_effectors[{i}]"
-        need(
-            sched.name in names,
-            f"{key}.name",
-            f"unknown end effector '{sched.name}' ({', '.join(names)})",
-        )
-        for what, items, size, attr in (
-            ("waypoints", sched.waypoints, 3, "offset_W"),
-            ("wrenches", sched.wrenches, 6, "F_W"),
-            ("assignment", sched.assignment, 6, "balance"),
+        if not derived:
+            need(
+                sched.name in names,
+                f"{key}.name",
+                f"unknown end effector '{sched.name}' ({', '.join(names)})",
+            )
+        for what, items in (
+            ("waypoints", sched.waypoints),
+            ("wrenches", sched.wrenches),
+            ("assignment", sched.assignment),
         ):
             times = [w.time for w in items]
             need(times == sorted(times), f"{key}.{what}", "times must be increasing")
-            for j, w in enumerate(items):
-                need(
-                    len(getattr(w, attr)) == size,
-                    f"{key}.{what}[{j}].{attr}",
-                    f"needs {size} numbers",
-                )
-                need(w.time >= 0, f"{key}.{what}[{j}].time", "must be >= 0")
-        for j, a in enumerate(sched.assignment):
-            need(
-                all(0 <= x <= 1 for x in a.balance),
-                f"{key}.assignment[{j}].balance",
-                "weights in [0, 1]",
-            )
-            need(a.duration >= 0, f"{key}.assignment[{j}].duration", "must be >= 0")
     cs = s.planner.com_sine
-    need(len(cs.axis) == 3, "planner.com_sine.axis", "needs 3 numbers")
-    need(cs.frequency > 0, "planner.com_sine.frequency", "must be > 0")
-    for k in ("ramp_up", "hold", "ramp_down"):
-        need(getattr(cs, k) >= 0, f"planner.com_sine.{k}", "must be >= 0")
+    need(
+        cs.amplitude == 0.0 or math.hypot(*cs.axis) > 1e-9,
+        "planner.com_sine.axis",
+        f"must not be zero (a direction), got {cs.axis}",
+    )
     for i, p in enumerate(s.disturbances.pushes):
-        key = f"disturbances.pushes[{i}]"
-        need(len(p.force_W) == 3, f"{key}.force_W", "needs 3 numbers")
-        need(len(p.offset_B) == 3, f"{key}.offset_B", "needs 3 numbers")
-        need(p.duration > 0, f"{key}.duration", "must be > 0")
-        need(p.start_time >= 0, f"{key}.start_time", "must be >= 0")
+        need(
+            p.body.lower() != "world",
+            f"disturbances.pushes[{i}].body",
+            "the world body cannot be pushed (name a robot body, or leave it empty: the base)",
+        )
 
 
 def validate_contact_sites(sites: list[ContactSite], key: str = "contacts") -> None:
-    """At least one site; each named (uniquely) with a frame, a known contact type, a
-    3-number offset and, for a rectangle, ``cop_x``/``cop_y`` as [min, max]."""
+    """At least one site; each named (uniquely) with a frame (one site per frame), its
+    fields within their specs and, for a rectangle, ``cop_x``/``cop_y`` as [min, max]."""
 
     def need(ok: bool, sub: str, msg: str) -> None:
         if not ok:
@@ -778,141 +903,62 @@ def validate_contact_sites(sites: list[ContactSite], key: str = "contacts") -> N
     need(len(set(names)) == len(names), "", f"duplicate names in {names}")
     for i, site in enumerate(sites):
         need(bool(site.name and site.frame), f"[{i}]", "needs a name and a frame")
-        need(
-            site.contact in CONTACT_TYPES,
-            f"[{i}].contact",
-            f"unknown contact type '{site.contact}' ({', '.join(CONTACT_TYPES)})",
-        )
-        need(len(site.offset) == 3, f"[{i}].offset", "needs 3 numbers")
+        check_specs(site, f"{key}[{i}]")
         if site.contact == "rectangle":
             for name in ("cop_x", "cop_y"):
                 v = getattr(site, name)
-                need(len(v) == 2 and v[0] < v[1], f"[{i}].{name}", "must be [min, max], min < max")
+                need(v[0] < v[1], f"[{i}].{name}", f"must be [min, max], min < max, got {v}")
+    frames = [(c.body, c.frame) for c in sites]
+    for i, f in enumerate(frames):
+        need(
+            frames.index(f) == i,
+            f"[{i}].frame",
+            f"'{f[1]}' is also contact {frames.index(f)}'s frame (one end effector per frame)",
+        )
 
 
 def validate_estimator(e: EstimatorConfig, key: str = "estimator") -> None:
-    def need(ok: bool, sub: str, msg: str) -> None:
-        if not ok:
-            raise ConfigError(f"'{key}.{sub}': {msg}")
-
-    need(0.0 <= e.alpha_imu <= 1.0, "alpha_imu", "must be in [0, 1]")
-    need(
-        e.gyro_bias_time_constant >= 0.0,
-        "gyro_bias_time_constant",
-        f"must be >= 0 (0: off), got {e.gyro_bias_time_constant}",
-    )
+    """The fields' specs, and ``load_range`` as [f0, f1] with f0 < f1."""
+    check_specs(e, key)
     r = e.load_range
-    need(
-        len(r) == 2 and all(math.isfinite(x) for x in r) and 0.0 <= r[0] < r[1],
-        "load_range",
-        f"must be [f0, f1] [N] with 0 <= f0 < f1, got {r}",
-    )
+    if not r[0] < r[1]:
+        raise ConfigError(f"'{key}.load_range': must be [f0, f1] [N] with 0 <= f0 < f1, got {r}")
 
 
 def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
+    """The fields' specs (:func:`check_specs`), then: a base body, at least one end
+    effector, each named uniquely on its own frame, and contact rectangles wider than
+    twice ``cop_margin``."""
+
     def need(ok: bool, sub: str, msg: str) -> None:
         if not ok:
             raise ConfigError(f"'{key}.{sub}': {msg}")
 
-    need(b.control_period > 0, "control_period", "must be > 0")
     need(bool(b.base_body), "base_body", "set the floating base body (e.g. pelvis)")
-    need(b.relax_force > 0, "relax_force", f"must be > 0, got {b.relax_force}")
-    need(b.relax_torque > 0, "relax_torque", f"must be > 0, got {b.relax_torque}")
     names = [e.name for e in b.end_effectors]
     for i, e in enumerate(b.end_effectors):
         need(bool(e.name), f"end_effectors[{i}].name", "set the end effector's name")
         need(names.count(e.name) == 1, f"end_effectors[{i}].name", f"'{e.name}' is listed twice")
-    for name, n, strict in (
-        ("K_c", 3, True),
-        ("D_c", 3, False),
-        ("L_c", 3, True),
-        ("B_c", 3, False),
-        ("Q_c", 6, True),
-    ):
-        v = getattr(b, name)
-        need(len(v) == n, name, f"needs {n} numbers, got {len(v)}")
-        need(
-            all((x > 0) if strict else (x >= 0) for x in v),
-            name,
-            "must be " + ("> 0" if strict else ">= 0"),
-        )
-    need(
-        b.qp_solver in ("daqp", "osqp", "clarabel"),
-        "qp_solver",
-        f"'{b.qp_solver}' is not a QP back end; choose daqp, osqp or clarabel",
-    )
-    need(
-        b.coriolis_feedforward in ("polarization", "bias_at_desired"),
-        "coriolis_feedforward",
-        "must be polarization or bias_at_desired",
-    )
-    need(b.pinv_damping >= 0, "pinv_damping", "must be >= 0")
-    need(b.null_space_damping >= 0, "null_space_damping", "must be >= 0")
-    need(b.contact_loss_distance >= 0, "contact_loss_distance", "must be >= 0 (0: off)")
-    need(b.contact_loss_blend_time > 0, "contact_loss_blend_time", "must be > 0")
-    need(b.contact_loss_polygon_margin >= 0, "contact_loss_polygon_margin", "must be >= 0")
-    need(
-        math.isfinite(b.free_weight) and b.free_weight > 0,
-        "free_weight",
-        f"must be a finite number > 0, got {b.free_weight}",
-    )
-    need(b.K_null >= 0, "K_null", f"must be >= 0, got {b.K_null}")
-    need(b.D_null >= 0, "D_null", f"must be >= 0, got {b.D_null}")
-    for name in ("K_null_joints", "D_null_joints"):
-        for joint, value in getattr(b, name).items():
-            need(value >= 0, f"{name}.{joint}", f"must be >= 0, got {value}")
-    need(b.torque_limit_scale > 0, "torque_limit_scale", "must be > 0")
-    need(b.max_failed_solves >= 0, "max_failed_solves", "must be >= 0")
-    need(b.cop_margin >= 0, "cop_margin", "must be >= 0")
-    need(
-        0.2 <= b.model_mass_scale <= 5.0,
-        "model_mass_scale",
-        f"must be in [0.2, 5], got {b.model_mass_scale}",
-    )
-    need(len(b.model_com_offset) == 3, "model_com_offset", "needs 3 numbers")
-    need(
-        b.safe_mode_decay > 0 and b.safe_mode_damping >= 0,
-        "safe_mode_decay",
-        "must be > 0 (damping >= 0)",
-    )
-    need(b.assignment_blend_time >= 0, "assignment_blend_time", "must be >= 0")
+    check_specs(b, key)
     need(
         len(b.end_effectors) >= 1,
         "end_effectors",
         "needs at least one end effector (name, frame and contact of each)",
     )
-    names = [e.name for e in b.end_effectors]
-    need(len(set(names)) == len(names), "end_effectors", f"duplicate names in {names}")
+    frames = [e.frame for e in b.end_effectors]
     for i, e in enumerate(b.end_effectors):
         sub = f"end_effectors[{i}]"
-        for name, n in (
-            ("K", 3),
-            ("D", 3),
-            ("L", 3),
-            ("B", 3),
-            ("Q_bal", 6),
-            ("Q_int", 6),
-            ("balance", 6),
-        ):
-            v = getattr(e, name)
-            need(len(v) == n, f"{sub}.{name}", f"needs {n} numbers, got {len(v)}")
-        for name in ("K", "L", "Q_bal", "Q_int"):
-            need(all(x > 0 for x in getattr(e, name)), f"{sub}.{name}", "must be > 0")
-        for name in ("D", "B"):
-            need(all(x >= 0 for x in getattr(e, name)), f"{sub}.{name}", "must be >= 0")
-        need(all(0 <= x <= 1 for x in e.balance), f"{sub}.balance", "weights must be in [0, 1]")
-        need(e.mu > 0, f"{sub}.mu", f"must be > 0, got {e.mu}")
-        need(e.f_min >= 0, f"{sub}.f_min", f"must be >= 0, got {e.f_min}")
         need(
-            e.contact in CONTACT_TYPES,
-            f"{sub}.contact",
-            f"unknown contact type '{e.contact}' ({', '.join(CONTACT_TYPES)})",
+            frames.index(e.frame) == i,
+            f"{sub}.frame",
+            f"'{e.frame}' is also {b.end_effectors[frames.index(e.frame)].name}'s frame "
+            "(one end effector per frame)",
         )
         if e.contact == "point":
             continue
         for name in ("cop_x", "cop_y"):
             v = getattr(e, name)
-            need(len(v) == 2 and v[0] < v[1], f"{sub}.{name}", "must be [min, max] with min < max")
+            need(v[0] < v[1], f"{sub}.{name}", f"must be [min, max] with min < max, got {v}")
             need(
                 v[1] - v[0] > 2 * b.cop_margin,
                 f"{sub}.{name}",
@@ -920,44 +966,105 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
             )
 
 
-def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
-    """Load a scenario file, apply ``dotted.key=YAML`` overrides, check types and ranges.
+def load_scenario(
+    path: str | Path, overrides: list[str] | None = None, flags: dict[str, str] | None = None
+) -> Scenario:
+    """Load a scenario file, apply ``dotted.key=YAML`` overrides (``--set``) and the
+    overrides of command-line ``flags`` (flag -> ``dotted.key=YAML``, e.g. ``{"--duration":
+    "duration=3"}``), check types and ranges.
 
     Raises:
-        ConfigError: naming the file, line or dotted key at fault.
+        ConfigError: naming the dotted key at fault (or the file and line of a YAML
+            error) and where the value came from: ``--set``, the flag, the robot's
+            settings file or the scenario file.
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise ConfigError(f"cannot read scenario file '{path}': {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not a UTF-8 text file (byte {e.start})") from None
     data = _parse_yaml(text, str(path))
     if data is None:
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: a scenario file must be a YAML mapping")
-    overrides = list(overrides or [])
+    own = copy.deepcopy(data)
+    labelled = [(ov, "--set") for ov in overrides or []]
+    labelled += [(ov, flag) for flag, ov in (flags or {}).items()]
     # The robot's settings are merged before the other overrides, so that these can
     # address the settings' lists by item (``controller.balancer.end_effectors[r_hand]``).
-    for ov in overrides:
-        if ov.lstrip().startswith("robot."):
-            apply_override(data, ov)
-    if any(not ov.lstrip().startswith("robot.") for ov in overrides):
-        data = with_robot_settings(data, str(path))
-    for ov in overrides:
+    robot_first = [x for x in labelled if x[0].lstrip().startswith("robot.")]
+    for ov, label in robot_first:
+        _labelled(label, apply_override, data, ov)
+    settings: dict = {}
+    if len(robot_first) < len(labelled):
+        settings = _settings_data(data, str(path))
+        data = _merged(settings, data)
+    for ov, label in labelled:
         if not ov.lstrip().startswith("robot."):
-            apply_override(data, ov)
-    set_keys = [ov.partition("=")[0].strip().partition("[")[0] for ov in overrides]
-    return scenario_from_data(data, source=str(path), set_keys=set_keys)
+            _labelled(label, apply_override, data, ov)
+    set_keys = [(ov.partition("=")[0].strip().partition("[")[0], label) for ov, label in labelled]
+    return scenario_from_data(data, source=str(path), set_keys=set_keys, own=own)
 
 
-def _blame(source: str, error: ConfigError, set_keys: list[str]) -> ConfigError:
-    """``error`` prefixed by where its key came from: ``--set`` when an override set that
-    key (or a mapping or list above it), else ``source``."""
+def _labelled(label: str, f: Any, *args: Any) -> Any:
+    """``f(*args)``, its ConfigError's ``--set`` prefix replaced by ``label`` (a flag)."""
+    try:
+        return f(*args)
+    except ConfigError as e:
+        msg = str(e)
+        if label != "--set" and msg.startswith("--set"):
+            msg = label + msg[len("--set") :]
+        raise ConfigError(msg) from None
+
+
+def _has_key(data: Any, key: str) -> bool:
+    """Whether raw YAML ``data`` sets the dotted ``key`` (``a.b[2].c``; ``[NAME]`` by
+    name)."""
+    node = data
+    for part in re.findall(r"[^.\[\]]+|\[[^\]]*\]", key):
+        if part.startswith("["):
+            sel = part[1:-1]
+            if not isinstance(node, list):
+                return False
+            if sel.lstrip("-").isdigit():
+                k = int(sel)
+                if not -len(node) <= k < len(node):
+                    return False
+                node = node[k]
+            else:
+                node = next((x for x in node if isinstance(x, dict) and x.get("name") == sel), None)
+                if node is None:
+                    return False
+        else:
+            if not isinstance(node, dict) or part not in node:
+                return False
+            node = node[part]
+    return True
+
+
+def _blame(
+    source: str,
+    error: ConfigError,
+    set_keys: list[tuple[str, str]],
+    own: dict | None = None,
+    settings: tuple[str, dict] | None = None,
+) -> ConfigError:
+    """``error`` prefixed by where its key came from: ``--set`` (or the flag) when an
+    override set that key (or a mapping or list above it); else the robot's settings
+    file when the key is in ``settings`` (path, raw data) but not in the scenario's
+    ``own`` raw data; else ``source``."""
     m = re.match(r"'([^']+)'", str(error))
     key = m.group(1) if m else ""
-    if any(key == k or key.startswith((k + ".", k + "[")) for k in set_keys):
-        return ConfigError(f"--set: {error}")
+    for k, label in set_keys:
+        if key == k or key.startswith((k + ".", k + "[")):
+            return ConfigError(f"{label}: {error}")
+    if settings is not None and key and not _has_key(own or {}, key):
+        path, sdata = settings
+        if _has_key(sdata, key):
+            return ConfigError(f"{path}: {error}")
     return ConfigError(f"{source}: {error}")
 
 
@@ -1008,8 +1115,9 @@ def load_settings(path: str | Path) -> dict:
     return data
 
 
-def with_robot_settings(data: dict, source: str = "<data>") -> dict:
-    """The scenario's raw ``data`` on top of its robot's settings file."""
+def _settings_path(data: dict, source: str = "<data>") -> Path | None:
+    """The robot settings file a scenario's raw ``data`` stands on, or None (a described
+    robot without one: derived at build time)."""
     robot = data.get("robot") or {}
     settings = robot.get("settings", "") if isinstance(robot, dict) else ""
     if not isinstance(settings, str):
@@ -1018,25 +1126,43 @@ def with_robot_settings(data: dict, source: str = "<data>") -> dict:
         path = Path(settings)
         if not path.is_absolute() and source not in ("<data>", ""):
             path = Path(source).parent / path
-    elif isinstance(robot, dict) and robot.get("model"):
-        return data  # (a described robot without a settings file: derived at build time)
-    else:
-        path = toro_settings_path()
-    return _merged(load_settings(path), data)
+        return path
+    if isinstance(robot, dict) and robot.get("model"):
+        return None
+    return toro_settings_path()
+
+
+def _settings_data(data: dict, source: str = "<data>") -> dict:
+    path = _settings_path(data, source)
+    return {} if path is None else load_settings(path)
+
+
+def with_robot_settings(data: dict, source: str = "<data>") -> dict:
+    """The scenario's raw ``data`` on top of its robot's settings file."""
+    return _merged(_settings_data(data, source), data)
 
 
 def scenario_from_data(
-    data: dict, source: str = "<data>", set_keys: list[str] | None = None
+    data: dict,
+    source: str = "<data>",
+    set_keys: list[tuple[str, str]] | None = None,
+    own: dict | None = None,
 ) -> Scenario:
     """Build a Scenario from raw (already parsed) YAML data on top of its robot's
-    settings (:func:`with_robot_settings`). Errors name ``source``, or ``--set`` for a key
-    in ``set_keys`` (the dotted keys that overrides set)."""
+    settings (:func:`with_robot_settings`). Errors name where the key came from: the
+    label (``--set`` or a flag) of an entry of ``set_keys`` ((dotted key, label) of the
+    overrides), the robot's settings file for a key only it sets, else ``source``
+    (``own``: the scenario file's raw data, by default ``data``)."""
     keys = set_keys or []
-    data = with_robot_settings(data, source)
+    own = data if own is None else own
+    spath = _settings_path(data, source)
+    sdata = {} if spath is None else load_settings(spath)
+    settings = None if spath is None else (str(spath), sdata)
+    data = _merged(sdata, data)
     try:
         _check(Scenario, data, "")
     except ConfigError as e:
-        raise _blame(source, e, keys) from None
+        raise _blame(source, e, keys, own, settings) from None
     try:
         scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(data))
     except (RuntimeError, ValueError) as e:  # pragma: no cover - _check catches these first
@@ -1049,8 +1175,10 @@ def scenario_from_data(
     scenario.source_dir = (  # type: ignore[attr-defined]
         str(Path(source).parent) if source not in ("<data>", "") else "."
     )
+    # Where a key came from, for the checks that only the model can do (build time).
+    scenario.blame = lambda e: _blame(source, e, keys, own, settings)  # type: ignore[attr-defined]
     try:
         validate_scenario(scenario)
     except ConfigError as e:
-        raise _blame(source, e, keys) from None
+        raise _blame(source, e, keys, own, settings) from None
     return scenario

@@ -327,8 +327,17 @@ def MakeStation(
         ConfigError: for scenario values that only the model can check (joint names...).
     """
     interactive = interactive and meshcat is not None
-    parts = (_described if scenario.robot.model else _toro)(scenario, interactive)
-    return _finish(parts, scenario, meshcat, interactive)
+    try:
+        parts = (_described if scenario.robot.model else _toro)(scenario, interactive)
+        return _finish(parts, scenario, meshcat, interactive)
+    except ConfigError as e:
+        msg = str(e)
+        if msg.startswith("balancer: '"):  # (the balancer's own key, in the scenario)
+            msg = "'controller.balancer." + msg[len("balancer: '") :]
+        blame = getattr(scenario, "blame", None)  # (where the key came from: load_scenario)
+        if blame is not None and msg.startswith("'"):
+            raise blame(ConfigError(msg)) from None
+        raise ConfigError(msg) from None
 
 
 build_diagram = MakeStation

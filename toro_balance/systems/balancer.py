@@ -98,7 +98,7 @@ class MultiContactBalancer(Leaf):
             )
             self._alg = BalancerAlgorithm(self._model, config)
         except ValueError as e:
-            raise ConfigError(f"balancer: {e}") from None
+            raise ConfigError(f"balancer: {e}") from None  # (the key in quotes, if any)
         weight = self._model.mass * 9.81
         f_min_total = sum(e.f_min for e in config.end_effectors if min(e.balance) >= 1.0)
         if f_min_total >= weight:

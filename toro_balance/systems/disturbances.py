@@ -32,6 +32,12 @@ class PushSchedule(Leaf):
             if not plant.HasBodyNamed(p.body):
                 raise ConfigError(f"'disturbances.pushes[{i}].body': no body named '{p.body}'")
             body = plant.GetBodyByName(p.body)
+            welded = {int(b.index()) for b in plant.GetBodiesWeldedTo(plant.world_body())}
+            if int(body.index()) in welded:
+                raise ConfigError(
+                    f"'disturbances.pushes[{i}].body': '{p.body}' is fixed to the world "
+                    "and cannot be pushed"
+                )
             self._items.append(
                 (
                     body.index(),
