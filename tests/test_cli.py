@@ -76,15 +76,64 @@ def test_list_names_every_scenario():
         (["run", "stand", "--port", "99999"], "--port must be in 0..65535, got 99999"),
         (
             ["run", "stand", "--set", "controller.balancer.control_period=1e-7"],
-            "'controller.balancer.control_period': must be >= plant.time_step (0.001 s)",
+            "'controller.balancer.control_period': must be >= 'plant.time_step' (0.001 s)",
         ),
         (
             ["run", "stand", "--duration", "0.5", "--set", "sensors.period=10"],
-            "'sensors.period': must be <= duration (0.5 s), got 10.0",
+            "'sensors.period': must be <= 'duration' (0.5 s), got 10.0",
         ),
         (
             ["run", "stand", "--set", "controller.balancer.relax_torque=-5"],
             "--set: 'controller.balancer.relax_torque': must be > 0 [N m], got -5.0",
+        ),
+        (
+            ["run", "stand", "--set", "controller.balancer.servo_kp=-1"],
+            "--set: 'controller.balancer.servo_kp': must be >= 0 [N m/rad], got -1.0",
+        ),
+        (
+            ["run", "stand", "--set", "controller.balancer.D_null=-2"],
+            "--set: 'controller.balancer.D_null': must be >= 0 [N m s/rad], got -2.0",
+        ),
+        (
+            ["run", "stand", "--set", "controller.balancer.K_null=1e9"],
+            "--set: 'controller.balancer.K_null': null-space gains of joint",
+        ),
+        (
+            ["run", "stand", "--set", "disturbances.pushes=[{body: world, force_W: [1, 0, 0]}]"],
+            "--set: 'disturbances.pushes[0].body': the world body cannot be pushed",
+        ),
+        (
+            [
+                "run",
+                "redundancy_right",
+                "--set",
+                "disturbances.pushes=[{body: bar, force_W: [1, 0, 0]}]",
+            ],
+            "'bar' is fixed to the world and cannot be pushed",
+        ),
+        (
+            ["run", "stand", "--set", "controller.balancer.end_effectors[l_hand].frame=r_sole"],
+            "'controller.balancer.end_effectors[3].frame': 'r_sole' is also r_foot's frame",
+        ),
+        (
+            ["run", "stand", "--set", "planner.com_sine={amplitude: 0.05, axis: [0, 0, 0]}"],
+            "'planner.com_sine.axis': must not be zero",
+        ),
+        (["run", "stand", "--duration", "nan"], "--duration: 'duration': must be finite"),
+        (
+            ["run", "stand", "--duration", "0.0005"],
+            "--duration: 'controller.balancer.control_period': must be <= 'duration'",
+        ),
+        (
+            [
+                "sweep",
+                "pushes",
+                "--directions",
+                "1",
+                "--set",
+                "controller.balancer.end_effectors[l_foot].frame=l_soul",
+            ],
+            "--set: 'controller.balancer.end_effectors[1].frame': no frame 'l_soul'",
         ),
         (["bench", "--json", "/no_such_dir/b.json"], "--json: no directory '/no_such_dir'"),
         (["sweep", "pushes", "--json", "/no_such_dir/p.json"], "--json: no directory"),
@@ -214,3 +263,27 @@ def test_a_key_given_twice_in_a_scenario_file_is_refused(tmp_path):
     p = _run("run", str(f))
     assert p.returncode == 2
     assert p.stderr.strip().endswith("key 'duration' given twice") and "Traceback" not in p.stderr
+
+
+def test_a_scenario_file_that_is_not_utf8_is_refused_in_one_line(tmp_path):
+    bad = tmp_path / "latin1.yaml"
+    bad.write_bytes("description: 'caf\u00e9'\nduration: 1.0\n".encode("latin-1"))
+    p = _run("run", str(bad))
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert p.stderr.strip() == f"toro-balance: error: {bad}: not a UTF-8 text file (byte 17)"
+
+
+def test_a_value_from_the_robot_settings_file_is_blamed_on_that_file(tmp_path):
+    """A scenario on a settings file of its own whose D_null is negative: the message
+    names the settings file, not the scenario (nor --set)."""
+    settings = tmp_path / "robot.yaml"
+    toro = (ROOT / "models" / "toro" / "settings.yaml").read_text()
+    settings.write_text(toro.replace("  balancer:\n", "  balancer:\n    D_null: -1.0\n", 1))
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(f"robot:\n  settings: {settings}\nduration: 1.0\n")
+    p = _run("run", str(scenario))
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.strip() == (
+        f"toro-balance: error: {settings}: 'controller.balancer.D_null': must be >= 0 "
+        "[N m s/rad], got -1.0"
+    )

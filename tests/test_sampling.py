@@ -144,8 +144,9 @@ def test_the_summary_reads_the_mapped_logs_in_chunks_and_gives_their_pages_back(
 
 
 def test_a_run_that_fails_leaves_no_log_files(monkeypatch, tmp_path):
-    """An exception during analysis.simulate (here from the simulator) removes the
-    spooled log files and propagates."""
+    """A run interrupted during analysis.simulate removes the spooled log files and
+    propagates; a simulator failure ends the run with ``error`` set (its logs read back,
+    their files unlinked): no files are left behind either way."""
     import tempfile
 
     from toro_balance import analysis
@@ -155,14 +156,24 @@ def test_a_run_that_fails_leaves_no_log_files(monkeypatch, tmp_path):
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     station = build_diagram(load_scenario(scenario_path("stand"), ["duration=0.2"]))
+    original = analysis.Simulator.AdvanceTo
 
-    class Boom(RuntimeError):
-        pass
+    def interrupted(self, t):
+        raise KeyboardInterrupt
 
-    def advance(self, t):
-        raise Boom("the simulator failed")
-
-    monkeypatch.setattr(analysis.Simulator, "AdvanceTo", advance)
-    with pytest.raises(Boom):
+    monkeypatch.setattr(analysis.Simulator, "AdvanceTo", interrupted)
+    with pytest.raises(KeyboardInterrupt):
         analysis.simulate(station, 0.2)
+    assert not list(tmp_path.glob("toro_balance_logs_*"))
+
+    def failing(self, t):
+        if t > 0.15:
+            raise RuntimeError("the solver failed. More text.\nAnd a second line")
+        return original(self, t)
+
+    monkeypatch.setattr(analysis.Simulator, "AdvanceTo", failing)
+    result = analysis.simulate(station, 0.2)
+    assert result.error == "the simulation failed at t = 0.1 s: the solver failed."
+    assert result.duration_s == pytest.approx(0.1) and not result.fell
+    assert len(result.logs["state"][0]) > 0  # what was reached
     assert not list(tmp_path.glob("toro_balance_logs_*"))

@@ -33,6 +33,11 @@ class RunResult:
     # The balancer's ``torque_limit_excess`` at the end (ticks and largest excess per
     # joint, cumulative), or None without a balancer.
     torque_limit_excess: np.ndarray | None = None
+    # Why the simulation stopped before ``duration`` other than a fall (the simulator or
+    # its solver failed, the state became non-finite), with the simulated time; or None.
+    error: str | None = None
+    # Which fall criterion fired first and when (``fall_reason``), or None.
+    fall_reason: str | None = None
 
 
 @contextlib.contextmanager
@@ -138,17 +143,29 @@ def simulate(
     context = simulator.get_mutable_context()
     z0 = _pelvis_z(station, context)
     threshold = scenario.analysis.fall_height_ratio * z0
+    plant_ctx = station.plant.GetMyContextFromRoot(context)
     simulator.Initialize()
     t = 0.0
-    fell_height = False
+    t_height = None
     spool = _LogSpool(station, context)
     next_flush = LOG_FLUSH_PERIOD
+    error = None
     try:
         with frozen_gc():
             wall0 = time.perf_counter()
             while t < duration - 1e-12:
                 t = min(duration, t + chunk)
-                simulator.AdvanceTo(t)
+                try:
+                    simulator.AdvanceTo(t)
+                except RuntimeError as e:  # (SAP's NaN Hessian, missing hydroelastic geometry)
+                    t = context.get_time()
+                    error = f"the simulation failed at t = {t:.4g} s: {_first_sentence(e)}"
+                    break
+                if not np.isfinite(station.plant.GetPositionsAndVelocities(plant_ctx)).all():
+                    error = (
+                        f"the simulation failed at t = {t:.4g} s: the plant's state is not finite"
+                    )
+                    break
                 if t >= next_flush:
                     spool.flush()
                     next_flush += LOG_FLUSH_PERIOD
@@ -156,21 +173,116 @@ def simulate(
                     wall = time.perf_counter() - wall0
                     progress(t, duration, t / wall if wall > 0 else float("inf"))
                 if _pelvis_z(station, context) < threshold:
-                    fell_height = True
+                    t_height = t if t_height is None else t_height
                     if stop_on_fall:
                         break
+                if stop_on_fall and _base_speed(station, context) > scenario.analysis.fall_speed:
+                    break  # (a fall: fall_reason says which and when, from the logs)
             wall = time.perf_counter() - wall0
     except BaseException:
         spool.discard()  # (a failed or interrupted run leaves no files behind)
         raise
     logs = spool.arrays()
-    illegal = logs["illegal_contact"][1]
-    fell = fell_height or bool(illegal.size and illegal.max() > 0.5)
+    reason = fall_reason(station, logs, t_height)
+    fell = reason is not None
     excess = None
     if station.balancer is not None:
         port = station.balancer.GetOutputPort("torque_limit_excess")
         excess = np.array(port.Eval(station.balancer.GetMyContextFromRoot(context)))
-    return RunResult(station, t, wall, fell, fell_height and t < duration, logs, excess)
+    stopped = fell and t < duration - 1e-12 and error is None
+    return RunResult(station, t, wall, fell, stopped, logs, excess, error=error, fall_reason=reason)
+
+
+def _base_speed(station: Station, context: Any) -> float:
+    plant_ctx = station.plant.GetMyContextFromRoot(context)
+    base = station.plant.GetBodyByName(station.base_body, station.robot)
+    return float(np.linalg.norm(base.EvalSpatialVelocityInWorld(plant_ctx).translational()))
+
+
+def _first_held(times: np.ndarray, mask: np.ndarray, hold: float) -> float | None:
+    """The first time from which ``mask`` holds for at least ``hold`` s, or None."""
+    if not mask.any():
+        return None
+    edges = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    for a, b in zip(starts, ends, strict=True):
+        if times[b - 1] - times[a] >= hold - 1e-9:
+            return float(times[a])
+    return None
+
+
+def fall_reason(
+    station: Station, logs: dict[str, tuple[np.ndarray, np.ndarray]], t_height: float | None
+) -> str | None:
+    """Why the robot counts as fallen (the first criterion to fire, with its time), or
+    None. The criteria (``analysis.*`` of the scenario; docs/robustness.md):
+
+    - height: the base body below ``fall_height_ratio`` of its start height (checked
+      every 0.1 s of simulated time; ``t_height``: when it was first seen);
+    - a robot body other than the end effectors' touching the environment;
+    - speed: the base body faster than ``fall_speed``;
+    - unsupported: the environment's contacts carrying less than 5 % of the robot's
+      weight for ``fall_time`` (in flight, or on the way down);
+    - CoM: its ground projection more than ``fall_com_margin`` outside the support
+      polygon (the hull of the loaded contact points) for ``fall_time``.
+    """
+    a = station.scenario.analysis
+    found: list[tuple[float, str]] = []
+    if t_height is not None:
+        found.append(
+            (t_height, f"the base body dropped below {a.fall_height_ratio:g} of its start height")
+        )
+    ti, illegal = logs["illegal_contact"]
+    hit = np.flatnonzero(illegal[:, 0] > 0.5) if illegal.size else []
+    if len(hit):
+        found.append(
+            (float(ti[hit[0]]), "a body other than the end effectors touched the environment")
+        )
+    ts, sup = logs.get("support", (np.zeros(0), np.zeros((0, 3))))
+    if len(ts):
+        fz, outside, speed = sup[:, 0], sup[:, 1], sup[:, 2]
+        fast = np.flatnonzero(speed > a.fall_speed)
+        if len(fast):
+            v = float(speed[fast[0]])
+            found.append(
+                (
+                    float(ts[fast[0]]),
+                    f"the base body moved at {v:.3g} m/s (fall_speed {a.fall_speed:g})",
+                )
+            )
+        plant = station.plant
+        ctx = plant.CreateDefaultContext()
+        weight = plant.CalcTotalMass(ctx, [station.robot]) * float(
+            np.linalg.norm(plant.gravity_field().gravity_vector())
+        )
+        t0 = _first_held(ts, fz < 0.05 * weight, a.fall_time)
+        if t0 is not None:
+            found.append(
+                (t0, f"the contacts carried under 5 % of the weight for {a.fall_time:g} s")
+            )
+        with np.errstate(invalid="ignore"):
+            out = np.nan_to_num(outside, nan=-np.inf) > a.fall_com_margin
+        t0 = _first_held(ts, out, a.fall_time)
+        if t0 is not None:
+            found.append(
+                (
+                    t0,
+                    f"the CoM stayed over {a.fall_com_margin:g} m outside the support polygon for {a.fall_time:g} s",
+                )
+            )
+        release(sup)
+    if not found:
+        return None
+    t, why = min(found)
+    return f"{why} (t = {t:.3g} s)"
+
+
+def _first_sentence(e: BaseException) -> str:
+    """The first line of ``e``'s message, cut after its first sentence."""
+    lines = str(e).strip().splitlines()
+    line = lines[0] if lines else type(e).__name__
+    head, dot, _ = line.partition(". ")
+    return head + ("." if dot else "")
 
 
 def _window(times: np.ndarray, t0: float, t1: float) -> np.ndarray:
@@ -413,6 +525,8 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "controller": sc.controller.type,
         "duration_s": float(T),
         "fell": bool(result.fell),
+        "fall_reason": result.fall_reason,
+        "error": result.error,
         "com_error_max_m": _stat(e[after], np.max),
         "com_error_rms_m": _stat(e[after], lambda x: np.sqrt(np.mean(x**2))),
         "com_error_final_m": _stat(e[last], np.mean),

@@ -1,6 +1,8 @@
 """The ``toro-balance`` command line.
 
-Exit codes: 0 success, 1 the run itself failed (e.g. the robot fell with ``--require-up``),
+Exit codes: 0 success, 1 the run itself failed (the simulation failed: one line naming
+what and when, the outputs written with what was reached and the summary's ``error``
+set; or the robot fell with ``--require-up``),
 2 bad input (unknown scenario, unknown key, bad value, malformed YAML, an output file
 that cannot be written), 141 the reader of the output went away (a closed pipe).
 
@@ -305,6 +307,9 @@ def _finish_run(args: argparse.Namespace, path: Any, result: Any, meshcat: Any) 
         from .plots import plot_result
 
         plot_result(result, args.plot)
+    if result.error:  # (the outputs hold what was reached)
+        sys.stderr.write(f"toro-balance: error: {result.error}\n")
+        return 1
     return 1 if (args.require_up and summary["fell"]) else 0
 
 
@@ -327,7 +332,8 @@ def _main(argv: list[str] | None) -> int:
         prog="toro-balance",
         description="Passivity-based multi-contact balancing of the humanoid TORO on Drake "
         "(Henze, Roa, Ott, IJRR 2016): scenarios, benchmarks, sweeps.",
-        epilog="exit codes: 0 done, 1 the run failed (--require-up and a fall), 2 bad input, "
+        epilog="exit codes: 0 done, 1 the run failed (the simulation failed, or --require-up "
+        "and a fall), 2 bad input, "
         "141 the output's reader went away. TORO_BALANCE_ALLOCATOR=auto|mimalloc|system "
         "chooses the allocator (docs/cli.md). `toro-balance COMMAND --help` for a "
         "command's options.",

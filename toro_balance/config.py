@@ -572,15 +572,14 @@ class AnalysisConfig:
     settle_time: float = num(0.5, "s", ge=0.0)  # skipped by the error metrics
     # Fell: the base body below this fraction of its start height, ...
     fall_height_ratio: float = num(0.7, gt=0.0, lt=1.0)
-    # ... or faster than this (a robot that is standing, or can still be stopped over
-    # its feet, moves far slower: docs/robustness.md) ...
+    # ... or faster than this (a standing robot, or one that can still be stopped over
+    # its feet, moves far slower: docs/robustness.md#what-counts-as-a-fall) ...
     fall_speed: float = num(2.0, "m/s", gt=0.0)
-    # ... or no end effector carrying more than 5 % of the robot's weight (in flight)
-    # for longer than this ...
-    fall_unsupported_time: float = num(0.2, "s", gt=0.0)
-    # ... or the CoM's ground projection more than this outside the support polygon
-    # (the convex hull of the loaded end effectors' contact areas) for fall_unsupported_time.
+    # ... or its contacts carrying under 5 % of its weight (in flight), or its CoM's
+    # ground projection more than fall_com_margin outside the support polygon (the
+    # hull of the loaded contact points), either for fall_time.
     fall_com_margin: float = num(0.1, "m", gt=0.0)
+    fall_time: float = num(0.2, "s", gt=0.0)
     log_period: float = num(0.005, "s", gt=0.0)
 
 
@@ -854,10 +853,10 @@ def validate_scenario(s: Scenario) -> None:
         need(
             period >= step * (1 - 1e-9),
             key,
-            f"must be >= plant.time_step ({step} s), got {period}",
+            f"must be >= 'plant.time_step' ({step} s), got {period}",
         )
         if key != "analysis.log_period":  # (a run shorter than it logs its start only)
-            need(period <= s.duration, key, f"must be <= duration ({s.duration} s), got {period}")
+            need(period <= s.duration, key, f"must be <= 'duration' ({s.duration} s), got {period}")
     times = [w.time for w in s.planner.com_waypoints]
     need(times == sorted(times), "planner.com_waypoints", "times must be increasing")
     names = [e.name for e in s.controller.balancer.end_effectors]
@@ -962,7 +961,7 @@ def validate_balancer(b: BalancerConfig, key: str = "balancer") -> None:
             need(
                 v[1] - v[0] > 2 * b.cop_margin,
                 f"{sub}.{name}",
-                f"rectangle narrower than twice cop_margin ({b.cop_margin} m)",
+                f"rectangle narrower than twice '{key}.cop_margin' ({b.cop_margin} m)",
             )
 
 
@@ -1058,8 +1057,10 @@ def _blame(
     ``own`` raw data; else ``source``."""
     m = re.match(r"'([^']+)'", str(error))
     key = m.group(1) if m else ""
+    # The key at fault, then the other keys a check across fields names ('duration').
+    involved = [key, *re.findall(r"'([A-Za-z_][\w.\[\]]*)'", str(error))[1:]]
     for k, label in set_keys:
-        if key == k or key.startswith((k + ".", k + "[")):
+        if any(x == k or x.startswith((k + ".", k + "[")) for x in involved if x):
             return ConfigError(f"{label}: {error}")
     if settings is not None and key and not _has_key(own or {}, key):
         path, sdata = settings

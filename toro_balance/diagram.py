@@ -582,7 +582,9 @@ def _finish(p: _Robot, scenario: Scenario, meshcat: Meshcat | None, interactive:
 
     monitor = builder.AddNamedSystem(
         "contact_monitor",
-        ContactMonitor(plant, robot, p.ee_frames, p.contact_bodies, grasped=p.grasped),
+        ContactMonitor(
+            plant, robot, p.ee_frames, p.contact_bodies, grasped=p.grasped, base_body=p.base_body
+        ),
     )
     builder.Connect(plant.get_state_output_port(), monitor.GetInputPort("plant_state"))
     if p.grasped:
@@ -600,6 +602,7 @@ def _finish(p: _Robot, scenario: Scenario, meshcat: Meshcat | None, interactive:
         "reference": LogVectorOutput(planner.GetOutputPort("reference"), builder, dt),
         "contact_wrenches": LogVectorOutput(monitor.GetOutputPort("contact_wrenches"), builder, dt),
         "illegal_contact": LogVectorOutput(monitor.GetOutputPort("illegal_contact"), builder, dt),
+        "support": LogVectorOutput(monitor.GetOutputPort("support"), builder, dt),
     }
     # The estimate and the F/T readings are what the controller's tick evaluates; where
     # the plant steps with the tick and the log period is a whole number of ticks they

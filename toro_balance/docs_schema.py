@@ -27,7 +27,7 @@ default comes from (generated from the declarations in `toro_balance/config.py` 
 `python -m toro_balance.docs_schema`, which are also what the validation checks; a test
 keeps it current). Every number must also be finite. `[]` marks the items of a list,
 addressed on the command line as `key[NAME]` or `key[N]`. How the files combine:
-[scenarios](scenarios.md); the checks across fields: [robustness](robustness.md).
+[scenarios](scenarios.md); the checks across fields: [robustness](robustness.md#bad-input).
 
 | key | type | default | unit | allowed | source |
 |---|---|---|---|---|---|

@@ -122,7 +122,7 @@ def survives(
         [*overrides, push, f"duration={start + push_duration + settle}"],
     )
     result = simulate(build_diagram(scenario), scenario.duration)
-    return not result.fell
+    return not result.fell and result.error is None
 
 
 def sweep_pushes(

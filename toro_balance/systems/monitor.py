@@ -11,6 +11,7 @@ from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import BasicVector, Context, ValueProducer
 
+from ..core.contact import closest_point_in_polygon, convex_hull_2d
 from ..core.spatial import cross
 from .leaf import Leaf
 
@@ -42,6 +43,12 @@ class ContactMonitor(Leaf):
     that the environment applies, expressed in and taken about the end effector's
     contact frame (the paper's local frames). Output ``illegal_contact``: 1 when a robot
     body other than the sole plates and hands touches anything outside the robot.
+    Output ``support`` (what the fall criteria of ``analysis.fall_reason`` read): the
+    vertical force [N] the environment's contacts apply to the robot in all (its weight
+    when standing still, ~0 in flight); how far [m] the robot's CoM, projected on the
+    ground, lies outside the support polygon (the horizontal convex hull of the contact
+    points carrying more than 1 N; negative inside, NaN with no such point); and the
+    base body's speed [m/s].
 
     End effectors listed in ``grasped`` hold an object through a constraint (the box's
     weld), which contact results do not report. Their wrench is read as a wrist
@@ -59,6 +66,7 @@ class ContactMonitor(Leaf):
         output_ports:
         - contact_wrenches
         - illegal_contact
+        - support
     """
 
     def __init__(
@@ -68,6 +76,7 @@ class ContactMonitor(Leaf):
         ee_frames: list[str],
         allowed_bodies: list[str],
         grasped: list[int] | None = None,
+        base_body: str = "",
     ) -> None:
         super().__init__()
         self._plant = plant
@@ -114,6 +123,9 @@ class ContactMonitor(Leaf):
         n = len(self._frames)
         self.DeclareVectorOutputPort("contact_wrenches", 6 * n, self._calc_wrenches)
         self.DeclareVectorOutputPort("illegal_contact", 1, self._calc_illegal)
+        self._instance = robot
+        self._base = plant.GetBodyByName(base_body, robot) if base_body else None
+        self.DeclareVectorOutputPort("support", 3, self._calc_support)
 
     @property
     def grasped(self) -> list[int]:
@@ -193,6 +205,38 @@ class ContactMonitor(Leaf):
             F[i, 0:3] += R_EW @ f
             F[i, 3:6] += R_EW @ tau
         output.SetFromVector(F.reshape(-1))
+
+    def _calc_support(self, context: Context, output: BasicVector) -> None:
+        plant, ctx = self._plant, self._ctx
+        x = self._state.Eval(context)
+        plant.SetPositionsAndVelocities(ctx, x)
+        results: ContactResults = self._contacts.Eval(context)
+        fz_total = 0.0
+        points = []
+        for _, fx, fy, fz, px, py, _ in environment_contacts(results, self._robot_bodies):
+            fz_total += fz
+            if fx * fx + fy * fy + fz * fz > 1.0:
+                points.append((px, py))
+        com = plant.CalcCenterOfMassPositionInWorld(ctx, [self._instance])[:2]
+        outside = float("nan")
+        if points:
+            hull = convex_hull_2d(np.array(points))
+            q = closest_point_in_polygon(com, hull)
+            d = float(np.hypot(*(com - q)))
+            if d > 0.0:
+                outside = d
+            elif len(hull) >= 3:  # inside: minus the distance to the nearest edge
+                outside = -min(
+                    float(np.hypot(*(com - closest_point_in_polygon(com, np.array([a, b])))))
+                    for a, b in zip(hull, np.roll(hull, -1, axis=0), strict=True)
+                )
+            else:
+                outside = 0.0
+        speed = 0.0
+        if self._base is not None:
+            v = self._base.EvalSpatialVelocityInWorld(ctx).translational()
+            speed = float(np.linalg.norm(v))
+        output.SetFromVector([fz_total, outside, speed])
 
     def _calc_illegal(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector([1.0 if self._contacts_entry.Eval(context)[1] else 0.0])
