@@ -164,7 +164,9 @@ def test_malformed_and_unknown_keys_in_files(tmp_path):
 
 
 def test_stand_with_the_baseline_does_not_fall(tmp_path):
+    """... and every output goes to exactly the path given (no extension appended)."""
     out = tmp_path / "s.json"
+    log = tmp_path / "run_log"
     p = _run(
         "run",
         "stand",
@@ -174,10 +176,16 @@ def test_stand_with_the_baseline_does_not_fall(tmp_path):
         "controller.type=joint_pd",
         "--summary",
         str(out),
+        "--log",
+        str(log),
     )
     assert p.returncode == 0, p.stderr
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["run_log", "s.json"]
+    import numpy as np
+
+    assert len(np.load(log)["state_t"]) > 900  # an .npz under the name given
     s = json.loads(out.read_text())
-    assert s["fell"] is False
+    assert s["fell"] is False and s["fall_reason"] is None and s["error"] is None
     assert s["duration_s"] == pytest.approx(5.0)
     for key in ("com_error_max_m", "com_error_rms_m", "com_error_final_m", "real_time_factor"):
         assert isinstance(s[key], float)
