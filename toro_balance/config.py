@@ -448,13 +448,35 @@ class AssignmentChange:
 
 
 @dc.dataclass
+class Touchdown:
+    """Putting an end effector down (interaction -> balancing) by its measured load, not
+    by a scheduled time: from ``time`` on, its reference moves along its contact normal
+    toward the surface at ``speed`` (at most ``max_distance``, then it holds); once the
+    measured normal force (the ``contact_loads`` input: the F/T sensor) passes
+    ``force``, the reference stops there and the assignment blends to ``balance``
+    minimum-jerk over ``duration`` (the desired wrench F^d moves onto the end effector
+    with the blend)."""
+
+    time: float = num(0.0, "s", ge=0.0)
+    speed: float = num(0.02, "m/s", gt=0.0)
+    force: float = num(30.0, "N", gt=0.0)
+    max_distance: float = num(0.05, "m", gt=0.0)
+    duration: float = num(1.0, "s", ge=0.0)
+    balance: list[float] = vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, ge=0.0, le=1.0)
+
+
+@dc.dataclass
 class EeSchedule:
-    """Planner schedule of one end effector (by name, e.g. ``r_hand``)."""
+    """Planner schedule of one end effector (by name, e.g. ``r_hand``): position
+    waypoints (a swing), wrench waypoints, assignment changes at fixed times (a release:
+    balancing -> interaction moves its load onto the others through F^d and the blend),
+    and touch-downs completed by the measured load (:class:`Touchdown`)."""
 
     name: str = ""
     waypoints: list[Waypoint] = dc.field(default_factory=list)
     wrenches: list[WrenchWaypoint] = dc.field(default_factory=list)
     assignment: list[AssignmentChange] = dc.field(default_factory=list)
+    touchdowns: list[Touchdown] = dc.field(default_factory=list)
 
 
 @dc.dataclass
@@ -464,6 +486,12 @@ class PlannerConfig:
     # "minimum_jerk" (zero velocity and acceleration at each waypoint) or "step"
     # (a raw setpoint jump at each waypoint time).
     com_interpolation: str = choice("minimum_jerk", "minimum_jerk", "step")
+    # The default desired wrench distribution F_bal^d: "even" (m g0 split evenly over
+    # the fully balancing end effectors, the paper's experiments) or "static" (split so
+    # that the forces alone hold the CoM reference: the lever rule between two feet,
+    # systems/planner.py static_split; for shifting the weight onto one foot before a
+    # release and back after a touch-down).
+    desired_wrenches: str = choice("even", "even", "static")
     com_waypoints: list[Waypoint] = dc.field(default_factory=list)
     com_sine: ComSine = dc.field(default_factory=ComSine)
     end_effectors: list[EeSchedule] = dc.field(default_factory=list)
@@ -872,6 +900,7 @@ def validate_scenario(s: Scenario) -> None:
             ("waypoints", sched.waypoints),
             ("wrenches", sched.wrenches),
             ("assignment", sched.assignment),
+            ("touchdowns", sched.touchdowns),
         ):
             times = [w.time for w in items]
             need(times == sorted(times), f"{key}.{what}", "times must be increasing")

@@ -237,18 +237,27 @@ def _add_controller_stack(builder, plant, robot, scenario: Scenario, planner, in
         builder.Connect(
             ports.balancer.GetOutputPort("contact_lost"), estimator.GetInputPort("contact_lost")
         )
+        sensor_ports.update(
+            imu=imu.GetOutputPort("imu"), joint_state=enc.GetOutputPort("joint_state")
+        )
+    if use_estimator or planner.has_touchdowns:  # (the ankle F/T's normal load per contact)
         names = [e.name for e in cfg.end_effectors]
+        for k, sched in enumerate(scenario.planner.end_effectors):
+            if sched.touchdowns and sched.name not in TORO_ANKLE_FT:
+                raise ConfigError(
+                    f"'planner.end_effectors[{k}].touchdowns': no F/T sensor measures "
+                    f"{sched.name}'s load on TORO (the ankles' do: {', '.join(TORO_ANKLE_FT)})"
+                )
         sensor_of = {names.index(f): j for j, f in enumerate(TORO_ANKLE_FT) if f in names}
         loads = builder.AddNamedSystem(
             "contact_loads", ContactLoads(len(names), sensor_of, len(TORO_ANKLE_FT))
         )
         builder.Connect(ft.GetOutputPort("wrenches"), loads.GetInputPort("wrenches"))
-        builder.Connect(
-            loads.GetOutputPort("contact_loads"), estimator.GetInputPort("contact_loads")
-        )
-        sensor_ports.update(
-            imu=imu.GetOutputPort("imu"), joint_state=enc.GetOutputPort("joint_state")
-        )
+        if estimator is not None:
+            builder.Connect(
+                loads.GetOutputPort("contact_loads"), estimator.GetInputPort("contact_loads")
+            )
+        sensor_ports["contact_loads"] = loads.GetOutputPort("contact_loads")
     return ports.balancer, estimator, sensor_ports
 
 
@@ -306,6 +315,7 @@ class _Robot:
     grasped: list[int] = field(default_factory=list)
     scene: Any | None = None
     notes: list[str] = field(default_factory=list)
+    loads: Any | None = None  # the measured normal load per end effector (touch-downs)
 
 
 def MakeStation(
@@ -415,6 +425,7 @@ def _toro(scenario: Scenario, interactive: bool) -> _Robot:
             [e.balance for e in ee_cfg],
             ee_names,
             com_offset_input=interactive,
+            period=ctrl.balancer.control_period,
         ),
     )
     _plant_pd(builder, plant, robot, ctrl.type == "joint_pd", bool(_servo_joints(scenario)))
@@ -454,6 +465,7 @@ def _toro(scenario: Scenario, interactive: bool) -> _Robot:
         estimator=estimator,
         ft=sensor_ports.get("ft"),
         ft_log="ankle_ft",
+        loads=sensor_ports.get("contact_loads"),
         ee_cfg=ee_cfg,
         ee_names=ee_names,
         ee_frames=ee_frames,
@@ -511,6 +523,7 @@ def _described(scenario: Scenario, interactive: bool) -> _Robot:
             balance if cfg is None else [e.balance for e in ee_cfg],
             ee_names,
             com_offset_input=interactive,
+            period=cfg.control_period if cfg is not None else 0.001,
         ),
     )
     _plant_pd(builder, plant, robot, ctrl.type == "joint_pd", bool(servo))
@@ -540,6 +553,7 @@ def _described(scenario: Scenario, interactive: bool) -> _Robot:
         estimator=estimator,
         ft=loads,
         ft_log="contact_loads",
+        loads=loads,
         ee_cfg=ee_cfg,
         ee_names=ee_names,
         ee_frames=ee_frames,
@@ -555,6 +569,15 @@ def _finish(p: _Robot, scenario: Scenario, meshcat: Meshcat | None, interactive:
     """What every station has: pushes (and the page's commands), the contact monitor,
     the loggers and the visualization."""
     builder, plant, robot, planner = p.builder, p.plant, p.robot, p.planner
+    if planner.has_touchdowns:
+        names = [e.name for e in scenario.planner.end_effectors if e.touchdowns]
+        if p.loads is None:
+            raise ConfigError(
+                f"'planner.end_effectors': the touch-downs of {', '.join(names)} need measured "
+                "contact loads (the balancer with its F/T sensors; with a described robot, "
+                "the estimator's sensors)"
+            )
+        builder.Connect(p.loads, planner.GetInputPort("contact_loads"))
     # Without pushes (and not interactive) there is no push system: the plant's
     # applied-force input stays unconnected (no force), and no output is evaluated per step.
     if interactive or scenario.disturbances.pushes:

@@ -108,6 +108,8 @@ class MultiContactBalancer(Leaf):
             )
         self._cfg = config
         n_ee = self._model.num_ee
+        # The supports: end effectors that balance fully by default (the feet).
+        self._support = np.array([min(e.balance) >= 1.0 for e in config.end_effectors])
         self._n_ee = n_ee
         self._layout = ReferenceLayout(n_ee)
         # Where the desired end-effector positions sit in the reference (x, y, z each).
@@ -295,6 +297,10 @@ class MultiContactBalancer(Leaf):
                 r["com_v"][:] = 0.0
                 r["com_a"][:] = 0.0
 
+        # A support released wholly to interaction (a lifted foot) touches nothing: like
+        # a lost contact, the QP holds its wrench at its impedance's.
+        released = self._support & (w_eff.max(axis=1) <= 1e-9)
+        free = (lost | released) if released.any() else (lost if any_lost else None)
         try:
             out = self._alg.tick(
                 x,
@@ -302,7 +308,7 @@ class MultiContactBalancer(Leaf):
                 w_eff,
                 F_last if initialized else None,
                 F_last if initialized else None,
-                lost if any_lost else None,
+                free,
             )
         except np.linalg.LinAlgError:
             # Finite inputs whose arithmetic overflows (a reference 1e300 m away): as a

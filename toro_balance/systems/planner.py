@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -56,6 +57,48 @@ def initial_pose_of(
     )
 
 
+def static_split(full: np.ndarray, p_WE: np.ndarray, p_WC: np.ndarray) -> np.ndarray:
+    """Fractions lambda_i >= 0 (summing to 1) of the weight for the end effectors at
+    ``p_WE`` (Psi, 3), each balancing ``full[i]`` in [0, 1], whose weighted mean ground
+    position is as close as it can be to the CoM's ``p_WC``: the static equilibrium of
+    the forces alone (no contact moments). Two supports: the lever rule, clipped to
+    [0, 1]; more: the least-squares fractions with the even split as a tie-break
+    (1e-6), over every subset of the supports, the best whose fractions are >= 0.
+    Partly balancing end effectors are scaled by ``full``; with nothing balancing, zeros."""
+    idx = np.flatnonzero(full > 0.0)
+    out = np.zeros(len(full))
+    if len(idx) == 0:
+        return out
+    c = p_WC[:2]
+    P = p_WE[idx, :2]
+    if len(idx) == 1:
+        lam = np.ones(1)
+    elif len(idx) == 2:
+        e = P[1] - P[0]
+        s = float(np.clip((c - P[0]) @ e / max(float(e @ e), 1e-12), 0.0, 1.0))
+        lam = np.array([1.0 - s, s])
+    else:
+        best, lam = np.inf, np.full(len(idx), 1.0 / len(idx))
+        n = len(idx)
+        for mask in range(1, 1 << n):
+            sub = [j for j in range(n) if mask >> j & 1]
+            A = np.vstack([P[sub].T, np.sqrt(1e-6) * np.eye(len(sub))])
+            b = np.concatenate([c, np.full(len(sub), np.sqrt(1e-6) / n)])
+            # min |A l - b|^2 s.t. sum(l) = 1 (KKT).
+            K = np.block([[2 * A.T @ A, np.ones((len(sub), 1))], [np.ones((1, len(sub))), 0.0]])
+            sol = np.linalg.lstsq(K, np.concatenate([2 * A.T @ b, [1.0]]), rcond=None)[0]
+            l_sub = sol[: len(sub)]
+            if (l_sub >= -1e-12).all():
+                cost = float(np.sum((A @ l_sub - b) ** 2))
+                if cost < best:
+                    best, lam = cost, np.zeros(n)
+                    lam[sub] = np.maximum(l_sub, 0.0)
+    weighted = lam * full[idx]
+    total = float(weighted.sum())
+    out[idx] = weighted / total if total > 1e-12 else full[idx] / float(full[idx].sum())
+    return out
+
+
 class BalancePlanner(Leaf):
     """Time-indexed references for the balancer (CoM waypoints / sinusoid, hip, end
     effectors), desired wrenches F^d, task assignment and contact weights alpha_i.
@@ -68,9 +111,20 @@ class BalancePlanner(Leaf):
     task); scheduled wrenches add to it. Contact weights alpha_i (estimator, Table 2):
     equal over the fully balancing end effectors, 0 for the others.
 
+    Touch-downs (``EeSchedule.touchdowns``) are completed by measurement: from a
+    touch-down's time the end effector's reference moves along its contact normal (the
+    initial contact frame's -z) at the touch-down's speed until the input
+    ``contact_loads`` (the measured normal force per end effector [N], declared only
+    with touch-downs) passes its force; the periodic update (``period``) records that
+    time in the state, the reference stops at the point reached, and the assignment
+    blends to the touch-down's ``balance`` from then on.
+
     .. pydrake_system::
 
         name: BalancePlanner
+        input_ports:
+        - com_offset (only with com_offset_input)
+        - contact_loads (only with touch-downs)
         output_ports:
         - reference
         - task_assignment
@@ -84,6 +138,7 @@ class BalancePlanner(Leaf):
         balance_weights: list[list[float]],
         ee_names: list[str] | None = None,
         com_offset_input: bool = False,
+        period: float = 0.001,
     ) -> None:
         super().__init__()
         ee_names = ee_names or [f"ee{i}" for i in range(len(initial.X_WE))]
@@ -93,7 +148,7 @@ class BalancePlanner(Leaf):
             )
         self._cfg = config
         self._init = initial
-        self._w_cache_t = float("nan")
+        self._w_cache_t: tuple | None = None
         self._w_cache = np.zeros(0)
         self._ee_p0 = np.array([X.translation() for X in initial.X_WE]).reshape(-1, 3)
         self._ee_q0 = np.array([X.rotation().ToQuaternion().wxyz() for X in initial.X_WE])
@@ -102,6 +157,9 @@ class BalancePlanner(Leaf):
         self._layout = ReferenceLayout(self._num_ee)
         self._weights = np.asarray(balance_weights, dtype=float).reshape(self._num_ee, 6)
         self._sched: dict[int, tuple] = {}
+        # (end effector, Touchdown, contact normal in world) in schedule order; the state
+        # holds each one's contact time (NaN until the load passes its force).
+        self._touchdowns: list[tuple[int, typing.Any, np.ndarray]] = []
         for k, sched in enumerate(config.end_effectors):
             if sched.name not in ee_names:
                 raise ConfigError(
@@ -114,14 +172,24 @@ class BalancePlanner(Leaf):
             ft = np.array([w.time for w in sched.wrenches], float)
             fp = np.array([w.F_W for w in sched.wrenches], float).reshape(-1, 6)
             self._sched[i] = (wt, wp, ft, fp, list(sched.assignment))
+            # The contact normal at the start: the touch-downs approach along -z_E.
+            normal = initial.X_WE[i].rotation().matrix()[:, 2]
+            self._touchdowns += [(i, td, normal) for td in sched.touchdowns]
         wp = config.com_waypoints
         self._wp_times = np.array([w.time for w in wp], dtype=float)
         self._wp_points = np.array([w.offset_W for w in wp], dtype=float).reshape(-1, 3)
         axis = np.asarray(config.com_sine.axis, dtype=float)
         n = np.linalg.norm(axis)
         self._sine_axis = axis / n if n > 0 else axis
+        self._static_split = config.desired_wrenches == "static"
         # Optional input ``com_offset`` (3) [m] added to the desired CoM (Meshcat sliders).
         self._offset_in = self.DeclareVectorInputPort("com_offset", 3) if com_offset_input else None
+        self._loads_in = None
+        self._td_none = np.full(len(self._touchdowns), np.nan)
+        if self._touchdowns:
+            self._loads_in = self.DeclareVectorInputPort("contact_loads", self._num_ee)
+            self._td_state = self.DeclareDiscreteState(self._td_none.copy())
+            self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update_touchdowns)
         # After the last scheduled event every output is constant: computed once then.
         self._static_from = self._last_event_time()
         self._static: dict[str, np.ndarray] = {}
@@ -137,7 +205,7 @@ class BalancePlanner(Leaf):
         def deps(constant: bool) -> set:
             return {self.nothing_ticket() if constant else self.all_sources_ticket()}
 
-        held = not any(changes for *_, changes in self._sched.values())
+        held = not any(changes for *_, changes in self._sched.values()) and not self._touchdowns
         self.DeclareVectorOutputPort(
             "reference",
             self._layout.size,
@@ -155,9 +223,42 @@ class BalancePlanner(Leaf):
     def layout(self) -> ReferenceLayout:
         return self._layout
 
+    @property
+    def has_touchdowns(self) -> bool:
+        """Whether the ``contact_loads`` input exists (and must be connected)."""
+        return bool(self._touchdowns)
+
+    def touchdown_times(self, context: Context) -> np.ndarray:
+        """Each touch-down's contact time [s] in schedule order (NaN: not yet)."""
+        if not self._touchdowns:
+            return self._td_none.copy()
+        return context.get_discrete_state(self._td_state).get_value().copy()
+
+    def touchdowns(self) -> list[tuple[int, float, np.ndarray]]:
+        """(end effector index, scheduled start time, approach direction) per touch-down."""
+        return [(i, float(td.time), -n) for i, td, n in self._touchdowns]
+
+    def _update_touchdowns(self, context: Context, discrete) -> None:
+        t = context.get_time()
+        tc = context.get_discrete_state(self._td_state).get_value()
+        loads = None
+        new = tc.copy()
+        for k, (i, td, _) in enumerate(self._touchdowns):
+            if math.isnan(tc[k]) and t >= td.time:
+                if loads is None:
+                    loads = self._loads_in.Eval(context)
+                if loads[i] > td.force:
+                    new[k] = t
+        if not np.array_equal(new, tc, equal_nan=True):
+            discrete.get_mutable_vector(self._td_state).SetFromVector(new)
+
+    def _td(self, context: Context) -> np.ndarray:
+        return self.touchdown_times(context) if self._touchdowns else self._td_none
+
     def _last_event_time(self) -> float:
-        """The time after which no output changes (inf with the ``com_offset`` input)."""
-        if self._offset_in is not None:
+        """The time after which no output changes (inf with the ``com_offset`` input or
+        touch-downs, which wait for a measurement)."""
+        if self._offset_in is not None or self._touchdowns:
             return math.inf
         times = [0.0, *self._wp_times]
         s = self._cfg.com_sine
@@ -186,52 +287,79 @@ class BalancePlanner(Leaf):
         ax = self._sine_axis
         return self._init.p_WC + p + y * ax, v + yd * ax, a + ydd * ax
 
-    def weights(self, t: float) -> np.ndarray:
-        """Task assignment (Psi, 6) at ``t``: each change blends minimum-jerk."""
-        if t == self._w_cache_t:  # three outputs ask for the same time each tick
+    def weights(self, t: float, td: np.ndarray | None = None) -> np.ndarray:
+        """Task assignment (Psi, 6) at ``t``: each change blends minimum-jerk (``td``:
+        the touch-downs' contact times, NaN for those not made; default none made)."""
+        td = self._td_none if td is None else td
+        key = (t, td.tobytes())
+        if key == self._w_cache_t:  # three outputs ask for the same time each tick
             return self._w_cache.copy()
-        w = self._compute_weights(t)
-        self._w_cache_t, self._w_cache = t, w
+        w = self._compute_weights(t, td)
+        self._w_cache_t, self._w_cache = key, w
         return w.copy()
 
-    def _compute_weights(self, t: float) -> np.ndarray:
+    def _compute_weights(self, t: float, td: np.ndarray) -> np.ndarray:
         w = self._weights.copy()
+        made: dict[int, list[tuple[float, list[float], float]]] = {}
+        for k, (i, cfg, _) in enumerate(self._touchdowns):
+            if not math.isnan(td[k]):
+                made.setdefault(i, []).append((float(td[k]), cfg.balance, cfg.duration))
         for i, (_, _, _, _, changes) in self._sched.items():
-            for c in changes:
-                if t <= c.time:
+            events = sorted(
+                [(c.time, c.balance, c.duration) for c in changes] + made.get(i, []),
+                key=lambda e: e[0],
+            )
+            for start, balance, duration in events:
+                if t <= start:
                     break
-                h = min_jerk((t - c.time) / c.duration)[0] if c.duration > 0 else 1.0
-                w[i] = w[i] + h * (np.asarray(c.balance, float) - w[i])
+                h = min_jerk((t - start) / duration)[0] if duration > 0 else 1.0
+                w[i] = w[i] + h * (np.asarray(balance, float) - w[i])
         return w
 
     def _calc_reference(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
         if self._offset_in is None:
-            output.SetFromVector(self._constant("reference", t, lambda: self.reference(t)))
+            td = self._td(context)
+            output.SetFromVector(self._constant("reference", t, lambda: self.reference(t, td)))
             return
-        x = self.reference(t)
+        x = self.reference(t, self._td(context))
         r = self._layout.unpack(x)
         r["com_p"][:] += self._offset_in.Eval(context)
         output.SetFromVector(x)
 
-    def reference(self, t: float) -> np.ndarray:
-        """The ``reference`` vector at ``t`` (without the ``com_offset`` input)."""
-        w = self.weights(t)
+    def reference(self, t: float, td: np.ndarray | None = None) -> np.ndarray:
+        """The ``reference`` vector at ``t`` (without the ``com_offset`` input; ``td``
+        as for :meth:`weights`)."""
+        td = self._td_none if td is None else td
+        w = self.weights(t, td)
         key = w.tobytes()
         if key != self._ref_key:  # the parts fixed while the assignment holds
             self._ref_key, self._ref_base = key, self._reference_base(w)
         x = self._ref_base.copy()
         x[0:3], x[3:6], x[6:9] = self.com_reference(t)
-        if self._sched:
-            r = self._layout.unpack(x)
-            for i, (wt, wp, ft, fp, _) in self._sched.items():
-                p, v, a = waypoint_path(t, wt, wp, "minimum_jerk")
-                r["ee_p"][i] += p
-                r["ee_v"][i] = v
-                r["ee_a"][i] = a
-                if len(ft):
-                    F, _, _ = waypoint_path(t, ft, fp, "minimum_jerk")
-                    r["F_d"][i] += F
+        if not (self._sched or self._static_split):
+            return x
+        r = self._layout.unpack(x)
+        for i, (wt, wp, _, _, _) in self._sched.items():
+            p, v, a = waypoint_path(t, wt, wp, "minimum_jerk")
+            r["ee_p"][i] += p
+            r["ee_v"][i] = v
+            r["ee_a"][i] = a
+        for k, (i, cfg, n) in enumerate(self._touchdowns):
+            if t < cfg.time:
+                continue
+            end = t if math.isnan(td[k]) else float(td[k])
+            d = min(cfg.speed * (end - cfg.time), cfg.max_distance)
+            r["ee_p"][i] -= d * n
+            if math.isnan(td[k]) and d < cfg.max_distance:
+                r["ee_v"][i] -= cfg.speed * n
+        if self._static_split:
+            full = np.clip(np.min(w, axis=1), 0.0, 1.0)
+            r["F_d"][:, 0:3] = np.outer(static_split(full, r["ee_p"], r["com_p"]), self._init.mass * G0)
+        for i, (_, _, ft, fp, _) in self._sched.items():
+            if len(ft):
+                F, _, _ = waypoint_path(t, ft, fp, "minimum_jerk")
+                r["F_d"][i] += F
         return x
 
     def _reference_base(self, w: np.ndarray) -> np.ndarray:
@@ -250,15 +378,17 @@ class BalancePlanner(Leaf):
 
     def _calc_tasks(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
-        output.SetFromVector(self._constant("tasks", t, lambda: self.weights(t).reshape(-1)))
+        td = self._td(context)
+        output.SetFromVector(self._constant("tasks", t, lambda: self.weights(t, td).reshape(-1)))
 
     def _calc_alpha(self, context: Context, output: BasicVector) -> None:
         t = context.get_time()
-        output.SetFromVector(self._constant("alpha", t, lambda: self.contact_weights(t)))
+        td = self._td(context)
+        output.SetFromVector(self._constant("alpha", t, lambda: self.contact_weights(t, td)))
 
-    def contact_weights(self, t: float) -> np.ndarray:
+    def contact_weights(self, t: float, td: np.ndarray | None = None) -> np.ndarray:
         """alpha_i at ``t``: equal over the fully balancing end effectors, else 0."""
-        w = self.weights(t)
+        w = self.weights(t, td)
         key = w.tobytes()
         if key != self._alpha_key:  # they change only with the assignment
             full = np.clip(np.min(w, axis=1), 0.0, 1.0)
