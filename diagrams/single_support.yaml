@@ -3,7 +3,7 @@
 # assignment), a minimum-jerk swing, and a touch-down completed by the measured ankle
 # load (not at a scheduled time). docs/results.md, "Making and breaking contacts".
 description: "Single support: the CoM over the right foot, the left foot lifted 5 cm for 3 s and put back down"
-duration: 14.0
+duration: 16.0
 controller:
   type: balancer
 planner:
@@ -11,8 +11,8 @@ planner:
   com_waypoints:
     - {time: 1.0, offset_W: [0.0, 0.0, 0.0]}
     - {time: 3.0, offset_W: [0.0, -0.111, 0.0]}  # over the right sole's frame
-    - {time: 11.0, offset_W: [0.0, -0.111, 0.0]}
-    - {time: 13.0, offset_W: [0.0, 0.0, 0.0]}
+    - {time: 13.0, offset_W: [0.0, -0.111, 0.0]}
+    - {time: 15.0, offset_W: [0.0, 0.0, 0.0]}
   end_effectors:
     - name: l_foot
       # Release: from balancing to interaction over 1 s, the CoM already over the right foot.
@@ -24,6 +24,7 @@ planner:
         - {time: 5.0, offset_W: [0.0, 0.0, 0.05]}
         - {time: 8.0, offset_W: [0.0, 0.0, 0.05]}
         - {time: 9.0, offset_W: [0.0, 0.0, 0.005]}
-      # Touch-down: down at 2 cm/s until the ankle F/T reads 30 N, then back to balancing.
+      # Touch-down: down at 2 cm/s until the ankle F/T has read over 15 N for 20 ms, then
+      # back to balancing over 1 s (the CoM returns once the foot is loaded).
       touchdowns:
-        - {time: 9.0, speed: 0.02, force: 30.0, max_distance: 0.03, duration: 1.0}
+        - {time: 9.0, speed: 0.02, force: 15.0, hold_time: 0.02, max_distance: 0.06, duration: 1.0}

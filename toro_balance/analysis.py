@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import math
 import os
 import shutil
 import tempfile
@@ -38,6 +39,9 @@ class RunResult:
     error: str | None = None
     # Which fall criterion fired first and when (``fall_reason``), or None.
     fall_reason: str | None = None
+    # The planner's touch-downs' contact times [s] at the end (NaN: not made), in
+    # schedule order.
+    touchdown_times: np.ndarray | None = None
 
 
 @contextlib.contextmanager
@@ -189,8 +193,21 @@ def simulate(
     if station.balancer is not None:
         port = station.balancer.GetOutputPort("torque_limit_excess")
         excess = np.array(port.Eval(station.balancer.GetMyContextFromRoot(context)))
+    planner = station.planner
+    td = planner.touchdown_times(planner.GetMyContextFromRoot(context))
     stopped = fell and t < duration - 1e-12 and error is None
-    return RunResult(station, t, wall, fell, stopped, logs, excess, error=error, fall_reason=reason)
+    return RunResult(
+        station,
+        t,
+        wall,
+        fell,
+        stopped,
+        logs,
+        excess,
+        error=error,
+        fall_reason=reason,
+        touchdown_times=td,
+    )
 
 
 def _base_speed(station: Station, context: Any) -> float:
@@ -537,9 +554,106 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "contacts_lost": contacts_lost,
         "torque_limit_excess": torque_limit_excess(result),
         "contacts": contacts,
+        "contact_transitions": contact_transitions(result) if sc.planner.end_effectors else [],
         "controller_tick_us": tick,
         "real_time_factor": float(T / result.wall_s) if result.wall_s > 0 else None,
     }
+
+
+def _frame_poses(result: RunResult, frame_name: str, times: np.ndarray) -> list[Any]:
+    """The true world pose of the robot's frame ``frame_name`` at the state log's
+    samples nearest ``times``."""
+    st = result.station
+    ts, X = result.logs["state"]
+    plant = st.plant
+    ctx = plant.CreateDefaultContext()
+    frame = plant.GetFrameByName(frame_name, st.robot)
+    out = []
+    for t in np.atleast_1d(times):
+        k = min(int(np.searchsorted(ts, t)), len(ts) - 1)
+        plant.SetPositionsAndVelocities(ctx, st.robot, X[k])
+        out.append(frame.CalcPoseInWorld(ctx))
+    return out
+
+
+def contact_transitions(result: RunResult) -> list[dict[str, Any]]:
+    """Each scheduled contact change of the planner (``planner.end_effectors[*]``), in
+    schedule order: a release (an assignment change to all-interaction: start, end, the
+    measured normal load before and after) and each touch-down (its start, the contact
+    time, the swing's clearance above the start height, where it landed against its
+    target (the start position plus the last waypoint offset, horizontally) and its tilt,
+    the load's rise time (contact to 90 % of the settled value: the mean over the 0.5 s
+    after the blend) and its overshoot over that value during the blend). Measured values come from the
+    simulator (the frames' true poses, the contact wrenches)."""
+    st = result.station
+    sc = st.scenario
+    names = st.ee_names
+    tw, W = result.logs["contact_wrenches"]
+    T = result.duration_s
+
+    def load(i: int, t0: float, t1: float) -> np.ndarray:
+        return W[_window(tw, t0, t1), 6 * i + 2]
+
+    out: list[dict[str, Any]] = []
+    k_td = 0
+    for sched in sc.planner.end_effectors:
+        i = names.index(sched.name)
+        frame = st.ee_frames[i]
+        release_end = 0.0
+        for c in sched.assignment:
+            if max(c.balance) > 0.0:
+                continue
+            release_end = c.time + c.duration
+            before, after = load(i, c.time - 0.05, c.time), load(i, release_end, release_end + 0.05)
+            out.append(
+                {
+                    "end_effector": sched.name,
+                    "kind": "release",
+                    "start_s": float(c.time),
+                    "end_s": float(release_end),
+                    "load_before_N": _stat(before, np.mean),
+                    "load_after_N": _stat(after, np.mean),
+                }
+            )
+        for td in sched.touchdowns:
+            tc = (
+                float(result.touchdown_times[k_td])
+                if result.touchdown_times is not None
+                else math.nan
+            )
+            k_td += 1
+            entry: dict[str, Any] = {
+                "end_effector": sched.name,
+                "kind": "touchdown",
+                "start_s": float(td.time),
+                "contact_s": None if math.isnan(tc) else tc,
+            }
+            ts = result.logs["state"][0]
+            swing = ts[_window(ts, release_end, min(td.time, T))]
+            X0 = _frame_poses(result, frame, np.array([0.0]))[0]
+            if len(swing):
+                z = [X.translation()[2] for X in _frame_poses(result, frame, swing[::4])]
+                entry["clearance_m"] = float(max(z) - X0.translation()[2])
+            if not math.isnan(tc):
+                settle0 = tc + td.duration
+                settled = _stat(load(i, settle0, settle0 + 0.5), np.mean)
+                rise = load(i, tc, settle0)
+                t_rise = tw[_window(tw, tc, settle0)]
+                target = X0.translation()[:2] + (
+                    np.asarray(sched.waypoints[-1].offset_W[:2]) if sched.waypoints else 0.0
+                )
+                X1 = _frame_poses(result, frame, np.array([min(settle0 + 0.5, T)]))[0]
+                entry["landed_error_m"] = float(np.hypot(*(X1.translation()[:2] - target)))
+                entry["tilt_deg"] = float(
+                    np.degrees(np.arccos(np.clip(X1.rotation().matrix()[2, 2], -1.0, 1.0)))
+                )
+                entry["settled_load_N"] = settled
+                if settled and settled > 1.0 and len(rise):
+                    above = np.flatnonzero(rise >= 0.9 * settled)
+                    entry["force_rise_s"] = float(t_rise[above[0]] - tc) if len(above) else None
+                    entry["force_overshoot"] = float(rise.max() / settled - 1.0)
+            out.append(entry)
+    return out
 
 
 def save_log(result: RunResult, path: str) -> None:

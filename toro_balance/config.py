@@ -452,14 +452,15 @@ class Touchdown:
     """Putting an end effector down (interaction -> balancing) by its measured load, not
     by a scheduled time: from ``time`` on, its reference moves along its contact normal
     toward the surface at ``speed`` (at most ``max_distance``, then it holds); once the
-    measured normal force (the ``contact_loads`` input: the F/T sensor) passes
-    ``force``, the reference stops there and the assignment blends to ``balance``
+    measured normal force (the ``contact_loads`` input: the F/T sensor) has stayed above
+    ``force`` for ``hold_time``, the reference stops where it was when the load passed and the assignment blends to ``balance``
     minimum-jerk over ``duration`` (the desired wrench F^d moves onto the end effector
     with the blend)."""
 
     time: float = num(0.0, "s", ge=0.0)
     speed: float = num(0.02, "m/s", gt=0.0)
-    force: float = num(30.0, "N", gt=0.0)
+    force: float = num(15.0, "N", gt=0.0)
+    hold_time: float = num(0.02, "s", ge=0.0)  # the load stays above force this long
     max_distance: float = num(0.05, "m", gt=0.0)
     duration: float = num(1.0, "s", ge=0.0)
     balance: list[float] = vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, ge=0.0, le=1.0)

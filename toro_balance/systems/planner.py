@@ -189,6 +189,11 @@ class BalancePlanner(Leaf):
         if self._touchdowns:
             self._loads_in = self.DeclareVectorInputPort("contact_loads", self._num_ee)
             self._td_state = self.DeclareDiscreteState(self._td_none.copy())
+            # Since when each pending touch-down's load has been above its force (NaN: not).
+            self._td_above = self.DeclareDiscreteState(self._td_none.copy())
+            # When its load first passed a fifth of its force: the first touch, where the
+            # surface is (NaN: not yet).
+            self._td_first = self.DeclareDiscreteState(self._td_none.copy())
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update_touchdowns)
         # After the last scheduled event every output is constant: computed once then.
         self._static_from = self._last_event_time()
@@ -239,21 +244,48 @@ class BalancePlanner(Leaf):
         return [(i, float(td.time), -n) for i, td, n in self._touchdowns]
 
     def _update_touchdowns(self, context: Context, discrete) -> None:
+        """A pending touch-down is made once its end effector's measured load has stayed
+        above its ``force`` for ``hold_time`` (an impact's spike, or the F/T's noise in
+        the air, is shorter); the contact time is when the load first passed."""
         t = context.get_time()
         tc = context.get_discrete_state(self._td_state).get_value()
+        above = context.get_discrete_state(self._td_above).get_value()
+        first = context.get_discrete_state(self._td_first).get_value()
         loads = None
-        new = tc.copy()
+        new, new_above, new_first = tc.copy(), above.copy(), first.copy()
         for k, (i, td, _) in enumerate(self._touchdowns):
             if math.isnan(tc[k]) and t >= td.time:
                 if loads is None:
                     loads = self._loads_in.Eval(context)
-                if loads[i] > td.force:
-                    new[k] = t
+                if math.isnan(first[k]) and loads[i] > 0.2 * td.force:
+                    new_first[k] = t
+                if not loads[i] > td.force:
+                    new_above[k] = math.nan
+                    continue
+                if math.isnan(above[k]):
+                    new_above[k] = t
+                if t - new_above[k] >= td.hold_time - 1e-9:
+                    new[k] = new_above[k]
         if not np.array_equal(new, tc, equal_nan=True):
             discrete.get_mutable_vector(self._td_state).SetFromVector(new)
+        if not np.array_equal(new_above, above, equal_nan=True):
+            discrete.get_mutable_vector(self._td_above).SetFromVector(new_above)
+        if not np.array_equal(new_first, first, equal_nan=True):
+            discrete.get_mutable_vector(self._td_first).SetFromVector(new_first)
+
+    def first_touch_times(self, context: Context) -> np.ndarray:
+        """Each touch-down's first touch [s] (its load past a fifth of its force; NaN: not
+        yet)."""
+        if not self._touchdowns:
+            return self._td_none.copy()
+        return context.get_discrete_state(self._td_first).get_value().copy()
 
     def _td(self, context: Context) -> np.ndarray:
-        return self.touchdown_times(context) if self._touchdowns else self._td_none
+        """The touch-downs' contact times then their first touches (2 K), for the
+        outputs."""
+        if not self._touchdowns:
+            return self._td_none
+        return np.concatenate([self.touchdown_times(context), self.first_touch_times(context)])
 
     def _last_event_time(self) -> float:
         """The time after which no output changes (inf with the ``com_offset`` input or
@@ -348,14 +380,30 @@ class BalancePlanner(Leaf):
         for k, (i, cfg, n) in enumerate(self._touchdowns):
             if t < cfg.time:
                 continue
-            end = t if math.isnan(td[k]) else float(td[k])
+            pending = math.isnan(td[k])
+            end = t if pending else float(td[k])
             d = min(cfg.speed * (end - cfg.time), cfg.max_distance)
+            if pending:
+                if d < cfg.max_distance:
+                    r["ee_v"][i] -= cfg.speed * n
+            else:
+                # The approach pressed on past the surface to make the load: back to where
+                # it first touched, minimum-jerk over the blend, while the load moves on.
+                K = len(self._touchdowns)
+                t_first = float(td[K + k]) if len(td) > K and not math.isnan(td[K + k]) else end
+                d_first = min(cfg.speed * (t_first - cfg.time), cfg.max_distance)
+                back = max(d - d_first, 0.0)
+                h, hd, hdd = min_jerk((t - end) / cfg.duration) if cfg.duration > 0 else (1.0, 0.0, 0.0)
+                T = cfg.duration if cfg.duration > 0 else 1.0
+                d -= h * back
+                r["ee_v"][i] += hd / T * back * n
+                r["ee_a"][i] += hdd / (T * T) * back * n
             r["ee_p"][i] -= d * n
-            if math.isnan(td[k]) and d < cfg.max_distance:
-                r["ee_v"][i] -= cfg.speed * n
         if self._static_split:
             full = np.clip(np.min(w, axis=1), 0.0, 1.0)
-            r["F_d"][:, 0:3] = np.outer(static_split(full, r["ee_p"], r["com_p"]), self._init.mass * G0)
+            r["F_d"][:, 0:3] = np.outer(
+                static_split(full, r["ee_p"], r["com_p"]), self._init.mass * G0
+            )
         for i, (_, _, ft, fp, _) in self._sched.items():
             if len(ft):
                 F, _, _ = waypoint_path(t, ft, fp, "minimum_jerk")
