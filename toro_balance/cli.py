@@ -219,6 +219,27 @@ def print_summary(summary: dict[str, Any], out=sys.stdout) -> None:
                     f"{_fmt(c['fz_command_final'], ' N', 1, 4)}, {cop_text(c['cop_command_final'])}",
                 )
             )
+    for e in summary.get("contact_transitions") or []:
+        name = e["end_effector"]
+        if e["kind"] == "release":
+            rows.append(
+                (
+                    f"{name} release",
+                    f"{e['start_s']:.2f} - {e['end_s']:.2f} s, load {_fmt(e['load_before_N'], ' N', 1, 3)} -> {_fmt(e['load_after_N'], ' N', 1, 3)}",
+                )
+            )
+            continue
+        if e["contact_s"] is None:
+            rows.append((f"{name} touch-down", f"from {e['start_s']:.2f} s: no contact made"))
+            continue
+        rows.append(
+            (
+                f"{name} touch-down",
+                f"contact {e['contact_s']:.3f} s, clearance {_fmt(e.get('clearance_m'), ' mm', 1e3, 3)}, "
+                f"landed {_fmt(e['landed_error_m'], ' mm', 1e3, 2)} off, tilt {_fmt(e['tilt_deg'], ' deg', 1, 2)}, "
+                f"load rise {_fmt(e.get('force_rise_s'), ' s', 1, 2)}, overshoot {_fmt(e.get('force_overshoot'), ' %', 100, 2)}",
+            )
+        )
     width = max(len(r[0]) for r in rows)
     for name, value in rows:
         out.write(f"  {name:<{width}}  {value}\n")

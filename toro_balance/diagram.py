@@ -625,7 +625,8 @@ def _finish(p: _Robot, scenario: Scenario, meshcat: Meshcat | None, interactive:
         "reference": LogVectorOutput(planner.GetOutputPort("reference"), builder, dt),
         "contact_wrenches": LogVectorOutput(monitor.GetOutputPort("contact_wrenches"), builder, dt),
         "illegal_contact": LogVectorOutput(monitor.GetOutputPort("illegal_contact"), builder, dt),
-        "support": LogVectorOutput(monitor.GetOutputPort("support"), builder, dt),
+        # (the fall criteria's signals: at 50 Hz at most, enough for their 0.2 s holds)
+        "support": LogVectorOutput(monitor.GetOutputPort("support"), builder, max(dt, 0.02)),
     }
     # The estimate and the F/T readings are what the controller's tick evaluates; where
     # the plant steps with the tick and the log period is a whole number of ticks they

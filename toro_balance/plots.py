@@ -8,7 +8,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .analysis import RunResult, com_trajectory  # noqa: E402
+from .analysis import RunResult, com_trajectory, contact_transitions  # noqa: E402
 
 # The measured wrench is averaged over this window before its CoP is taken: a point
 # contact that jumps between a pad's corners (a hand on the bar) has a CoP only on
@@ -31,7 +31,9 @@ def plot_result(result: RunResult, path: str) -> None:
     8c-11c. A CoP is drawn only while its contact carries at least half its f_min (below
     it the CoP is ill-conditioned, the paper's remark in 5.4); the measured one from the
     wrench averaged over ``MEASURED_COP_WINDOW``. A grasp (the box's welds) is bilateral:
-    its measured force is drawn, but no measured CoP."""
+    its measured force is drawn, but no measured CoP. Contact changes are marked: a
+    release's blend shaded, a touch-down's start dotted and its contact solid green, with
+    its landing error, load rise and overshoot."""
     st = result.station
     ts, com, des = com_trajectory(result)
     n_ee = len(st.ee_names)
@@ -65,6 +67,26 @@ def plot_result(result: RunResult, path: str) -> None:
         axes[0, 1 + i].set_ylabel("f_z [N]")
         axes[1, 1 + i].set_ylabel("CoP x [m]")
         axes[2, 1 + i].set_ylabel("CoP y [m]")
+    # Contact changes: a release's blend shaded grey; a touch-down's approach start
+    # (dotted) and contact (green), with where it landed and how its load rose.
+    for e in contact_transitions(result) if st.scenario.planner.end_effectors else []:
+        col = 1 + st.ee_names.index(e["end_effector"])
+        for ax in axes[:, col]:
+            if e["kind"] == "release":
+                ax.axvspan(e["start_s"], e["end_s"], color="0.85", zorder=0)
+            else:
+                ax.axvline(e["start_s"], color="g", ls=":", lw=1.0)
+                if e["contact_s"] is not None:
+                    ax.axvline(e["contact_s"], color="g", lw=1.0)
+        if e["kind"] == "touchdown" and e["contact_s"] is not None:
+            text = (
+                f"touch-down {e['contact_s']:.2f} s, landed {e['landed_error_m'] * 1e3:.1f} mm off"
+            )
+            if e.get("force_rise_s") is not None:
+                text += f"\nload rise {e['force_rise_s']:.2f} s, overshoot {e['force_overshoot'] * 100:.0f} %"
+            axes[0, col].text(
+                0.02, 0.97, text, transform=axes[0, col].transAxes, fontsize=6, va="top"
+            )
     axes[0, 1].legend(fontsize=7)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")

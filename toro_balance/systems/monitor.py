@@ -124,6 +124,7 @@ class ContactMonitor(Leaf):
         self.DeclareVectorOutputPort("contact_wrenches", 6 * n, self._calc_wrenches)
         self.DeclareVectorOutputPort("illegal_contact", 1, self._calc_illegal)
         self._instance = robot
+        self._last_x: np.ndarray | None = None
         self._base = plant.GetBodyByName(base_body, robot) if base_body else None
         self.DeclareVectorOutputPort("support", 3, self._calc_support)
 
@@ -156,8 +157,7 @@ class ContactMonitor(Leaf):
         value.set_value((sums, bad))
 
     def _calc_wrenches(self, context: Context, output: BasicVector) -> None:
-        # (poses only: the positions)
-        self._plant.SetPositions(self._ctx, self._state.Eval(context)[: self._nq])
+        self._sync(context)
         n = len(self._frames)
         # The sums are taken to the contact frame once per end effector, in floats (a
         # 3x3 rotation and a shift cost less than numpy's per-call overhead):
@@ -206,10 +206,17 @@ class ContactMonitor(Leaf):
             F[i, 3:6] += R_EW @ tau
         output.SetFromVector(F.reshape(-1))
 
+    def _sync(self, context: Context) -> None:
+        """The monitor's plant context at the input state (set only when it changed: a
+        set invalidates every cached kinematic result)."""
+        x = self._state.Eval(context)
+        if self._last_x is None or not np.array_equal(x, self._last_x):
+            self._plant.SetPositionsAndVelocities(self._ctx, x)
+            self._last_x = np.array(x)
+
     def _calc_support(self, context: Context, output: BasicVector) -> None:
         plant, ctx = self._plant, self._ctx
-        x = self._state.Eval(context)
-        plant.SetPositionsAndVelocities(ctx, x)
+        self._sync(context)
         results: ContactResults = self._contacts.Eval(context)
         fz_total = 0.0
         points = []
@@ -221,17 +228,19 @@ class ContactMonitor(Leaf):
         outside = float("nan")
         if points:
             hull = convex_hull_2d(np.array(points))
-            q = closest_point_in_polygon(com, hull)
-            d = float(np.hypot(*(com - q)))
-            if d > 0.0:
-                outside = d
-            elif len(hull) >= 3:  # inside: minus the distance to the nearest edge
-                outside = -min(
-                    float(np.hypot(*(com - closest_point_in_polygon(com, np.array([a, b])))))
-                    for a, b in zip(hull, np.roll(hull, -1, axis=0), strict=True)
+            inside = None
+            if len(hull) >= 3:  # the distances to the edges' lines (> 0 inside, ccw)
+                e = np.roll(hull, -1, axis=0) - hull
+                rel = com - hull
+                gap = (e[:, 0] * rel[:, 1] - e[:, 1] * rel[:, 0]) / np.maximum(
+                    np.hypot(e[:, 0], e[:, 1]), 1e-12
                 )
+                if (gap >= 0.0).all():
+                    inside = -float(gap.min())
+            if inside is not None:
+                outside = inside
             else:
-                outside = 0.0
+                outside = float(np.hypot(*(com - closest_point_in_polygon(com, hull))))
         speed = 0.0
         if self._base is not None:
             v = self._base.EvalSpatialVelocityInWorld(ctx).translational()

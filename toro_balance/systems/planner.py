@@ -393,7 +393,9 @@ class BalancePlanner(Leaf):
                 t_first = float(td[K + k]) if len(td) > K and not math.isnan(td[K + k]) else end
                 d_first = min(cfg.speed * (t_first - cfg.time), cfg.max_distance)
                 back = max(d - d_first, 0.0)
-                h, hd, hdd = min_jerk((t - end) / cfg.duration) if cfg.duration > 0 else (1.0, 0.0, 0.0)
+                h, hd, hdd = (
+                    min_jerk((t - end) / cfg.duration) if cfg.duration > 0 else (1.0, 0.0, 0.0)
+                )
                 T = cfg.duration if cfg.duration > 0 else 1.0
                 d -= h * back
                 r["ee_v"][i] += hd / T * back * n

@@ -1,0 +1,167 @@
+"""Making and breaking contacts: a release, a swing and a touch-down completed by the
+measured load (planner ``touchdowns``), the lever-rule desired wrench split, and the
+closed-loop scenarios ``single_support`` and ``lift_foot_with_bar`` (estimator and
+sensor noise in the loop).
+
+Thresholds are the acceptance of the "making and breaking contacts" issue: CoM error
+below 10 mm throughout and 2 mm at the end (the paper's standing errors are a few mm),
+5 cm +- 5 mm clearance, a landing within 1 cm of the target and flat within 1 deg, a
+load that overshoots its settled value by at most 20 %, and per-tick torque changes
+below 2 N m during a transition (with noise-free sensors: the encoders' and the IMU's
+noise alone move the torques by ~10 N m per tick at any time, transition or not).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import run_scenario
+
+from toro_balance.config import ConfigError, PlannerConfig, load_scenario
+from toro_balance.resources import scenario_path
+from toro_balance.systems.planner import BalancePlanner, InitialPose, static_split
+
+QUIET = [
+    "sensors.imu={orientation_noise_deg: 0, gyro_noise: 0, gyro_bias_walk: 0}",
+    "sensors.encoders={position_noise: 0, velocity_noise: 0}",
+    "sensors.ft={force_noise: 0, torque_noise: 0}",
+]
+
+
+def test_static_split_is_the_lever_rule_between_two_feet_and_sums_to_one():
+    p = np.array([[0.0, -0.1, 0.0], [0.0, 0.1, 0.0], [0.3, 0.0, 0.7]])
+    full = np.array([1.0, 1.0, 0.0])  # the hand is not balancing
+    lam = static_split(full, p, np.array([0.0, -0.05, 0.9]))
+    np.testing.assert_allclose(lam, [0.75, 0.25, 0.0])
+    # Beyond a foot: all on it (clipped), never negative.
+    np.testing.assert_allclose(static_split(full, p, np.array([0.0, -0.3, 0.9])), [1, 0, 0])
+    # Three supports around the CoM: fractions >= 0 that reproduce its ground position.
+    lam3 = static_split(np.ones(3), p, np.array([0.1, 0.0, 0.9]))
+    assert lam3.sum() == pytest.approx(1.0) and (lam3 >= 0).all()
+    np.testing.assert_allclose(lam3 @ p[:, :2], [0.1, 0.0], atol=1e-4)
+    assert static_split(np.zeros(3), p, np.zeros(3)).sum() == 0.0
+
+
+def _planner(touchdown: dict) -> tuple[BalancePlanner, object]:
+    from pydrake.common.yaml import yaml_load_typed
+    from pydrake.math import RigidTransform
+
+    cfg = yaml_load_typed(
+        schema=PlannerConfig,
+        data="{end_effectors: [{name: foot, assignment: [{time: 0.0, balance: [0, 0, 0, 0, 0, 0], "
+        "duration: 0.0}], touchdowns: [" + str(touchdown).replace("'", "") + "]}]}",
+    )
+    init = InitialPose(
+        np.array([0.0, 0.0, 0.9]), np.array([1.0, 0, 0, 0]), [RigidTransform([0, 0, 0.01])], 70.0
+    )
+    planner = BalancePlanner(cfg, init, [[1.0] * 6], ["foot"], period=0.001)
+    return planner, planner.CreateDefaultContext()
+
+
+def _run_planner(planner, ctx, loads: dict[float, float], t_end: float) -> None:
+    """Advance the planner's periodic update by hand with a load schedule (time -> N)."""
+    from pydrake.systems.analysis import Simulator
+
+    times = sorted(loads)
+    port = planner.GetInputPort("contact_loads")
+    sim = Simulator(planner, ctx)
+    sim.Initialize()
+    t = 0.0
+    while t < t_end - 1e-12:
+        now = [loads[k] for k in times if k <= t + 1e-12]
+        port.FixValue(sim.get_mutable_context(), [now[-1] if now else 0.0])
+        t = round(t + 0.001, 6)
+        sim.AdvanceTo(t)
+
+
+def test_a_touchdown_approaches_then_completes_when_the_load_has_held_above_its_force():
+    planner, ctx = _planner(
+        {"time": 0.1, "speed": 0.02, "force": 15.0, "hold_time": 0.02, "duration": 0.5}
+    )
+    lay = planner.layout
+    # A 10 ms spike of 40 N (an impact) does not count; the load held from 0.30 s does.
+    _run_planner(planner, ctx, {0.0: 0.0, 0.2: 40.0, 0.21: 0.0, 0.25: 5.0, 0.30: 20.0}, 0.4)
+    tc = planner.touchdown_times(ctx)
+    assert tc[0] == pytest.approx(0.30, abs=1.5e-3)
+    assert planner.first_touch_times(ctx)[0] == pytest.approx(0.20, abs=1.5e-3)
+    # Before the contact: along -z at 2 cm/s from 0.1 s; the assignment held at 0.
+    r = lay.unpack(planner.reference(0.2, np.array([np.nan, np.nan])))
+    assert r["ee_p"][0][2] == pytest.approx(0.01 - 0.02 * 0.1)
+    assert r["ee_v"][0][2] == pytest.approx(-0.02)
+    td = np.concatenate([tc, planner.first_touch_times(ctx)])
+    assert planner.weights(0.3, td)[0].max() == 0.0
+    # After it: back to where it first touched, and balancing, over the 0.5 s blend.
+    r = lay.unpack(planner.reference(0.9, td))
+    assert r["ee_p"][0][2] == pytest.approx(0.01 - 0.02 * 0.1, abs=1e-3)
+    np.testing.assert_allclose(planner.weights(0.9, td)[0], 1.0)
+    assert 0.0 < planner.weights(0.55, td)[0][2] < 1.0
+
+
+def test_a_touchdown_needs_a_measured_load():
+    with pytest.raises(ConfigError, match="no F/T sensor measures r_hand's load"):
+        from toro_balance.diagram import build_diagram
+
+        build_diagram(
+            load_scenario(
+                scenario_path("stand"),
+                ["planner.end_effectors=[{name: r_hand, touchdowns: [{time: 1.0}]}]"],
+            )
+        )
+
+
+def _transitions(summary):
+    tr = summary["contact_transitions"]
+    release = [e for e in tr if e["kind"] == "release"]
+    touch = [e for e in tr if e["kind"] == "touchdown"]
+    assert len(release) == 1 and len(touch) == 1, tr
+    return release[0], touch[0]
+
+
+def _assert_contact_change(summary):
+    assert not summary["fell"], summary["fall_reason"]
+    assert summary["contacts_lost"] == 0 and summary["qp_failures"] == 0
+    assert summary["com_error_max_m"] < 0.010
+    assert summary["com_error_final_m"] < 0.002
+    release, touch = _transitions(summary)
+    assert release["load_after_N"] < 1.0  # lifted off once released
+    assert touch["contact_s"] is not None
+    assert abs(touch["clearance_m"] - 0.05) < 0.005
+    assert touch["landed_error_m"] < 0.01 and touch["tilt_deg"] < 1.0
+    assert touch["force_overshoot"] < 0.20
+    # Both feet carry load at the end (each above its f_min of 50 N, less the noise).
+    c = summary["contacts"]
+    assert c["r_foot"]["fz_final"] > 45.0 and c["l_foot"]["fz_final"] > 45.0
+    return touch
+
+
+@pytest.mark.slow
+def test_single_support_lifts_the_left_foot_and_puts_it_back():
+    _, s = run_scenario("single_support")
+    _assert_contact_change(s)
+
+
+@pytest.mark.slow
+def test_lift_foot_with_bar_places_the_foot_10_cm_forward():
+    _, s = run_scenario("lift_foot_with_bar")
+    _assert_contact_change(s)  # (landed_error_m: against the target 10 cm forward)
+    # The hand on the bar keeps carrying load.
+    assert s["contacts"]["r_hand"]["fz_final"] > 10.0
+
+
+@pytest.mark.slow
+def test_release_and_touchdown_are_smooth_in_the_torques():
+    """Noise-free sensors, logged every tick (1 ms): the largest torque change from one
+    tick to the next within the release's blend and the touch-down (from its approach to
+    the end of its blend) is below 2 N m."""
+    result, s = run_scenario("single_support", *QUIET, "analysis.log_period=0.001", duration=12.3)
+    assert not s["fell"]
+    release, touch = _transitions(s)
+    ta, U = result.logs["actuation"]
+    dU = np.abs(np.diff(np.asarray(U), axis=0)).max(axis=1)
+    for t0, t1 in (
+        (release["start_s"], release["end_s"] + 0.1),
+        (touch["start_s"], touch["contact_s"] + 1.1),
+    ):
+        window = (ta[1:] >= t0) & (ta[1:] <= t1)
+        assert window.sum() > 500
+        assert dU[window].max() < 2.0, (t0, t1, dU[window].max())
