@@ -14,7 +14,15 @@ import sys
 import tempfile
 from pathlib import Path
 
-FIGURES = ("redundancy_left", "redundancy_right", "box_lift", "tracking", "mats_kick")
+FIGURES = (
+    "redundancy_left",
+    "redundancy_right",
+    "box_lift",
+    "tracking",
+    "mats_kick",
+    "single_support",
+    "lift_foot_with_bar",
+)
 
 
 def main(argv: list[str] | None = None) -> int:
