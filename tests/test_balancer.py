@@ -31,7 +31,7 @@ def test_ports_and_isolated_evaluation():
     bal = st.balancer
     names_in = [bal.get_input_port(i).get_name() for i in range(bal.num_input_ports())]
     names_out = [bal.get_output_port(i).get_name() for i in range(bal.num_output_ports())]
-    assert names_in == ["estimated_state", "reference", "task_assignment"]
+    assert names_in == ["estimated_state", "reference", "task_assignment", "contact_loads"]
     assert names_out == [
         "actuation",
         "contact_wrench_command",

@@ -21,6 +21,8 @@ from toro_balance.config import ConfigError, PlannerConfig, load_scenario
 from toro_balance.resources import scenario_path
 from toro_balance.systems.planner import BalancePlanner, InitialPose, static_split
 
+MG = 76.4 * 9.81  # TORO's weight [N] (models/toro/parameters.json)
+
 QUIET = [
     "sensors.imu={orientation_noise_deg: 0, gyro_noise: 0, gyro_bias_walk: 0}",
     "sensors.encoders={position_noise: 0, velocity_noise: 0}",
@@ -165,3 +167,113 @@ def test_release_and_touchdown_are_smooth_in_the_torques():
         window = (ta[1:] >= t0) & (ta[1:] <= t1)
         assert window.sum() > 500
         assert dU[window].max() < 2.0, (t0, t1, dU[window].max())
+
+
+def _events(summary, kind):
+    return [e for e in summary["contact_transitions"] if e["kind"] == kind]
+
+
+@pytest.mark.slow
+def test_push_then_recover_reacquires_the_kicked_foot():
+    """The left foot, lightly loaded (~80 N) with the CoM over the right foot, is kicked
+    up (20 N s) at 4.0 s: the contact supervision declares it lost (2 cm off its
+    reference), the balancer presses it back onto the floor and re-acquires it from the
+    ankle F/T's load (above 15 N for 20 ms); both feet carry the weight at the end. The
+    estimator's errors stay within the paper's 0.01 m / 0.25 deg (section 5) through the
+    loss and the recapture of the foot's pose."""
+    _, s = run_scenario("push_then_recover")
+    assert not s["fell"], s["fall_reason"]
+    assert s["qp_failures"] == 0
+    assert s["contacts_lost"] == 1 and s["contacts_reacquired"] == 1
+    (loss,), (back,) = _events(s, "loss"), _events(s, "reacquisition")
+    assert loss["end_effector"] == back["end_effector"] == "l_foot"
+    assert 4.0 < loss["time_s"] < 4.1 < back["time_s"]  # lost during the kick, back after
+    assert back["tilt_deg"] < 1.0  # flat
+    # Re-acquired, it carries the lever rule's share again (~80 N with the CoM over the
+    # right foot), then half the weight once the CoM is back in the middle.
+    assert back["settled_load_N"] > 45.0
+    c = s["contacts"]
+    assert c["l_foot"]["fz_final"] > 0.4 * MG and c["r_foot"]["fz_final"] > 0.4 * MG
+    assert s["com_error_final_m"] < 0.002
+    assert s["estimator_position_error_max_m"] < 0.01
+    assert s["estimator_orientation_error_max_deg"] < 0.25
+
+
+@pytest.mark.slow
+def test_without_reacquisition_the_kicked_foot_stays_lost():
+    """The mechanism above, switched off (``contact_reacquire_force=0``): the foot comes
+    back down but stays lost (latched), its F^d dropped and its wrench held at the
+    interaction impedance's, so it carries next to nothing while the right foot carries
+    the robot."""
+    _, s = run_scenario(
+        "push_then_recover", "controller.balancer.contact_reacquire_force=0", duration=7.0
+    )
+    assert not s["fell"], s["fall_reason"]
+    assert s["contacts_lost"] == 1 and s["contacts_reacquired"] == 0
+    c = s["contacts"]
+    assert abs(c["l_foot"]["fz_command_final"]) < 20.0
+    assert c["r_foot"]["fz_final"] > 0.95 * MG
+
+
+def test_an_orientation_waypoint_is_minimum_jerk_along_the_geodesic():
+    """A swing's orientation: R(t) = exp(h(s) phi) R_0 with h the minimum-jerk blend,
+    its angular velocity h'(s)/T phi (checked against the finite difference of R)."""
+    from pydrake.common.yaml import yaml_load_typed
+    from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+
+    cfg = yaml_load_typed(
+        schema=PlannerConfig,
+        data="{end_effectors: [{name: foot, waypoints: [{time: 1.0, rotation_W: [0, 0, 0.5]}]}]}",
+    )
+    R0 = RotationMatrix(RollPitchYaw(0.1, 0.2, 0.3))
+    init = InitialPose(
+        np.array([0.0, 0.0, 0.9]), np.array([1.0, 0, 0, 0]), [RigidTransform(R0, [0, 0, 0])], 70.0
+    )
+    planner = BalancePlanner(cfg, init, [[0.0] * 6], ["foot"])
+    lay = planner.layout
+
+    def R_at(t):
+        q = lay.unpack(planner.reference(t))["ee_q"][0]
+        from pydrake.common.eigen_geometry import Quaternion
+
+        return RotationMatrix(Quaternion(q)).matrix()
+
+    Rz = RotationMatrix.MakeZRotation
+    np.testing.assert_allclose(R_at(1.0), (Rz(0.5) @ R0).matrix(), atol=1e-12)
+    np.testing.assert_allclose(R_at(0.5), (Rz(0.25) @ R0).matrix(), atol=1e-12)  # h(1/2) = 1/2
+    np.testing.assert_allclose(R_at(0.0), R0.matrix(), atol=1e-12)
+    r = lay.unpack(planner.reference(0.5))
+    np.testing.assert_allclose(r["ee_w"][0], [0, 0, 1.875 * 0.5], atol=1e-12)  # h'(1/2) = 15/8
+    # The angular velocity is the derivative of R: (dR/dt) R^T = [w]x.
+    t, e = 0.3, 1e-6
+    W = (R_at(t + e) - R_at(t - e)) / (2 * e) @ R_at(t).T
+    w = lay.unpack(planner.reference(t))["ee_w"][0]
+    np.testing.assert_allclose([W[2, 1], W[0, 2], W[1, 0]], w, atol=1e-6)
+    assert lay.unpack(planner.reference(2.0))["ee_w"][0].tolist() == [0.0, 0.0, 0.0]
+
+
+@pytest.mark.slow
+def test_hand_on_bar_reaches_touches_down_and_leans_on_the_bar():
+    """The right hand starts 5 cm short of the bar, approaches along its pad's normal,
+    touches down once the (simulated tactile) pad has read 15 N for 20 ms, and balances
+    in its local z force: then it carries at least 20 N (its f_min, Table 1) while the
+    CoM shifts 0.10 m toward the bar, and the robot stands with the CoM on its
+    reference (10 mm throughout, 2 mm at the end)."""
+    result, s = run_scenario("hand_on_bar")
+    assert not s["fell"], s["fall_reason"]
+    assert s["qp_failures"] == 0 and s["contacts_lost"] == 0
+    assert s["com_error_max_m"] < 0.010 and s["com_error_final_m"] < 0.002
+    (touch,) = [e for e in s["contact_transitions"] if e["kind"] == "touchdown"]
+    # It reached the bar: 5 cm at 5 cm/s from 1.0 s, then the load's build-up.
+    assert 2.0 < touch["contact_s"] < 3.5
+    # Landed where it aimed across the pad's normal (within 1 cm, as a placed foot), its
+    # pad within 5 deg of the bar's face (the tilt up to which a contact counts as flat
+    # on its surface, BalancerConfig.contact_reacquire_tilt; a 6 cm pad 5 deg off lifts
+    # an edge 2.6 mm).
+    assert touch["landed_error_m"] < 0.01 and touch["tilt_deg"] < 5.0
+    # It carries the bar's share while the CoM shifts (5-8 s) and after.
+    tw, W = result.logs["contact_wrenches"]
+    hand = result.station.ee_names.index("r_hand")
+    late = tw >= 6.0
+    assert np.mean(W[late, 6 * hand + 2]) > 20.0
+    assert s["contacts"]["r_hand"]["fz_final"] > 20.0

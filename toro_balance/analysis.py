@@ -509,13 +509,14 @@ def summarize(result: RunResult) -> dict[str, Any]:
         est_rot = _stat(re_[te >= settle], np.max)
 
     qp_failures = None
-    contacts_lost = None
+    contacts_lost = contacts_reacquired = None
     tick = {"p50": None, "p99": None}
     if "diagnostics" in result.logs:
         _, D = result.logs["diagnostics"]
         if len(D):
             qp_failures = int(D[-1, DIAG.index("qp_failures_total")])
-            contacts_lost = int(D[-1, DIAG.index("contacts_lost")])
+            contacts_lost = int(D[-1, DIAG.index("contacts_lost_total")])
+            contacts_reacquired = int(D[-1, DIAG.index("contacts_reacquired_total")])
             ticks = _columns(D, DIAG.index("tick_time_s")) * 1e6
             ticks = ticks[ticks > 0]
             if ticks.size:
@@ -552,9 +553,10 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "estimator_orientation_error_max_deg": est_rot,
         "qp_failures": qp_failures,
         "contacts_lost": contacts_lost,
+        "contacts_reacquired": contacts_reacquired,
         "torque_limit_excess": torque_limit_excess(result),
         "contacts": contacts,
-        "contact_transitions": contact_transitions(result) if sc.planner.end_effectors else [],
+        "contact_transitions": contact_transitions(result),
         "controller_tick_us": tick,
         "real_time_factor": float(T / result.wall_s) if result.wall_s > 0 else None,
     }
@@ -580,11 +582,13 @@ def contact_transitions(result: RunResult) -> list[dict[str, Any]]:
     """Each scheduled contact change of the planner (``planner.end_effectors[*]``), in
     schedule order: a release (an assignment change to all-interaction: start, end, the
     measured normal load before and after) and each touch-down (its start, the contact
-    time, the swing's clearance above the start height, where it landed against its
-    target (the start position plus the last waypoint offset, horizontally) and its tilt,
-    the load's rise time (contact to 90 % of the settled value: the mean over the 0.5 s
-    after the blend) and its overshoot over that value during the blend). Measured values come from the
-    simulator (the frames' true poses, the contact wrenches)."""
+    time, after a release the swing's clearance: how far it rose along its initial
+    contact normal n0; where it landed against its target (the start position plus the
+    last waypoint offset) across n0, and its tilt from n0; the load's rise time (contact
+    to 90 % of the settled value: the mean over the 0.5 s after the blend) and its
+    overshoot over that value during the blend). For a foot on flat ground n0 is the
+    vertical: the clearance is a height, the landing error horizontal. Measured values
+    come from the simulator (the frames' true poses, the contact wrenches)."""
     st = result.station
     sc = st.scenario
     names = st.ee_names
@@ -631,21 +635,26 @@ def contact_transitions(result: RunResult) -> list[dict[str, Any]]:
             ts = result.logs["state"][0]
             swing = ts[_window(ts, release_end, min(td.time, T))]
             X0 = _frame_poses(result, frame, np.array([0.0]))[0]
-            if len(swing):
-                z = [X.translation()[2] for X in _frame_poses(result, frame, swing[::4])]
-                entry["clearance_m"] = float(max(z) - X0.translation()[2])
+            n0 = X0.rotation().matrix()[:, 2]
+            if release_end > 0.0 and len(swing):
+                rise_n = [
+                    float(n0 @ (X.translation() - X0.translation()))
+                    for X in _frame_poses(result, frame, swing[::4])
+                ]
+                entry["clearance_m"] = max(rise_n)
             if not math.isnan(tc):
                 settle0 = tc + td.duration
                 settled = _stat(load(i, settle0, settle0 + 0.5), np.mean)
                 rise = load(i, tc, settle0)
                 t_rise = tw[_window(tw, tc, settle0)]
-                target = X0.translation()[:2] + (
-                    np.asarray(sched.waypoints[-1].offset_W[:2]) if sched.waypoints else 0.0
+                target = X0.translation() + (
+                    np.asarray(sched.waypoints[-1].offset_W) if sched.waypoints else 0.0
                 )
                 X1 = _frame_poses(result, frame, np.array([min(settle0 + 0.5, T)]))[0]
-                entry["landed_error_m"] = float(np.hypot(*(X1.translation()[:2] - target)))
+                d = X1.translation() - target
+                entry["landed_error_m"] = float(np.linalg.norm(d - (n0 @ d) * n0))
                 entry["tilt_deg"] = float(
-                    np.degrees(np.arccos(np.clip(X1.rotation().matrix()[2, 2], -1.0, 1.0)))
+                    np.degrees(np.arccos(np.clip(X1.rotation().matrix()[:, 2] @ n0, -1.0, 1.0)))
                 )
                 entry["settled_load_N"] = settled
                 if settled and settled > 1.0 and len(rise):
@@ -653,7 +662,48 @@ def contact_transitions(result: RunResult) -> list[dict[str, Any]]:
                     entry["force_rise_s"] = float(t_rise[above[0]] - tc) if len(above) else None
                     entry["force_overshoot"] = float(rise.max() / settled - 1.0)
             out.append(entry)
-    return out
+    return out + _supervision_events(result)
+
+
+def _supervision_events(result: RunResult) -> list[dict[str, Any]]:
+    """The contact supervision's losses and re-acquisitions, from the diagnostics: each
+    as ``{"end_effector": name, "kind": "loss" | "reacquisition", "time_s": t}`` (the
+    diagnostics' sample at which its count rose; the end effector whose ``contact_lost``
+    flag changed by then, None if none did between the two samples), in time order."""
+    if "diagnostics" not in result.logs:
+        return []
+    td, D = result.logs["diagnostics"]
+    flags = result.logs.get("contact_lost", (None, None))[1]
+    names = result.station.ee_names
+    blend = result.station.scenario.controller.balancer.contact_reacquire_blend_time
+    events = []
+    for kind, name, rise in (
+        ("loss", "contacts_lost_total", 1.0),
+        ("reacquisition", "contacts_reacquired_total", -1.0),
+    ):
+        n = D[:, DIAG.index(name)]
+        for k in np.flatnonzero(np.diff(n) > 0.5):
+            who = None
+            if flags is not None and k + 1 < len(flags):
+                changed = np.flatnonzero(rise * (flags[k + 1] - flags[k]) > 0.5)
+                who = names[int(changed[0])] if len(changed) else None
+            e: dict[str, Any] = {"end_effector": who, "kind": kind, "time_s": float(td[k + 1])}
+            if kind == "reacquisition" and who is not None:
+                _settled(result, e, names.index(who), e["time_s"], blend)
+            events.append(e)
+    return sorted(events, key=lambda e: e["time_s"])
+
+
+def _settled(result: RunResult, entry: dict[str, Any], i: int, t: float, blend: float) -> None:
+    """Adds to ``entry`` end effector ``i``'s tilt [deg] and mean measured normal load
+    [N] over the 0.5 s after a blend of ``blend`` s from ``t`` (the simulator's)."""
+    st = result.station
+    T = result.duration_s
+    t1 = min(t + blend + 0.5, T)
+    X = _frame_poses(result, st.ee_frames[i], np.array([t1]))[0]
+    entry["tilt_deg"] = float(np.degrees(np.arccos(np.clip(X.rotation().matrix()[2, 2], -1, 1))))
+    tw, W = result.logs["contact_wrenches"]
+    entry["settled_load_N"] = _stat(W[_window(tw, t + blend, t1), 6 * i + 2], np.mean)
 
 
 def save_log(result: RunResult, path: str) -> None:

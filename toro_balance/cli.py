@@ -193,7 +193,10 @@ def print_summary(summary: dict[str, Any], out=sys.stdout) -> None:
             f"{_fmt(summary['estimator_position_error_max_m'], ' mm', 1e3, 3)} / {_fmt(summary['estimator_orientation_error_max_deg'], ' deg', 1.0, 3)}",
         ),
         ("QP failures", _fmt(summary["qp_failures"])),
-        ("contacts lost", _fmt(summary["contacts_lost"])),
+        (
+            "contacts lost / re-acquired",
+            f"{_fmt(summary['contacts_lost'])} / {_fmt(summary.get('contacts_reacquired'))}",
+        ),
         ("torque limit excess", _excess_text(summary.get("torque_limit_excess"))),
         (
             "controller tick p50 / p99",
@@ -221,6 +224,13 @@ def print_summary(summary: dict[str, Any], out=sys.stdout) -> None:
             )
     for e in summary.get("contact_transitions") or []:
         name = e["end_effector"]
+        if e["kind"] in ("loss", "reacquisition"):
+            what = "lost" if e["kind"] == "loss" else "re-acquired"
+            text = f"{e['time_s']:.3f} s"
+            if "settled_load_N" in e:
+                text += f", then load {_fmt(e['settled_load_N'], ' N', 1, 3)}, tilt {_fmt(e['tilt_deg'], ' deg', 1, 2)}"
+            rows.append((f"{name or 'a contact'} {what}", text))
+            continue
         if e["kind"] == "release":
             rows.append(
                 (

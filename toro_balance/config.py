@@ -279,6 +279,22 @@ class BalancerConfig:
     contact_loss_distance: float = num(0.02, "m", ge=0.0)
     contact_loss_blend_time: float = num(0.05, "s", gt=0.0)
     contact_loss_polygon_margin: float = num(0.03, "m", ge=0.0)  # inside the rectangles
+    # Re-acquisition (an extension; needs the balancer's ``contact_loads`` input): a lost
+    # contact whose frame is again within contact_loss_distance of its contact surface
+    # (the plane through its reference position, normal to the reference's z) and tilted
+    # from it by at most contact_reacquire_tilt has its reference pressed along the
+    # surface normal at contact_reacquire_speed (at most contact_reacquire_depth); once its
+    # measured normal load has stayed above contact_reacquire_force for
+    # contact_reacquire_hold_time it is balancing again: its reference returns to where it
+    # landed and its assignment and F^d blend back minimum-jerk over
+    # contact_reacquire_blend_time, and, once no contact is lost, the CoM reference returns
+    # from the hold point to the planner's over the same time. Force 0 disables it.
+    contact_reacquire_force: float = num(15.0, "N", ge=0.0)
+    contact_reacquire_hold_time: float = num(0.02, "s", ge=0.0)
+    contact_reacquire_speed: float = num(0.1, "m/s", gt=0.0)
+    contact_reacquire_depth: float = num(0.05, "m", ge=0.0)
+    contact_reacquire_tilt: float = num(5.0, "deg", gt=0.0, le=90.0)
+    contact_reacquire_blend_time: float = num(1.0, "s", gt=0.0)
     # Q_int of (28) for the end effectors marked ``free`` and for contacts declared lost
     # while their assignment blends towards balancing (wholly in the impedance task
     # their wrench is held exactly at F_int^ctrl): far above Q_c, so the QP does not
@@ -376,6 +392,11 @@ class SensorsConfig:
     imu: ImuConfig = dc.field(default_factory=ImuConfig)
     encoders: EncoderConfig = dc.field(default_factory=EncoderConfig)
     ft: FtConfig = dc.field(default_factory=FtConfig)
+    # End effectors whose normal load a simulated tactile pad measures (the simulator's
+    # contact forces along the contact frame's z, with ``ft.force_noise``): for touch-downs
+    # and re-acquisition of end effectors without a force/torque sensor. TORO has F/T
+    # sensors at its ankles only; a pad on its hands is a sensor the real robot lacks.
+    tactile: list[str] = dc.field(default_factory=list)
 
 
 @dc.dataclass
@@ -405,11 +426,22 @@ class EstimatorConfig:
 # ----------------------------------------------------------------------------- planner
 @dc.dataclass
 class Waypoint:
-    """A position offset [m] (world frame, from the initial CoM or end-effector position)
-    reached at ``time`` [s]: the planner's CoM and end-effector waypoints."""
+    """A position offset [m] (world frame, from the initial CoM position) reached at
+    ``time`` [s]: the planner's CoM waypoints."""
 
     time: float = num(0.0, "s", ge=0.0)
     offset_W: list[float] = vec(0.0, 0.0, 0.0, unit="m")
+
+
+@dc.dataclass
+class EeWaypoint:
+    """An end-effector waypoint reached at ``time`` [s]: a position offset [m] (world
+    frame, from the initial position) and a rotation vector [rad] (world-frame axis
+    times angle, applied to the initial orientation: R = exp(rotation_W) R_0)."""
+
+    time: float = num(0.0, "s", ge=0.0)
+    offset_W: list[float] = vec(0.0, 0.0, 0.0, unit="m")
+    rotation_W: list[float] = vec(0.0, 0.0, 0.0, unit="rad")
 
 
 @dc.dataclass
@@ -468,13 +500,14 @@ class Touchdown:
 
 @dc.dataclass
 class EeSchedule:
-    """Planner schedule of one end effector (by name, e.g. ``r_hand``): position
-    waypoints (a swing), wrench waypoints, assignment changes at fixed times (a release:
+    """Planner schedule of one end effector (by name, e.g. ``r_hand``): pose waypoints
+    (a swing: minimum-jerk in position and, along the geodesic, in orientation), wrench
+    waypoints, assignment changes at fixed times (a release:
     balancing -> interaction moves its load onto the others through F^d and the blend),
     and touch-downs completed by the measured load (:class:`Touchdown`)."""
 
     name: str = ""
-    waypoints: list[Waypoint] = dc.field(default_factory=list)
+    waypoints: list[EeWaypoint] = dc.field(default_factory=list)
     wrenches: list[WrenchWaypoint] = dc.field(default_factory=list)
     assignment: list[AssignmentChange] = dc.field(default_factory=list)
     touchdowns: list[Touchdown] = dc.field(default_factory=list)
@@ -522,6 +555,9 @@ class BarConfig:
 
     enabled: bool = False
     hand: str = "r_hand"
+    # The bar's face this far from the hand's pad along the pad's normal at the start:
+    # 0 touches it; > 0, the hand reaches for it (a planner touch-down).
+    gap: float = num(0.0, "m", ge=0.0, le=0.5)
     # The support gives way at release_time (< 0: never): the bar, on a stiff
     # PD-held slide, is pulled release_distance away from the hand at release_speed,
     # out of the arm's reach.

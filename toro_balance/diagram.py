@@ -186,7 +186,13 @@ def _add_controller_stack(builder, plant, robot, scenario: Scenario, planner, in
     """Sensors -> BaseStateEstimator -> MultiContactBalancer -> plant, for TORO."""
     from .systems.balancer import AddBalancingController
     from .systems.estimator import BaseStateEstimator
-    from .systems.sensors import AnkleForceTorque, ContactLoads, Imu, JointEncoders
+    from .systems.sensors import (
+        AnkleForceTorque,
+        ContactLoads,
+        ContactLoadSensor,
+        Imu,
+        JointEncoders,
+    )
 
     cfg = scenario.controller.balancer
     ctrl_plant = make_toro_controller_plant(plant, robot)
@@ -240,24 +246,44 @@ def _add_controller_stack(builder, plant, robot, scenario: Scenario, planner, in
         sensor_ports.update(
             imu=imu.GetOutputPort("imu"), joint_state=enc.GetOutputPort("joint_state")
         )
-    if use_estimator or planner.has_touchdowns:  # (the ankle F/T's normal load per contact)
-        names = [e.name for e in cfg.end_effectors]
-        for k, sched in enumerate(scenario.planner.end_effectors):
-            if sched.touchdowns and sched.name not in TORO_ANKLE_FT:
-                raise ConfigError(
-                    f"'planner.end_effectors[{k}].touchdowns': no F/T sensor measures "
-                    f"{sched.name}'s load on TORO (the ankles' do: {', '.join(TORO_ANKLE_FT)})"
-                )
-        sensor_of = {names.index(f): j for j, f in enumerate(TORO_ANKLE_FT) if f in names}
-        loads = builder.AddNamedSystem(
-            "contact_loads", ContactLoads(len(names), sensor_of, len(TORO_ANKLE_FT))
-        )
-        builder.Connect(ft.GetOutputPort("wrenches"), loads.GetInputPort("wrenches"))
-        if estimator is not None:
-            builder.Connect(
-                loads.GetOutputPort("contact_loads"), estimator.GetInputPort("contact_loads")
+    # The ankle F/T's normal load per contact: for the estimator's load weighting, the
+    # planner's touch-downs and the balancer's re-acquisition.
+    names = [e.name for e in cfg.end_effectors]
+    for k, name in enumerate(se.tactile):
+        if name not in names:
+            raise ConfigError(
+                f"'sensors.tactile[{k}]': unknown end effector '{name}' ({', '.join(names)})"
             )
-        sensor_ports["contact_loads"] = loads.GetOutputPort("contact_loads")
+    for k, sched in enumerate(scenario.planner.end_effectors):
+        if sched.touchdowns and sched.name not in TORO_ANKLE_FT and sched.name not in se.tactile:
+            raise ConfigError(
+                f"'planner.end_effectors[{k}].touchdowns': no F/T sensor measures "
+                f"{sched.name}'s load on TORO (the ankles' do: {', '.join(TORO_ANKLE_FT)}; "
+                "a simulated tactile pad can: sensors.tactile)"
+            )
+    sensor_of = {names.index(f): j for j, f in enumerate(TORO_ANKLE_FT) if f in names}
+    tactile = [names.index(f) for f in se.tactile if names.index(f) not in sensor_of]
+    loads = builder.AddNamedSystem(
+        "contact_loads", ContactLoads(len(names), sensor_of, len(TORO_ANKLE_FT), tactile)
+    )
+    builder.Connect(ft.GetOutputPort("wrenches"), loads.GetInputPort("wrenches"))
+    if tactile:
+        pads = builder.AddNamedSystem(
+            "tactile",
+            ContactLoadSensor(
+                plant, robot, [e.frame for e in cfg.end_effectors], se.ft, se.seed + 1, se.period
+            ),
+        )
+        builder.Connect(plant.get_state_output_port(), pads.GetInputPort("plant_state"))
+        builder.Connect(
+            plant.get_contact_results_output_port(), pads.GetInputPort("contact_results")
+        )
+        builder.Connect(pads.GetOutputPort("contact_loads"), loads.GetInputPort("tactile_loads"))
+    if estimator is not None:
+        builder.Connect(
+            loads.GetOutputPort("contact_loads"), estimator.GetInputPort("contact_loads")
+        )
+    sensor_ports["contact_loads"] = loads.GetOutputPort("contact_loads")
     return ports.balancer, estimator, sensor_ports
 
 
@@ -578,6 +604,8 @@ def _finish(p: _Robot, scenario: Scenario, meshcat: Meshcat | None, interactive:
                 "the estimator's sensors)"
             )
         builder.Connect(p.loads, planner.GetInputPort("contact_loads"))
+    if p.balancer is not None and p.loads is not None:  # (re-acquisition of lost contacts)
+        builder.Connect(p.loads, p.balancer.GetInputPort("contact_loads"))
     # Without pushes (and not interactive) there is no push system: the plant's
     # applied-force input stays unconnected (no force), and no output is evaluated per step.
     if interactive or scenario.disturbances.pushes:
@@ -652,6 +680,9 @@ def _finish(p: _Robot, scenario: Scenario, meshcat: Meshcat | None, interactive:
         )
         loggers["diagnostics"] = LogVectorOutput(
             p.balancer.GetOutputPort("diagnostics"), builder, dt
+        )
+        loggers["contact_lost"] = LogVectorOutput(
+            p.balancer.GetOutputPort("contact_lost"), builder, dt
         )
 
     if meshcat is not None:

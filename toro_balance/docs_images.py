@@ -22,6 +22,8 @@ FIGURES = (
     "mats_kick",
     "single_support",
     "lift_foot_with_bar",
+    "hand_on_bar",
+    "push_then_recover",
 )
 
 

@@ -69,10 +69,15 @@ def plot_result(result: RunResult, path: str) -> None:
         axes[2, 1 + i].set_ylabel("CoP y [m]")
     # Contact changes: a release's blend shaded grey; a touch-down's approach start
     # (dotted) and contact (green), with where it landed and how its load rose.
-    for e in contact_transitions(result) if st.scenario.planner.end_effectors else []:
+    # A contact declared lost (magenta) and re-acquired (cyan).
+    for e in contact_transitions(result):
+        if e["end_effector"] not in st.ee_names:
+            continue
         col = 1 + st.ee_names.index(e["end_effector"])
         for ax in axes[:, col]:
-            if e["kind"] == "release":
+            if e["kind"] in ("loss", "reacquisition"):
+                ax.axvline(e["time_s"], color="m" if e["kind"] == "loss" else "c", lw=1.0)
+            elif e["kind"] == "release":
                 ax.axvspan(e["start_s"], e["end_s"], color="0.85", zorder=0)
             else:
                 ax.axvline(e["start_s"], color="g", ls=":", lw=1.0)

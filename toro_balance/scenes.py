@@ -80,8 +80,9 @@ def add_scene_objects(
                 "'scene.support_bar': the hand's contact normal is not horizontal; check the posture"
             )
         n = np.array([n[0], n[1], 0.0]) / np.linalg.norm(n[0:2])
-        # The bar's face touches the pad: its axis lies BAR_HALF_THICKNESS behind the face.
-        p = X.translation() - BAR_HALF_THICKNESS * n
+        # The bar's face touches the pad (or lies ``gap`` beyond it): its axis lies
+        # BAR_HALF_THICKNESS behind the face.
+        p = X.translation() - (BAR_HALF_THICKNESS + scene.support_bar.gap) * n
         yaw = np.arctan2(n[1], n[0])
         from pydrake.math import RollPitchYaw
 

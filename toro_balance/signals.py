@@ -75,11 +75,13 @@ class DiagnosticsLayout:
 
     ``[qp_status, qp_iterations, qp_solve_time_s, delta_c_norm, delta_int_norm,
     fallback_flag, safe_mode_flag, torque_saturated_count, nan_input_flag, tick_time_s,
-    qp_failures_total, torque_clamped_total, contacts_lost, F_c_des (6)]``. ``qp_status``
-    0 = solved, 1 = failed (last valid solution reused), 2 = skipped (safe mode);
-    ``contacts_lost`` the number of balancing contacts declared lost (see
-    ``BalancerConfig.contact_loss_distance``); ``tick_time_s`` the update's wall time
-    with the estimator and the simulated sensors it evaluates.
+    qp_failures_total, torque_clamped_total, contacts_lost, contacts_lost_total,
+    contacts_reacquired_total, F_c_des (6)]``. ``qp_status`` 0 = solved, 1 = failed
+    (last valid solution reused), 2 = skipped (safe mode); ``contacts_lost`` the number
+    of contacts lost now (see ``BalancerConfig.contact_loss_distance``),
+    ``contacts_lost_total`` and ``contacts_reacquired_total`` the losses declared and the
+    re-acquisitions made since the start (``contact_reacquire_force``); ``tick_time_s``
+    the update's wall time with the estimator and the simulated sensors it evaluates.
     """
 
     NAMES = (
@@ -96,9 +98,11 @@ class DiagnosticsLayout:
         "qp_failures_total",
         "torque_clamped_total",
         "contacts_lost",
+        "contacts_lost_total",
+        "contacts_reacquired_total",
     )
-    WC = 13  # start of the desired CoM wrench of (25), 6 entries
-    size = 19
+    WC = 15  # start of the desired CoM wrench of (25), 6 entries
+    size = 21
 
     def index(self, name: str) -> int:
         return self.NAMES.index(name)

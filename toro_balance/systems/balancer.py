@@ -21,6 +21,7 @@ from pydrake.systems.framework import (
 from ..balancing import BalancerAlgorithm, TickOutput
 from ..config import BalancerConfig, ConfigError, PlannerConfig, validate_balancer
 from ..core.contact import closest_point_in_polygon, newly_lost, support_polygon
+from ..core.trajectory import min_jerk
 from ..loading import robot_instance
 from ..robot import RobotModel
 from ..signals import DIAG, ReferenceLayout
@@ -36,7 +37,12 @@ _SAFE, _SAT, _NAN = (DIAG.index(n) for n in ("safe_mode", "torque_saturated", "n
 _TICK, _FAILS, _CLAMPED = (
     DIAG.index(n) for n in ("tick_time_s", "qp_failures_total", "torque_clamped_total")
 )
-_LOST = DIAG.index("contacts_lost")
+_LOST, _LOST_TOTAL, _REACQ_TOTAL = (
+    DIAG.index(n) for n in ("contacts_lost", "contacts_lost_total", "contacts_reacquired_total")
+)
+# The re-acquisition state per end effector: press start, load above since, re-acquired
+# at (NaN: none), anchor offset (3), reference return (3), assignment when re-acquired (6).
+_RQ = 15
 # The tick's results are written as one slice of the diagnostics: in this order.
 _TICK_ROWS = (_QP_STATUS, _QP_ITER, _QP_TIME, _DC, _DI, _FALLBACK, _SAFE, _SAT)
 assert _TICK_ROWS == tuple(range(_QP_STATUS, _SAT + 1)), "the diagnostics layout moved"
@@ -68,6 +74,18 @@ class MultiContactBalancer(Leaf):
     QP keeps its wrench at the impedance's (``free_weight``, as for the
     end effectors marked ``free``), and the CoM reference holds at the CoM's x-y moved into the
     remaining feet's polygon. ``contact_lost`` outputs the flags (for the estimator).
+    Re-acquisition (``contact_reacquire_force`` > 0, the optional input ``contact_loads``
+    connected: the measured normal load per end effector [N], NaN where not measured): a
+    lost contact back within ``contact_loss_distance`` of its contact surface (the plane
+    through its reference position, normal to the reference orientation's z) and flat on
+    it (``contact_reacquire_tilt``) has its reference pressed into the surface along that
+    normal (``contact_reacquire_speed``, at most ``contact_reacquire_depth``) until its
+    load has stayed above ``contact_reacquire_force`` for ``contact_reacquire_hold_time``;
+    then its flag clears (the estimator captures its pose again), its reference returns
+    to the landed position (kept from then on as an offset to the planner's), and its
+    assignment and F^d blend back minimum-jerk over ``contact_reacquire_blend_time``.
+    Once no contact is lost, the CoM reference returns from the hold point to the
+    planner's over the same time.
 
     .. pydrake_system::
 
@@ -76,6 +94,7 @@ class MultiContactBalancer(Leaf):
         - estimated_state
         - reference
         - task_assignment
+        - contact_loads (optional)
         output_ports:
         - actuation
         - contact_wrench_command
@@ -119,6 +138,8 @@ class MultiContactBalancer(Leaf):
         self._state_in = self.DeclareVectorInputPort("estimated_state", nx)
         self._ref_in = self.DeclareVectorInputPort("reference", self._layout.size)
         self._task_in = self.DeclareVectorInputPort("task_assignment", 6 * n_ee)
+        # Optional: the measured normal load per end effector [N], for re-acquisition.
+        self._loads_in = self.DeclareVectorInputPort("contact_loads", n_ee)
         nu = self._model.nu
         self._u = self.DeclareDiscreteState(nu)
         self._F = self.DeclareDiscreteState(6 * n_ee)
@@ -132,6 +153,13 @@ class MultiContactBalancer(Leaf):
         self._mem = self.DeclareDiscreteState(mem0)
         # The contact supervision's lost flags (1 per end effector, latched).
         self._lost = self.DeclareDiscreteState(n_ee)
+        # Re-acquisition (_RQ per end effector), then the CoM hold's release time (NaN:
+        # not released).
+        rq0 = np.full(_RQ * n_ee + 1, np.nan)
+        for i in range(n_ee):
+            rq0[_RQ * i + 3 : _RQ * (i + 1)] = 0.0
+        self._reacq = self.DeclareDiscreteState(rq0)
+        self._cos_tilt = math.cos(math.radians(config.contact_reacquire_tilt))
         # Torque limits: per joint (paper order), the ticks whose commanded torque (35) +
         # (37) exceeded the limit before the clamp, and the largest excess [N m].
         self._excess = self.DeclareDiscreteState(2 * self._model.n)
@@ -197,13 +225,13 @@ class MultiContactBalancer(Leaf):
         return SUCCEEDED
 
     def _detect_lost(
-        self, out: TickOutput, ref: np.ndarray, w_eff: np.ndarray, lost: np.ndarray
+        self, out: TickOutput, p_ref: np.ndarray, w_eff: np.ndarray, lost: np.ndarray
     ) -> np.ndarray | None:
         """Balancing contacts (normal DoF assigned > 0.5) whose frame left its reference
-        position by more than ``contact_loss_distance``; never the last support
-        (:func:`core.contact.newly_lost`). None when no frame is that far."""
+        position (``p_ref``, 3 Psi) by more than ``contact_loss_distance``; never the
+        last support (:func:`core.contact.newly_lost`). None when no frame is that far."""
         limit = self._cfg.contact_loss_distance
-        d = out.p_WE.ravel() - ref[self._ee_p_rows]
+        d = out.p_WE.ravel() - p_ref
         if d @ d <= limit * limit:  # the common case: every contact in place (the sum
             return None  # of the squared drifts bounds each one)
         d = d.reshape(-1, 3)
@@ -235,6 +263,131 @@ class MultiContactBalancer(Leaf):
             self._cfg.contact_loss_polygon_margin,
         )
         return closest_point_in_polygon(out.p_WC[0:2], hull)
+
+    @staticmethod
+    def _normals(ee_q: np.ndarray) -> np.ndarray:
+        """The z axes (Psi, 3) of the orientations ``ee_q`` (Psi, 4) (w, x, y, z)."""
+        w, x, y, z = ee_q.T
+        return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], 1)
+
+    def _reacquire_reference(
+        self,
+        t: float,
+        rq: np.ndarray,
+        r: dict,
+        w_eff: np.ndarray,
+        w_raw: np.ndarray,
+        lost: np.ndarray,
+        hold: bool,
+        hold_xy: tuple[float, float],
+    ) -> tuple[np.ndarray, bool, np.ndarray | None]:
+        """The re-acquisition's part of the reference, in place in ``r`` (the unpacked
+        reference) and ``w_eff``: every anchor offset added, a pressing lost contact's
+        reference moved into its surface, a re-acquired one's returning to where it
+        landed with its assignment and F^d blending back, and the CoM hold released
+        towards the planner's reference. Returns the anchored positions (Psi, 3), before
+        the press and the return (what the contact supervision measures against),
+        whether the CoM hold still holds, and the contacts blending back (None: none),
+        which the QP treats as free end effectors blended towards balancing (their (28)
+        weighted from ``free_weight`` down to Q_int as they blend: the CoM wrench (29)
+        takes their load over gradually); ``rq`` records the blends that ended."""
+        cfg = self._cfg
+        T = cfg.contact_reacquire_blend_time
+        p_anchor = r["ee_p"] + rq[: _RQ * self._n_ee].reshape(-1, _RQ)[:, 3:6]
+        normals = None
+        blending = None
+        w_in = np.minimum(np.maximum(w_raw.reshape(self._n_ee, 6), 0.0), 1.0)
+        for i in range(self._n_ee):
+            b = _RQ * i
+            t_press, t_back = rq[b], rq[b + 2]
+            p = p_anchor[i]
+            if lost[i] and not math.isnan(t_press):
+                if normals is None:
+                    normals = self._normals(r["ee_q"])
+                d = cfg.contact_reacquire_speed * (t - t_press)
+                if d < cfg.contact_reacquire_depth:
+                    r["ee_v"][i] -= cfg.contact_reacquire_speed * normals[i]
+                p = p - min(d, cfg.contact_reacquire_depth) * normals[i]
+            elif not math.isnan(t_back):
+                h, hd, hdd = min_jerk((t - t_back) / T)
+                back = rq[b + 6 : b + 9]
+                p = p + (1.0 - h) * back
+                r["ee_v"][i] -= hd / T * back
+                r["ee_a"][i] -= hdd / (T * T) * back
+                w0 = rq[b + 9 : b + 15]
+                w_eff[i] = w0 + h * (w_in[i] - w0)
+                r["F_d"][i] *= h
+                if t - t_back >= T:
+                    rq[b + 2] = math.nan  # the blend is over
+                else:
+                    if blending is None:
+                        blending = np.zeros(self._n_ee, dtype=bool)
+                    blending[i] = True
+            r["ee_p"][i] = p
+        if not hold:
+            return p_anchor, False, blending
+        t_rel = rq[-1]
+        if not lost.any() and not math.isnan(t_rel):
+            h, hd, hdd = min_jerk((t - t_rel) / T)
+            gap = r["com_p"][0:2] - np.asarray(hold_xy)
+            r["com_p"][0:2] -= (1.0 - h) * gap
+            r["com_a"][0:2] = h * r["com_a"][0:2] + 2 * hd / T * r["com_v"][0:2] + hdd / T**2 * gap
+            r["com_v"][0:2] = h * r["com_v"][0:2] + hd / T * gap
+            if t - t_rel >= T:
+                rq[-1] = math.nan
+                hold = False
+        else:
+            r["com_p"][0:2] = hold_xy
+            r["com_v"][:] = 0.0
+            r["com_a"][:] = 0.0
+        return p_anchor, hold, blending
+
+    def _reacquire_check(
+        self,
+        context: Context,
+        t: float,
+        rq: np.ndarray,
+        out: TickOutput,
+        r: dict,
+        p_anchor: np.ndarray,
+        w_eff: np.ndarray,
+        lost: np.ndarray,
+    ) -> np.ndarray:
+        """Lost contacts back on their surface start pressing, and those whose measured
+        load has stayed above ``contact_reacquire_force`` for the hold time are
+        re-acquired (the class docstring); ``rq`` updated in place. Returns the lost
+        flags after it."""
+        cfg = self._cfg
+        loads = self._loads_in.Eval(context)
+        normals = self._normals(r["ee_q"])
+        lost = lost.copy()
+        for i in np.flatnonzero(lost):
+            b = _RQ * i
+            f = float(loads[i])
+            if not math.isfinite(f):
+                continue  # not measured: never re-acquired
+            n = normals[i]
+            within = (
+                abs(float(n @ (out.p_WE[i] - p_anchor[i]))) <= cfg.contact_loss_distance
+                and float(n @ out.R_WE[i][:, 2]) >= self._cos_tilt
+            )
+            if within and math.isnan(rq[b]):
+                rq[b] = t  # back on the surface: press
+            if not (within and f > cfg.contact_reacquire_force):
+                rq[b + 1] = math.nan
+                continue
+            if math.isnan(rq[b + 1]):
+                rq[b + 1] = t
+            if t - rq[b + 1] < cfg.contact_reacquire_hold_time - 1e-9:
+                continue
+            lost[i] = False
+            p_now = r["ee_p"][i]  # the reference it is pressed to
+            p_land = out.p_WE[i]
+            rq[b : b + 3] = (math.nan, math.nan, t)
+            rq[b + 3 : b + 6] += p_land - p_anchor[i]
+            rq[b + 6 : b + 9] = p_now - p_land
+            rq[b + 9 : b + 15] = w_eff[i]
+        return lost
 
     def _update(self, context: Context, discrete: DiscreteValues) -> EventStatus:
         t0 = time.perf_counter()
@@ -287,20 +440,28 @@ class MultiContactBalancer(Leaf):
         else:
             w_eff = w_held.reshape(n_ee, 6).copy()
 
-        if any_lost:
-            # ... their F^d is dropped, and the CoM reference holds at the hold point.
+        t = context.get_time()
+        p_ref = ref[self._ee_p_rows]  # where the contact supervision measures from
+        rq = None
+        blending = None
+        if any_lost or hold or diag[_REACQ_TOTAL] > 0:
+            # ... their F^d is dropped, and the CoM reference holds at the hold point;
+            # re-acquisition's presses, returns and blends.
+            rq = context.get_discrete_state(self._reacq).get_value().copy()
             ref = ref.copy()
             r = self._layout.unpack(ref)
             r["F_d"][lost] = 0.0
-            if hold:
-                r["com_p"][0:2] = (hold_x, hold_y)
-                r["com_v"][:] = 0.0
-                r["com_a"][:] = 0.0
+            p_anchor, hold, blending = self._reacquire_reference(
+                t, rq, r, w_eff, w_raw, lost, hold, (hold_x, hold_y)
+            )
+            p_ref = p_anchor.ravel()
 
         # A support released wholly to interaction (a lifted foot) touches nothing: like
         # a lost contact, the QP holds its wrench at its impedance's.
         released = self._support & (w_eff.max(axis=1) <= 1e-9)
         free = (lost | released) if released.any() else (lost if any_lost else None)
+        if blending is not None:  # re-acquired contacts blending back
+            free = blending if free is None else free | blending
         try:
             out = self._alg.tick(
                 x,
@@ -316,15 +477,39 @@ class MultiContactBalancer(Leaf):
             diag[_NAN] = 1.0
             return self._safe_tick(context, discrete, x, u_valid, t_fault, t0)
         n_lost = int(np.count_nonzero(lost)) if any_lost else 0
+        lost_before = lost
+        newly = None
         if self._cfg.contact_loss_distance > 0 and initialized:
-            newly = self._detect_lost(out, ref, w_eff, lost)
+            newly = self._detect_lost(out, p_ref, w_eff, lost)
             if newly is not None and newly.any():
                 lost = lost | newly
                 n_lost = int(np.count_nonzero(lost))
+                diag[_LOST_TOTAL] += float(np.count_nonzero(newly))
                 discrete.get_mutable_vector(self._lost).SetFromVector(lost.astype(float))
-                if not hold:
+                releasing = rq is not None and not math.isnan(rq[-1])
+                if rq is not None:
+                    for i in np.flatnonzero(newly):  # any press or blend of theirs ends
+                        rq[_RQ * i : _RQ * i + 3] = math.nan
+                    rq[-1] = math.nan
+                if not hold or releasing:
                     hold_x, hold_y = self._hold_point(out, w_eff, lost).tolist()
                     hold = True
+            else:
+                newly = None
+        if any_lost and self._cfg.contact_reacquire_force > 0 and self._loads_in.HasValue(context):
+            kept = self._reacquire_check(context, t, rq, out, r, p_anchor, w_eff, lost_before)
+            back = lost_before & ~kept
+            if back.any():
+                lost = kept if newly is None else kept | newly
+                n_lost = int(np.count_nonzero(lost))
+                diag[_REACQ_TOTAL] += float(np.count_nonzero(back))
+                discrete.get_mutable_vector(self._lost).SetFromVector(lost.astype(float))
+                if n_lost == 0:
+                    # The CoM reference returns to the planner's from where the CoM is.
+                    rq[-1] = t
+                    hold_x, hold_y = out.p_WC[0:2].tolist()
+        if rq is not None:
+            discrete.get_mutable_vector(self._reacq).SetFromVector(rq)
         if out.qp_ok:
             streak = 0.0
             F_last = out.F_world

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import bisect
 import math
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.math import RigidTransform
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import BasicVector, Context
@@ -157,6 +159,10 @@ class BalancePlanner(Leaf):
         self._layout = ReferenceLayout(self._num_ee)
         self._weights = np.asarray(balance_weights, dtype=float).reshape(self._num_ee, 6)
         self._sched: dict[int, tuple] = {}
+        # Orientation waypoints per end effector: (times, R at each waypoint (world,
+        # relative to the initial: identity before the first), each segment's world
+        # rotation vector phi with R_k+1 = exp(phi) R_k), only where one rotates.
+        self._rot: dict[int, tuple[list[float], list[np.ndarray], list[np.ndarray]]] = {}
         # (end effector, Touchdown, contact normal in world) in schedule order; the state
         # holds each one's contact time (NaN until the load passes its force).
         self._touchdowns: list[tuple[int, typing.Any, np.ndarray]] = []
@@ -172,6 +178,21 @@ class BalancePlanner(Leaf):
             ft = np.array([w.time for w in sched.wrenches], float)
             fp = np.array([w.F_W for w in sched.wrenches], float).reshape(-1, 6)
             self._sched[i] = (wt, wp, ft, fp, list(sched.assignment))
+            if any(any(w.rotation_W) for w in sched.waypoints):
+                Rs = [np.eye(3)]
+                phis = []
+                for w in sched.waypoints:
+                    rv = np.asarray(w.rotation_W, float)
+                    angle = float(np.linalg.norm(rv))
+                    R = (
+                        RotationMatrix(AngleAxis(angle, rv / angle)).matrix()
+                        if angle > 0
+                        else np.eye(3)
+                    )
+                    aa = RotationMatrix(R @ Rs[-1].T).ToAngleAxis()
+                    phis.append(aa.angle() * aa.axis())
+                    Rs.append(R)
+                self._rot[i] = ([float(t) for t in wt], Rs, phis)
             # The contact normal at the start: the touch-downs approach along -z_E.
             normal = initial.X_WE[i].rotation().matrix()[:, 2]
             self._touchdowns += [(i, td, normal) for td in sched.touchdowns]
@@ -377,6 +398,12 @@ class BalancePlanner(Leaf):
             r["ee_p"][i] += p
             r["ee_v"][i] = v
             r["ee_a"][i] = a
+        for i, rot in self._rot.items():
+            R, w, wd = self._rotation(t, *rot)
+            R0 = RotationMatrix(self._init.X_WE[i].rotation())
+            r["ee_q"][i] = (RotationMatrix(R) @ R0).ToQuaternion().wxyz()
+            r["ee_w"][i] = w
+            r["ee_wd"][i] = wd
         for k, (i, cfg, n) in enumerate(self._touchdowns):
             if t < cfg.time:
                 continue
@@ -411,6 +438,28 @@ class BalancePlanner(Leaf):
                 F, _, _ = waypoint_path(t, ft, fp, "minimum_jerk")
                 r["F_d"][i] += F
         return x
+
+    @staticmethod
+    def _rotation(
+        t: float, times: list[float], Rs: list[np.ndarray], phis: list[np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The orientation waypoints' rotation (world, relative to the initial), angular
+        velocity and acceleration [rad/s, rad/s^2] at ``t``: minimum-jerk along each
+        segment's geodesic, R = exp(h phi) R_k, w = h' phi, wdot = h'' phi."""
+        k = bisect.bisect_right(times, t)  # the waypoints at or before t
+        if k == len(times):
+            return Rs[-1], np.zeros(3), np.zeros(3)
+        t0 = times[k - 1] if k > 0 else 0.0
+        T = times[k] - t0
+        if T <= 0.0:
+            return Rs[k], np.zeros(3), np.zeros(3)
+        h, dh, ddh = min_jerk((t - t0) / T)
+        phi = phis[k]
+        angle = float(np.linalg.norm(phi))
+        if angle == 0.0:
+            return Rs[k], np.zeros(3), np.zeros(3)
+        R = RotationMatrix(AngleAxis(h * angle, phi / angle)).matrix() @ Rs[k]
+        return R, dh / T * phi, ddh / (T * T) * phi
 
     def _reference_base(self, w: np.ndarray) -> np.ndarray:
         """The reference without the CoM motion and the scheduled end-effector motions:

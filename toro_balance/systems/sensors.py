@@ -24,7 +24,7 @@ from pydrake.systems.framework import (
     DiagramBuilder,
     OutputPort,
 )
-from pydrake.systems.primitives import MatrixGain
+from pydrake.systems.primitives import MatrixGain, Multiplexer
 
 from ..config import EncoderConfig, FtConfig, ImuConfig, SensorsConfig
 from ..errors import ConfigError
@@ -338,34 +338,56 @@ class AnkleForceTorque(Leaf):
 
 
 class ContactLoads(Diagram):
-    """The measured normal load per end effector, from the force/torque sensors.
+    """The measured normal load per end effector, from the force/torque sensors and,
+    optionally, tactile pads.
 
     Input ``wrenches`` (6 per sensor, as :class:`AnkleForceTorque` outputs them, the
-    sensor's z axis along the contact normal); output ``contact_loads`` (one per end
-    effector) [N]: the sensor's f_z for an end effector with a sensor (``sensor_of``
-    maps end-effector index -> sensor index), NaN for one without (not measured).
+    sensor's z axis along the contact normal); with ``tactile``, input ``tactile_loads``
+    (one per end effector, as :class:`ContactLoadSensor` outputs them). Output
+    ``contact_loads`` (one per end effector) [N]: the sensor's f_z for an end effector
+    with a sensor (``sensor_of`` maps end-effector index -> sensor index), the tactile
+    reading for one in ``tactile``, NaN for the others (not measured).
 
-    A Diagram around one Drake ``MatrixGain`` (no Python at run time): a selection matrix
-    whose row for an end effector without a sensor is NaN (NaN times a reading is NaN).
+    A Diagram around Drake's ``Multiplexer`` and ``MatrixGain`` (no Python at run time):
+    a selection matrix whose row for an end effector without a sensor is NaN (NaN times
+    a reading is NaN).
 
     .. pydrake_system::
 
         name: ContactLoads
         input_ports:
         - wrenches
+        - tactile_loads (only with tactile)
         output_ports:
         - contact_loads
     """
 
-    def __init__(self, num_ee: int, sensor_of: dict[int, int], num_sensors: int) -> None:
+    def __init__(
+        self,
+        num_ee: int,
+        sensor_of: dict[int, int],
+        num_sensors: int,
+        tactile: list[int] | None = None,
+    ) -> None:
         super().__init__()
-        D = np.full((num_ee, 6 * num_sensors), np.nan)
+        tactile = list(tactile or [])
+        n_in = 6 * num_sensors + (num_ee if tactile else 0)
+        D = np.full((num_ee, n_in), np.nan)
         for i, j in sensor_of.items():
             D[i] = 0.0
             D[i, 6 * j + 2] = 1.0
+        for i in tactile:
+            D[i] = 0.0
+            D[i, 6 * num_sensors + i] = 1.0
         builder = DiagramBuilder()
         gain = builder.AddNamedSystem("select_fz", MatrixGain(D))
-        builder.ExportInput(gain.get_input_port(), "wrenches")
+        if tactile:
+            mux = builder.AddNamedSystem("mux", Multiplexer([6 * num_sensors, num_ee]))
+            builder.Connect(mux.get_output_port(), gain.get_input_port())
+            builder.ExportInput(mux.get_input_port(0), "wrenches")
+            builder.ExportInput(mux.get_input_port(1), "tactile_loads")
+        else:
+            builder.ExportInput(gain.get_input_port(), "wrenches")
         builder.ExportOutput(gain.get_output_port(), "contact_loads")
         builder.BuildInto(self)
         self.set_name("contact_loads")
