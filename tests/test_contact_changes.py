@@ -277,3 +277,18 @@ def test_hand_on_bar_reaches_touches_down_and_leans_on_the_bar():
     late = tw >= 6.0
     assert np.mean(W[late, 6 * hand + 2]) > 20.0
     assert s["contacts"]["r_hand"]["fz_final"] > 20.0
+
+
+@pytest.mark.slow
+def test_reacquisition_is_smooth_in_the_torques():
+    """Noise-free sensors, logged every tick: from the re-acquisition through the end of
+    its 1 s blend (the CoM hold released over the same second) the largest torque change
+    from one tick to the next is below 2 N m, as for a planned touch-down."""
+    result, s = run_scenario("push_then_recover", *QUIET, "analysis.log_period=0.001", duration=6.5)
+    assert not s["fell"]
+    (back,) = _events(s, "reacquisition")
+    ta, U = result.logs["actuation"]
+    dU = np.abs(np.diff(np.asarray(U), axis=0)).max(axis=1)
+    window = (ta[1:] >= back["time_s"] - 0.005) & (ta[1:] <= back["time_s"] + 1.1)
+    assert window.sum() > 1000
+    assert dU[window].max() < 2.0, dU[window].max()
