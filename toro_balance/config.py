@@ -395,7 +395,8 @@ class SensorsConfig:
     # End effectors whose normal load a simulated tactile pad measures (the simulator's
     # contact forces along the contact frame's z, with ``ft.force_noise``): for touch-downs
     # and re-acquisition of end effectors without a force/torque sensor. TORO has F/T
-    # sensors at its ankles only; a pad on its hands is a sensor the real robot lacks.
+    # sensors at its ankles only; a pad on its hands is a sensor the real robot lacks. (A
+    # described robot, ``robot.model``, measures every contact's load this way already.)
     tactile: list[str] = dc.field(default_factory=list)
 
 
