@@ -2,6 +2,12 @@
 # the right hand (on a fixed vertical bar to the robot's right, arm stretched sideways)
 # balance; the left hand is in the impedance task. The CoM moves 0.10 m along y in 3 s
 # (minimum jerk) and holds.
+#
+# The hip reference is held (the paper's); the bar then measures 15.4 N against the 20 N
+# commanded, the hip impedance resisting the posture the closed chain needs. The variant
+# with the hip reference turned along the shift to that posture (docs/results.md):
+#   toro-balance run redundancy_left \
+#     --set 'planner.hip_waypoints=[{time: 1.0, rotation_W: [0, 0, 0]}, {time: 4.0, rotation_W: [-0.009, 0.092, 0.0071]}]'
 description: "CoM 0.10 m left; feet and the right hand's local z balance (paper 5.1, Fig. 8a)"
 duration: 8.0
 scene:

@@ -292,3 +292,30 @@ def test_reacquisition_is_smooth_in_the_torques():
     window = (ta[1:] >= back["time_s"] - 0.005) & (ta[1:] <= back["time_s"] + 1.1)
     assert window.sum() > 1000
     assert dU[window].max() < 2.0, dU[window].max()
+
+
+def test_hip_waypoints_turn_the_hip_reference():
+    """planner.hip_waypoints: the hip reference follows the same geodesic minimum-jerk
+    path as an end effector's orientation."""
+    from pydrake.common.eigen_geometry import Quaternion
+    from pydrake.common.yaml import yaml_load_typed
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    cfg = yaml_load_typed(
+        schema=PlannerConfig, data="{hip_waypoints: [{time: 2.0, rotation_W: [0, 0.1, 0]}]}"
+    )
+    init = InitialPose(
+        np.array([0.0, 0.0, 0.9]), np.array([1.0, 0, 0, 0]), [RigidTransform()], 70.0
+    )
+    planner = BalancePlanner(cfg, init, [[1.0] * 6], ["foot"])
+    r = planner.layout.unpack(planner.reference(1.0))
+    R = RotationMatrix(Quaternion(r["hip_q"])).matrix()
+    np.testing.assert_allclose(R, RotationMatrix.MakeYRotation(0.05).matrix(), atol=1e-12)
+    np.testing.assert_allclose(r["hip_w"], [0, 1.875 * 0.1 / 2.0, 0], atol=1e-12)
+    r = planner.layout.unpack(planner.reference(3.0))
+    np.testing.assert_allclose(
+        RotationMatrix(Quaternion(r["hip_q"])).matrix(),
+        RotationMatrix.MakeYRotation(0.1).matrix(),
+        atol=1e-12,
+    )
+    assert r["hip_w"].tolist() == [0.0, 0.0, 0.0]

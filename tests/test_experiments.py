@@ -41,6 +41,33 @@ def test_redundancy_left():
     assert s["com_error_final_m"] < 0.01
 
 
+# The pelvis orientation the closed chain (feet and hand on rigid surfaces) takes at the
+# end of redundancy_left when the hip impedance hardly resists (L_c / 10): pitched 5.3
+# deg forward (docs/results.md, "the hand's gap").
+LEFT_HIP = "planner.hip_waypoints=[{time: 1.0, rotation_W: [0, 0, 0]}, {time: 4.0, rotation_W: [-0.009, 0.092, 0.0071]}]"
+
+
+@pytest.mark.slow
+def test_redundancy_left_bar_measures_the_command_with_a_consistent_hip_reference():
+    """The bar's gap (15.7 N measured against the 20 N commanded) is the hip orientation
+    impedance resisting the posture the closed chain needs to shift the CoM: with the
+    planner's hip reference pitched along the shift to that posture (Table 1's gains),
+    the bar measures its command within 2 N (issue "honest experiments", item 2), and
+    the CoM and the hip end closer to their references than with the held hip (6.4 mm,
+    1.2 deg)."""
+    result, s = run_scenario("redundancy_left", LEFT_HIP)
+    assert not s["fell"]
+    tw, W = result.logs["contact_wrenches"]
+    tc, Wc = result.logs["wrench_command"]
+    hand = result.station.ee_names.index("r_hand")
+    measured = np.mean(W[tw >= 7.0, 6 * hand + 2])
+    commanded = np.mean(Wc[tc >= 7.0, 6 * hand + 2])
+    assert commanded == pytest.approx(20.0, abs=0.5)
+    assert measured == pytest.approx(commanded, abs=2.0)
+    assert s["com_error_final_m"] < 0.004
+    assert s["hip_error_max_deg"] < 1.0
+
+
 def static_distribution(y_com: float, y_feet: tuple[float, float], z_hand: float):
     """The optimum of (26) for a robot at rest with the CoM at ``y_com`` over feet at
     ``y_feet`` (right, left) and a hand pushed along +y at height ``z_hand`` by a bar:

@@ -446,6 +446,15 @@ class EeWaypoint:
 
 
 @dc.dataclass
+class RotationWaypoint:
+    """An orientation reached at ``time`` [s]: a rotation vector [rad] (world-frame axis
+    times angle) applied to the initial orientation, R = exp(rotation_W) R_0."""
+
+    time: float = num(0.0, "s", ge=0.0)
+    rotation_W: list[float] = vec(0.0, 0.0, 0.0, unit="rad")
+
+
+@dc.dataclass
 class ComSine:
     """CoM sinusoid y(t) = env(t) A sin(2 pi f (t - start)) along ``axis`` (section 5.3).
 
@@ -529,6 +538,9 @@ class PlannerConfig:
     desired_wrenches: str = choice("even", "even", "static")
     com_waypoints: list[Waypoint] = dc.field(default_factory=list)
     com_sine: ComSine = dc.field(default_factory=ComSine)
+    # The hip (base) orientation's waypoints, minimum-jerk along the geodesic (default:
+    # the initial orientation held).
+    hip_waypoints: list[RotationWaypoint] = dc.field(default_factory=list)
     end_effectors: list[EeSchedule] = dc.field(default_factory=list)
 
 
@@ -925,6 +937,8 @@ def validate_scenario(s: Scenario) -> None:
             need(period <= s.duration, key, f"must be <= 'duration' ({s.duration} s), got {period}")
     times = [w.time for w in s.planner.com_waypoints]
     need(times == sorted(times), "planner.com_waypoints", "times must be increasing")
+    times = [w.time for w in s.planner.hip_waypoints]
+    need(times == sorted(times), "planner.hip_waypoints", "times must be increasing")
     names = [e.name for e in s.controller.balancer.end_effectors]
     for i, sched in enumerate(s.planner.end_effectors):
         key = f"planner.end_effectors[{i}]"

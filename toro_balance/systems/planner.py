@@ -9,7 +9,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.common.eigen_geometry import AngleAxis, Quaternion
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
@@ -101,12 +101,32 @@ def static_split(full: np.ndarray, p_WE: np.ndarray, p_WC: np.ndarray) -> np.nda
     return out
 
 
+def _rotation_segments(
+    waypoints: list,
+) -> tuple[list[float], list[np.ndarray], list[np.ndarray]]:
+    """(times, R at each waypoint (world, relative to the initial; the identity before
+    the first), each segment's world rotation vector phi with R_k+1 = exp(phi) R_k) of
+    waypoints with ``time`` and ``rotation_W``, for :meth:`BalancePlanner._rotation`."""
+    Rs = [np.eye(3)]
+    phis = []
+    for w in waypoints:
+        rv = np.asarray(w.rotation_W, float)
+        angle = float(np.linalg.norm(rv))
+        R = RotationMatrix(AngleAxis(angle, rv / angle)).matrix() if angle > 0 else np.eye(3)
+        aa = RotationMatrix(R @ Rs[-1].T).ToAngleAxis()
+        phis.append(aa.angle() * aa.axis())
+        Rs.append(R)
+    return [float(w.time) for w in waypoints], Rs, phis
+
+
 class BalancePlanner(Leaf):
     """Time-indexed references for the balancer (CoM waypoints / sinusoid, hip, end
     effectors), desired wrenches F^d, task assignment and contact weights alpha_i.
 
     All signals are continuous in time: positions follow minimum-jerk segments between
-    waypoints (zero velocity and acceleration at each), desired wrenches ramp
+    waypoints (zero velocity and acceleration at each), orientations (the end
+    effectors' ``rotation_W``, ``hip_waypoints``) minimum-jerk along each segment's
+    geodesic, desired wrenches ramp
     minimum-jerk between wrench waypoints, assignment changes blend minimum-jerk over
     their duration. The default desired wrench distribution F_bal^d splits m g0 evenly
     over the end effectors assigned fully to balancing (the paper's wrench distribution
@@ -179,23 +199,14 @@ class BalancePlanner(Leaf):
             fp = np.array([w.F_W for w in sched.wrenches], float).reshape(-1, 6)
             self._sched[i] = (wt, wp, ft, fp, list(sched.assignment))
             if any(any(w.rotation_W) for w in sched.waypoints):
-                Rs = [np.eye(3)]
-                phis = []
-                for w in sched.waypoints:
-                    rv = np.asarray(w.rotation_W, float)
-                    angle = float(np.linalg.norm(rv))
-                    R = (
-                        RotationMatrix(AngleAxis(angle, rv / angle)).matrix()
-                        if angle > 0
-                        else np.eye(3)
-                    )
-                    aa = RotationMatrix(R @ Rs[-1].T).ToAngleAxis()
-                    phis.append(aa.angle() * aa.axis())
-                    Rs.append(R)
-                self._rot[i] = ([float(t) for t in wt], Rs, phis)
+                self._rot[i] = _rotation_segments(sched.waypoints)
             # The contact normal at the start: the touch-downs approach along -z_E.
             normal = initial.X_WE[i].rotation().matrix()[:, 2]
             self._touchdowns += [(i, td, normal) for td in sched.touchdowns]
+        # The hip's orientation waypoints (as the end effectors'), None without any.
+        hw = config.hip_waypoints
+        self._hip_rot = _rotation_segments(hw) if any(any(w.rotation_W) for w in hw) else None
+        self._hip_R0 = RotationMatrix(Quaternion(np.asarray(initial.quat_WB, float)))
         wp = config.com_waypoints
         self._wp_times = np.array([w.time for w in wp], dtype=float)
         self._wp_points = np.array([w.offset_W for w in wp], dtype=float).reshape(-1, 3)
@@ -313,7 +324,7 @@ class BalancePlanner(Leaf):
         touch-downs, which wait for a measurement)."""
         if self._offset_in is not None or self._touchdowns:
             return math.inf
-        times = [0.0, *self._wp_times]
+        times = [0.0, *self._wp_times, *(w.time for w in self._cfg.hip_waypoints)]
         s = self._cfg.com_sine
         if s.amplitude != 0.0:
             times.append(s.start_time + s.ramp_up + s.hold + s.ramp_down)
@@ -390,6 +401,12 @@ class BalancePlanner(Leaf):
             self._ref_key, self._ref_base = key, self._reference_base(w)
         x = self._ref_base.copy()
         x[0:3], x[3:6], x[6:9] = self.com_reference(t)
+        if self._hip_rot is not None:
+            R, w, wd = self._rotation(t, *self._hip_rot)
+            r = self._layout.unpack(x)
+            r["hip_q"][:] = (RotationMatrix(R) @ self._hip_R0).ToQuaternion().wxyz()
+            r["hip_w"][:] = w
+            r["hip_wd"][:] = wd
         if not (self._sched or self._static_split):
             return x
         r = self._layout.unpack(x)
