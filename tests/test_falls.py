@@ -67,6 +67,10 @@ def test_each_criterion_fires_on_its_own_signal_and_not_before_its_hold(stand_st
     # The earliest criterion is the one reported.
     both = fall_reason(st, _logs(t, speed=fast, outside=out), 1.6)
     assert both.endswith("(t = 0.7 s)")
+    # A speed seen by the run's own check (which ended it) between two logged samples.
+    assert fall_reason(st, _logs(t), None, (1.85, 2.4)) == (
+        "the base body moved at 2.4 m/s (fall_speed 2) (t = 1.85 s)"
+    )
     assert _first_held(t, t > 5.0, 0.2) is None
 
 

@@ -151,6 +151,7 @@ def simulate(
     simulator.Initialize()
     t = 0.0
     t_height = None
+    speed_seen = None
     spool = _LogSpool(station, context)
     next_flush = LOG_FLUSH_PERIOD
     error = None
@@ -180,14 +181,17 @@ def simulate(
                     t_height = t if t_height is None else t_height
                     if stop_on_fall:
                         break
-                if stop_on_fall and _base_speed(station, context) > scenario.analysis.fall_speed:
-                    break  # (a fall: fall_reason says which and when, from the logs)
+                if stop_on_fall:
+                    v = _base_speed(station, context)
+                    if v > scenario.analysis.fall_speed:
+                        speed_seen = (t, v)  # (the logs, at 50 Hz, may miss the peak)
+                        break
             wall = time.perf_counter() - wall0
     except BaseException:
         spool.discard()  # (a failed or interrupted run leaves no files behind)
         raise
     logs = spool.arrays()
-    reason = fall_reason(station, logs, t_height)
+    reason = fall_reason(station, logs, t_height, speed_seen)
     fell = reason is not None
     excess = None
     if station.balancer is not None:
@@ -229,7 +233,10 @@ def _first_held(times: np.ndarray, mask: np.ndarray, hold: float) -> float | Non
 
 
 def fall_reason(
-    station: Station, logs: dict[str, tuple[np.ndarray, np.ndarray]], t_height: float | None
+    station: Station,
+    logs: dict[str, tuple[np.ndarray, np.ndarray]],
+    t_height: float | None,
+    speed_seen: tuple[float, float] | None = None,
 ) -> str | None:
     """Why the robot counts as fallen (the first criterion to fire, with its time), or
     None. The criteria (``analysis.*`` of the scenario; docs/robustness.md):
@@ -237,7 +244,8 @@ def fall_reason(
     - height: the base body below ``fall_height_ratio`` of its start height (checked
       every 0.1 s of simulated time; ``t_height``: when it was first seen);
     - a robot body other than the end effectors' touching the environment;
-    - speed: the base body faster than ``fall_speed``;
+    - speed: the base body faster than ``fall_speed`` (in the logged samples, or as
+      ``speed_seen`` (time, speed) at the check that ended the run);
     - unsupported: the environment's contacts carrying less than 5 % of the robot's
       weight for ``fall_time`` (in flight, or on the way down);
     - CoM: its ground projection more than ``fall_com_margin`` outside the support
@@ -288,6 +296,9 @@ def fall_reason(
                 )
             )
         release(sup)
+    if speed_seen is not None:
+        t_v, v = speed_seen
+        found.append((t_v, f"the base body moved at {v:.3g} m/s (fall_speed {a.fall_speed:g})"))
     if not found:
         return None
     t, why = min(found)
