@@ -118,6 +118,11 @@ def test_quadruped_shifts_its_com_on_four_point_contacts():
         for k in range(results.num_point_pair_contacts())
     }
     assert {f"{leg}_FOOT" for leg in SOLO.LEGS} <= loaded
+    # AddBaseStateEstimator feeds the measured loads to the balancer too (its
+    # re-acquisition of lost contacts): every foot reads a load.
+    bal = diagram.GetSubsystemByName("balancer")
+    loads = bal.GetInputPort("contact_loads").Eval(bal.GetMyContextFromRoot(sim.get_context()))
+    assert (np.asarray(loads) > 1.0).all(), loads
 
 
 def test_discrete_time_limit_matches_the_eigenvalues():

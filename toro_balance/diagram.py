@@ -605,7 +605,9 @@ def _finish(p: _Robot, scenario: Scenario, meshcat: Meshcat | None, interactive:
             )
         builder.Connect(p.loads, planner.GetInputPort("contact_loads"))
     if p.balancer is not None and p.loads is not None:  # (re-acquisition of lost contacts)
-        builder.Connect(p.loads, p.balancer.GetInputPort("contact_loads"))
+        loads_in = p.balancer.GetInputPort("contact_loads")
+        if not builder.IsConnectedOrExported(loads_in):
+            builder.Connect(p.loads, loads_in)
     # Without pushes (and not interactive) there is no push system: the plant's
     # applied-force input stays unconnected (no force), and no output is evaluated per step.
     if interactive or scenario.disturbances.pushes:

@@ -294,7 +294,9 @@ def AddBaseStateEstimator(
     on the balancer's own plant model, for its end effectors and base body; it captures
     the end effectors' poses from that model's default state (the standing posture),
     reads the planner's ``contact_weights`` and the balancer's ``contact_lost``, and,
-    when the sensors have a contact-load output, weighs the contacts by their load.
+    when the sensors have a contact-load output, weighs the contacts by their load and
+    feeds it to the balancer's ``contact_loads`` (re-acquisition of lost contacts) unless
+    that input is connected already.
 
     Args:
         builder: the user's DiagramBuilder.
@@ -347,5 +349,8 @@ def AddBaseStateEstimator(
     builder.Connect(balancer.GetOutputPort("contact_lost"), est.GetInputPort("contact_lost"))
     if sensors.contact_loads_output is not None:
         builder.Connect(sensors.contact_loads_output, est.GetInputPort("contact_loads"))
+        loads_in = balancer.GetInputPort("contact_loads")
+        if not builder.IsConnectedOrExported(loads_in):  # (the balancer's re-acquisition)
+            builder.Connect(sensors.contact_loads_output, loads_in)
     builder.Connect(est.GetOutputPort("estimated_state"), controller.estimated_state)
     return est
