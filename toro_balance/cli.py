@@ -240,7 +240,13 @@ def print_summary(summary: dict[str, Any], out=sys.stdout) -> None:
             )
             continue
         if e["contact_s"] is None:
-            rows.append((f"{name} touch-down", f"from {e['start_s']:.2f} s: no contact made"))
+            late = e["start_s"] >= summary["duration_s"]
+            text = (
+                f"scheduled at {e['start_s']:.2f} s, after the run's end"
+                if late
+                else f"from {e['start_s']:.2f} s: no contact made"
+            )
+            rows.append((f"{name} touch-down", text))
             continue
         rows.append(
             (
