@@ -21,6 +21,7 @@ from pydrake.systems.framework import (
 from ..balancing import BalancerAlgorithm, TickOutput
 from ..config import BalancerConfig, ConfigError, PlannerConfig, validate_balancer
 from ..core.contact import closest_point_in_polygon, newly_lost, support_polygon
+from ..core.rotation import quats_to_matrices
 from ..core.trajectory import min_jerk
 from ..loading import robot_instance
 from ..robot import RobotModel
@@ -267,8 +268,7 @@ class MultiContactBalancer(Leaf):
     @staticmethod
     def _normals(ee_q: np.ndarray) -> np.ndarray:
         """The z axes (Psi, 3) of the orientations ``ee_q`` (Psi, 4) (w, x, y, z)."""
-        w, x, y, z = ee_q.T
-        return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], 1)
+        return quats_to_matrices(np.ascontiguousarray(ee_q))[:, :, 2]
 
     def _reacquire_reference(
         self,
