@@ -319,3 +319,27 @@ def test_hip_waypoints_turn_the_hip_reference():
         atol=1e-12,
     )
     assert r["hip_w"].tolist() == [0.0, 0.0, 0.0]
+
+
+def test_rotating_waypoints_keep_the_static_split_of_the_assignment():
+    """A rotating swing and hip with ``desired_wrenches: static``: F^d still follows the
+    lever rule of the assignment (the rotations' angular velocities must not stand in
+    for the task weights)."""
+    from pydrake.common.yaml import yaml_load_typed
+    from pydrake.math import RigidTransform
+
+    cfg = yaml_load_typed(
+        schema=PlannerConfig,
+        data="{desired_wrenches: static, hip_waypoints: [{time: 1.0, rotation_W: [0, 0.1, 0]}],"
+        " end_effectors: [{name: r, waypoints: [{time: 1.0, rotation_W: [0, 0, 0.2]}]}]}",
+    )
+    init = InitialPose(
+        np.array([0.0, -0.05, 0.9]),
+        np.array([1.0, 0, 0, 0]),
+        [RigidTransform([0, -0.1, 0]), RigidTransform([0, 0.1, 0])],
+        70.0,
+    )
+    planner = BalancePlanner(cfg, init, [[1.0] * 6, [1.0] * 6], ["r", "l"])
+    r = planner.layout.unpack(planner.reference(0.5))
+    np.testing.assert_allclose(r["F_d"][:, 2], [0.75 * 70 * 9.81, 0.25 * 70 * 9.81])
+    assert r["ee_w"][0][2] > 0.0 and r["hip_w"][1] > 0.0  # both turning at 0.5 s

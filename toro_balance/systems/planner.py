@@ -207,6 +207,7 @@ class BalancePlanner(Leaf):
         hw = config.hip_waypoints
         self._hip_rot = _rotation_segments(hw) if any(any(w.rotation_W) for w in hw) else None
         self._hip_R0 = RotationMatrix(Quaternion(np.asarray(initial.quat_WB, float)))
+        self._ee_R0 = [RotationMatrix(X.rotation()) for X in initial.X_WE]
         wp = config.com_waypoints
         self._wp_times = np.array([w.time for w in wp], dtype=float)
         self._wp_points = np.array([w.offset_W for w in wp], dtype=float).reshape(-1, 3)
@@ -270,10 +271,6 @@ class BalancePlanner(Leaf):
         if not self._touchdowns:
             return self._td_none.copy()
         return context.get_discrete_state(self._td_state).get_value().copy()
-
-    def touchdowns(self) -> list[tuple[int, float, np.ndarray]]:
-        """(end effector index, scheduled start time, approach direction) per touch-down."""
-        return [(i, float(td.time), -n) for i, td, n in self._touchdowns]
 
     def _update_touchdowns(self, context: Context, discrete) -> None:
         """A pending touch-down is made once its end effector's measured load has stayed
@@ -402,11 +399,11 @@ class BalancePlanner(Leaf):
         x = self._ref_base.copy()
         x[0:3], x[3:6], x[6:9] = self.com_reference(t)
         if self._hip_rot is not None:
-            R, w, wd = self._rotation(t, *self._hip_rot)
+            R, omega, omega_dot = self._rotation(t, *self._hip_rot)
             r = self._layout.unpack(x)
             r["hip_q"][:] = (RotationMatrix(R) @ self._hip_R0).ToQuaternion().wxyz()
-            r["hip_w"][:] = w
-            r["hip_wd"][:] = wd
+            r["hip_w"][:] = omega
+            r["hip_wd"][:] = omega_dot
         if not (self._sched or self._static_split):
             return x
         r = self._layout.unpack(x)
@@ -416,11 +413,10 @@ class BalancePlanner(Leaf):
             r["ee_v"][i] = v
             r["ee_a"][i] = a
         for i, rot in self._rot.items():
-            R, w, wd = self._rotation(t, *rot)
-            R0 = RotationMatrix(self._init.X_WE[i].rotation())
-            r["ee_q"][i] = (RotationMatrix(R) @ R0).ToQuaternion().wxyz()
-            r["ee_w"][i] = w
-            r["ee_wd"][i] = wd
+            R, omega, omega_dot = self._rotation(t, *rot)
+            r["ee_q"][i] = (RotationMatrix(R) @ self._ee_R0[i]).ToQuaternion().wxyz()
+            r["ee_w"][i] = omega
+            r["ee_wd"][i] = omega_dot
         for k, (i, cfg, n) in enumerate(self._touchdowns):
             if t < cfg.time:
                 continue
