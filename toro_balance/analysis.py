@@ -655,18 +655,15 @@ def contact_transitions(result: RunResult) -> list[dict[str, Any]]:
                 entry["clearance_m"] = max(rise_n)
             if not math.isnan(tc):
                 settle0 = tc + td.duration
-                settled = _stat(load(i, settle0, settle0 + 0.5), np.mean)
+                X1, tilt, settled = _settled(result, i, settle0, n0)
                 rise = load(i, tc, settle0)
                 t_rise = tw[_window(tw, tc, settle0)]
                 target = X0.translation() + (
                     np.asarray(sched.waypoints[-1].offset_W) if sched.waypoints else 0.0
                 )
-                X1 = _frame_poses(result, frame, np.array([min(settle0 + 0.5, T)]))[0]
                 d = X1.translation() - target
                 entry["landed_error_m"] = float(np.linalg.norm(d - (n0 @ d) * n0))
-                entry["tilt_deg"] = float(
-                    np.degrees(np.arccos(np.clip(X1.rotation().matrix()[:, 2] @ n0, -1.0, 1.0)))
-                )
+                entry["tilt_deg"] = tilt
                 entry["settled_load_N"] = settled
                 if settled and settled > 1.0 and len(rise):
                     above = np.flatnonzero(rise >= 0.9 * settled)
@@ -700,21 +697,26 @@ def _supervision_events(result: RunResult) -> list[dict[str, Any]]:
                 who = names[int(changed[0])] if len(changed) else None
             e: dict[str, Any] = {"end_effector": who, "kind": kind, "time_s": float(td[k + 1])}
             if kind == "reacquisition" and who is not None:
-                _settled(result, e, names.index(who), e["time_s"], blend)
+                i = names.index(who)
+                X0 = _frame_poses(result, result.station.ee_frames[i], np.array([0.0]))[0]
+                _, e["tilt_deg"], e["settled_load_N"] = _settled(
+                    result, i, e["time_s"] + blend, X0.rotation().matrix()[:, 2]
+                )
             events.append(e)
     return sorted(events, key=lambda e: e["time_s"])
 
 
-def _settled(result: RunResult, entry: dict[str, Any], i: int, t: float, blend: float) -> None:
-    """Adds to ``entry`` end effector ``i``'s tilt [deg] and mean measured normal load
-    [N] over the 0.5 s after a blend of ``blend`` s from ``t`` (the simulator's)."""
-    st = result.station
-    T = result.duration_s
-    t1 = min(t + blend + 0.5, T)
-    X = _frame_poses(result, st.ee_frames[i], np.array([t1]))[0]
-    entry["tilt_deg"] = float(np.degrees(np.arccos(np.clip(X.rotation().matrix()[2, 2], -1, 1))))
+def _settled(
+    result: RunResult, i: int, t_end: float, n0: np.ndarray
+) -> tuple[Any, float, float | None]:
+    """After a blend ending at ``t_end``: end effector ``i``'s true pose 0.5 s later (the
+    run's end at most), its tilt [deg] from the contact normal ``n0`` then, and its mean
+    measured normal load [N] over those 0.5 s."""
+    t1 = min(t_end + 0.5, result.duration_s)
+    X = _frame_poses(result, result.station.ee_frames[i], np.array([t1]))[0]
+    tilt = float(np.degrees(np.arccos(np.clip(X.rotation().matrix()[:, 2] @ n0, -1.0, 1.0))))
     tw, W = result.logs["contact_wrenches"]
-    entry["settled_load_N"] = _stat(W[_window(tw, t + blend, t1), 6 * i + 2], np.mean)
+    return X, tilt, _stat(W[_window(tw, t_end, t1), 6 * i + 2], np.mean)
 
 
 def save_log(result: RunResult, path: str) -> None:

@@ -265,6 +265,10 @@ class MultiContactBalancer(Leaf):
         )
         return closest_point_in_polygon(out.p_WC[0:2], hull)
 
+    def _assignment_in(self, w_raw: np.ndarray) -> np.ndarray:
+        """The task assignment input (Psi, 6) clipped to [0, 1]."""
+        return np.minimum(np.maximum(w_raw.reshape(self._n_ee, 6), 0.0), 1.0)
+
     @staticmethod
     def _normals(ee_q: np.ndarray) -> np.ndarray:
         """The z axes (Psi, 3) of the orientations ``ee_q`` (Psi, 4) (w, x, y, z)."""
@@ -296,7 +300,7 @@ class MultiContactBalancer(Leaf):
         p_anchor = r["ee_p"] + rq[: _RQ * self._n_ee].reshape(-1, _RQ)[:, 3:6]
         normals = None
         blending = None
-        w_in = np.minimum(np.maximum(w_raw.reshape(self._n_ee, 6), 0.0), 1.0)
+        w_in = None
         for i in range(self._n_ee):
             b = _RQ * i
             t_press, t_back = rq[b], rq[b + 2]
@@ -315,6 +319,8 @@ class MultiContactBalancer(Leaf):
                 r["ee_v"][i] -= hd / T * back
                 r["ee_a"][i] -= hdd / (T * T) * back
                 w0 = rq[b + 9 : b + 15]
+                if w_in is None:
+                    w_in = self._assignment_in(w_raw)
                 w_eff[i] = w0 + h * (w_in[i] - w0)
                 r["F_d"][i] *= h
                 if t - t_back >= T:
@@ -427,9 +433,9 @@ class MultiContactBalancer(Leaf):
         # common case, the assignment held and no contact lost, compares bytes once: a
         # held assignment is the same floats.)
         if not initialized:
-            w_eff = np.minimum(np.maximum(w_raw.reshape(n_ee, 6), 0.0), 1.0)
+            w_eff = self._assignment_in(w_raw)
         elif any_lost or not held:
-            w_in = np.minimum(np.maximum(w_raw.reshape(n_ee, 6), 0.0), 1.0)
+            w_in = self._assignment_in(w_raw)
             T = self._cfg.assignment_blend_time
             step = np.full((n_ee, 1), self._cfg.control_period / T if T > 0 else 1.0)
             # Contact supervision: lost contacts blend to interaction within
