@@ -16,5 +16,6 @@ planner:
     - {time: 10.0, offset_W: [0.0, 0.0, 0.0]}
 disturbances:
   pushes:
-    # Up and outward at the left foot for 0.1 s (20 N s up, 10 N s to the left).
-    - {body: l_foot, start_time: 4.0, duration: 0.1, force_W: [0.0, 100.0, 200.0]}
+    # Up and outward at the left foot for 0.1 s (10 N s up, 5 N s to the left): it lifts
+    # the foot 4.3 cm, twice the contact supervision's loss distance (2 cm).
+    - {body: l_foot, start_time: 4.0, duration: 0.1, force_W: [0.0, 50.0, 100.0]}

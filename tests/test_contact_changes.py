@@ -176,7 +176,7 @@ def _events(summary, kind):
 @pytest.mark.slow
 def test_push_then_recover_reacquires_the_kicked_foot():
     """The left foot, lightly loaded (~80 N) with the CoM over the right foot, is kicked
-    up (20 N s) at 4.0 s: the contact supervision declares it lost (2 cm off its
+    up (10 N s; 4.3 cm) at 4.0 s: the contact supervision declares it lost (2 cm off its
     reference), the balancer presses it back onto the floor and re-acquires it from the
     ankle F/T's load (above 15 N for 20 ms); both feet carry the weight at the end. The
     estimator's errors stay within the paper's 0.01 m / 0.25 deg (section 5) through the
@@ -194,7 +194,9 @@ def test_push_then_recover_reacquires_the_kicked_foot():
     assert back["settled_load_N"] > 45.0
     c = s["contacts"]
     assert c["l_foot"]["fz_final"] > 0.4 * MG and c["r_foot"]["fz_final"] > 0.4 * MG
-    assert s["com_error_final_m"] < 0.002
+    # The CoM within 10 mm of the planner's reference throughout (kick, loss, hold,
+    # re-acquisition) and 2 mm at the end, as for a planned contact change.
+    assert s["com_error_max_m"] < 0.010 and s["com_error_final_m"] < 0.002
     assert s["estimator_position_error_max_m"] < 0.01
     assert s["estimator_orientation_error_max_deg"] < 0.25
 
@@ -343,3 +345,38 @@ def test_rotating_waypoints_keep_the_static_split_of_the_assignment():
     r = planner.layout.unpack(planner.reference(0.5))
     np.testing.assert_allclose(r["F_d"][:, 2], [0.75 * 70 * 9.81, 0.25 * 70 * 9.81])
     assert r["ee_w"][0][2] > 0.0 and r["hip_w"][1] > 0.0  # both turning at 0.5 s
+
+
+def test_a_lost_foot_holds_the_com_inside_the_remaining_sole_less_the_margin():
+    """The CoM hold after a loss: the CoM's x-y moved into the remaining foot's sole
+    (Table 1's rectangle, x in [-0.07, 0.13], y in [-0.045, 0.045] m) shrunk by
+    ``contact_loss_polygon_margin`` (3 cm), not into the QP's CoP rectangle, which is
+    already ``cop_margin`` (1 cm) inside the sole."""
+    from types import SimpleNamespace
+
+    from toro_balance.config import BalancerConfig, EndEffectorConfig
+    from toro_balance.systems.balancer import MultiContactBalancer
+
+    feet = [EndEffectorConfig(name="r_foot"), EndEffectorConfig(name="l_foot")]
+    cfg = BalancerConfig(end_effectors=feet)
+    assert cfg.contact_loss_polygon_margin == 0.03 and cfg.cop_margin == 0.01
+    me = SimpleNamespace(_cfg=cfg, _supports=MultiContactBalancer._supports)
+    out = SimpleNamespace(
+        p_WC=np.array([0.02, -0.0888, 0.95]),
+        p_WE=np.array([[0.0, -0.113, 0.0], [0.0, 0.113, 0.0]]),
+        R_WE=np.stack([np.eye(3)] * 2),
+    )
+    w = np.ones((2, 6))
+    hold = MultiContactBalancer._hold_point(me, out, w, np.array([False, True]))
+    # The left foot lost: onto the right sole's inner edge (-0.113 + 0.045) less 3 cm.
+    np.testing.assert_allclose(hold, [0.02, -0.113 + 0.045 - 0.03], atol=1e-12)
+    # Inside that polygon already: the CoM's own x-y.
+    out.p_WC = np.array([0.05, -0.11, 0.95])
+    np.testing.assert_allclose(
+        MultiContactBalancer._hold_point(me, out, w, np.array([False, True])), [0.05, -0.11]
+    )
+    # A point-contact foot: its point.
+    feet[0].contact = "point"
+    np.testing.assert_allclose(
+        MultiContactBalancer._hold_point(me, out, w, np.array([False, True])), [0.0, -0.113]
+    )

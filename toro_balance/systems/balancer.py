@@ -251,16 +251,21 @@ class MultiContactBalancer(Leaf):
 
     def _hold_point(self, out: TickOutput, w_eff: np.ndarray, lost: np.ndarray) -> np.ndarray:
         """The CoM's x-y, moved into the support polygon of the remaining balancing
-        contacts whose normal is vertical, shrunk by ``contact_loss_polygon_margin``."""
+        contacts whose normal is vertical (their soles, ``cop_x`` x ``cop_y``, not the QP's
+        rectangles inside them; a point contact's point), shrunk by
+        ``contact_loss_polygon_margin``."""
         feet = np.flatnonzero(self._supports(out, w_eff, lost))
         if feet.size == 0:
             return out.p_WC[0:2].copy()
-        specs = self._alg.specs
+        soles = [
+            ((0.0, 0.0), (0.0, 0.0)) if e.contact == "point" else (tuple(e.cop_x), tuple(e.cop_y))
+            for e in (self._cfg.end_effectors[i] for i in feet)
+        ]
         hull = support_polygon(
             out.p_WE[feet],
             out.R_WE[feet],
-            [specs[i].cop_x for i in feet],
-            [specs[i].cop_y for i in feet],
+            [x for x, _ in soles],
+            [y for _, y in soles],
             self._cfg.contact_loss_polygon_margin,
         )
         return closest_point_in_polygon(out.p_WC[0:2], hull)
