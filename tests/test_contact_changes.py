@@ -347,36 +347,37 @@ def test_rotating_waypoints_keep_the_static_split_of_the_assignment():
     assert r["ee_w"][0][2] > 0.0 and r["hip_w"][1] > 0.0  # both turning at 0.5 s
 
 
-def test_a_lost_foot_holds_the_com_inside_the_remaining_sole_less_the_margin():
-    """The CoM hold after a loss: the CoM's x-y moved into the remaining foot's sole
-    (Table 1's rectangle, x in [-0.07, 0.13], y in [-0.045, 0.045] m) shrunk by
-    ``contact_loss_polygon_margin`` (3 cm), not into the QP's CoP rectangle, which is
-    already ``cop_margin`` (1 cm) inside the sole."""
+def test_a_loss_holds_the_planners_com_reference_where_the_remaining_feet_carry_it():
+    """The CoM hold after a loss: the planner's CoM reference if it lies in the remaining
+    feet's CoP rectangles ((32): Table 1's sole, y in [-0.045, 0.045] m, less the 1 cm
+    ``cop_margin``), where the CoP can sit under it; else the measured CoM moved into
+    those rectangles shrunk by ``contact_loss_polygon_margin`` (3 cm)."""
     from types import SimpleNamespace
 
+    from toro_balance.balancing import BalancerAlgorithm
     from toro_balance.config import BalancerConfig, EndEffectorConfig
     from toro_balance.systems.balancer import MultiContactBalancer
 
-    feet = [EndEffectorConfig(name="r_foot"), EndEffectorConfig(name="l_foot")]
-    cfg = BalancerConfig(end_effectors=feet)
+    cfg = BalancerConfig(end_effectors=[EndEffectorConfig(name="r_foot"), EndEffectorConfig()])
     assert cfg.contact_loss_polygon_margin == 0.03 and cfg.cop_margin == 0.01
-    me = SimpleNamespace(_cfg=cfg, _supports=MultiContactBalancer._supports)
+    specs = [BalancerAlgorithm._contact_spec(e, cfg.cop_margin) for e in cfg.end_effectors]
+    me = SimpleNamespace(
+        _cfg=cfg, _supports=MultiContactBalancer._supports, _alg=SimpleNamespace(specs=specs)
+    )
     out = SimpleNamespace(
-        p_WC=np.array([0.02, -0.0888, 0.95]),
+        p_WC=np.array([0.025, -0.0888, 0.95]),
         p_WE=np.array([[0.0, -0.113, 0.0], [0.0, 0.113, 0.0]]),
         R_WE=np.stack([np.eye(3)] * 2),
     )
-    w = np.ones((2, 6))
-    hold = MultiContactBalancer._hold_point(me, out, w, np.array([False, True]))
-    # The left foot lost: onto the right sole's inner edge (-0.113 + 0.045) less 3 cm.
-    np.testing.assert_allclose(hold, [0.02, -0.113 + 0.045 - 0.03], atol=1e-12)
-    # Inside that polygon already: the CoM's own x-y.
+    w, lost = np.ones((2, 6)), np.array([False, True])  # the left foot lost
+
+    def hold(ref):
+        return MultiContactBalancer._hold_point(me, out, w, lost, np.array(ref))
+
+    # Leaning on the right foot (2.1 cm inside its CoP rectangle's inner edge): kept.
+    np.testing.assert_array_equal(hold([0.02, -0.0917]), [0.02, -0.0917])
+    # Between the feet (the right foot cannot carry it): the CoM, 3 cm inside that edge.
+    np.testing.assert_allclose(hold([0.0, 0.0]), [0.025, -0.113 + 0.035 - 0.03], atol=1e-12)
+    # Already that far in: the CoM where it is.
     out.p_WC = np.array([0.05, -0.11, 0.95])
-    np.testing.assert_allclose(
-        MultiContactBalancer._hold_point(me, out, w, np.array([False, True])), [0.05, -0.11]
-    )
-    # A point-contact foot: its point.
-    feet[0].contact = "point"
-    np.testing.assert_allclose(
-        MultiContactBalancer._hold_point(me, out, w, np.array([False, True])), [0.0, -0.113]
-    )
+    np.testing.assert_allclose(hold([0.0, 0.0]), [0.05, -0.11])

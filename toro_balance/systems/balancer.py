@@ -249,25 +249,28 @@ class MultiContactBalancer(Leaf):
         the robot's weight."""
         return (w_eff[:, 2] > 0.5) & ~lost & (out.R_WE[:, 2, 2] > 0.8)
 
-    def _hold_point(self, out: TickOutput, w_eff: np.ndarray, lost: np.ndarray) -> np.ndarray:
-        """The CoM's x-y, moved into the support polygon of the remaining balancing
-        contacts whose normal is vertical (their soles, ``cop_x`` x ``cop_y``, not the QP's
-        rectangles inside them; a point contact's point), shrunk by
-        ``contact_loss_polygon_margin``."""
+    def _hold_point(
+        self, out: TickOutput, w_eff: np.ndarray, lost: np.ndarray, com_ref: np.ndarray
+    ) -> np.ndarray:
+        """Where the CoM reference holds after a loss: the planner's CoM reference
+        ``com_ref`` (x, y) if the remaining balancing contacts whose normal is vertical
+        can carry it statically (it lies in the polygon of their CoP rectangles of (32),
+        the CoP at the CoM's ground point); else the CoM's x-y moved into that polygon
+        shrunk by ``contact_loss_polygon_margin``."""
         feet = np.flatnonzero(self._supports(out, w_eff, lost))
         if feet.size == 0:
             return out.p_WC[0:2].copy()
-        soles = [
-            ((0.0, 0.0), (0.0, 0.0)) if e.contact == "point" else (tuple(e.cop_x), tuple(e.cop_y))
-            for e in (self._cfg.end_effectors[i] for i in feet)
-        ]
-        hull = support_polygon(
+        specs = self._alg.specs
+        args = (
             out.p_WE[feet],
             out.R_WE[feet],
-            [x for x, _ in soles],
-            [y for _, y in soles],
-            self._cfg.contact_loss_polygon_margin,
+            [specs[i].cop_x for i in feet],
+            [specs[i].cop_y for i in feet],
         )
+        ref = np.asarray(com_ref[0:2], dtype=np.float64)
+        if np.array_equal(closest_point_in_polygon(ref, support_polygon(*args)), ref):
+            return ref.copy()
+        hull = support_polygon(*args, self._cfg.contact_loss_polygon_margin)
         return closest_point_in_polygon(out.p_WC[0:2], hull)
 
     def _assignment_in(self, w_raw: np.ndarray) -> np.ndarray:
@@ -503,7 +506,7 @@ class MultiContactBalancer(Leaf):
                         rq[_RQ * i : _RQ * i + 3] = math.nan
                     rq[-1] = math.nan
                 if not hold or releasing:
-                    hold_x, hold_y = self._hold_point(out, w_eff, lost).tolist()
+                    hold_x, hold_y = self._hold_point(out, w_eff, lost, ref[0:2]).tolist()
                     hold = True
             else:
                 newly = None
@@ -516,9 +519,8 @@ class MultiContactBalancer(Leaf):
                 diag[_REACQ_TOTAL] += float(np.count_nonzero(back))
                 discrete.get_mutable_vector(self._lost).SetFromVector(lost.astype(float))
                 if n_lost == 0:
-                    # The CoM reference returns to the planner's from where the CoM is.
+                    # The CoM reference returns to the planner's from the hold point.
                     rq[-1] = t
-                    hold_x, hold_y = out.p_WC[0:2].tolist()
         if rq is not None:
             discrete.get_mutable_vector(self._reacq).SetFromVector(rq)
         if out.qp_ok:
