@@ -17,5 +17,5 @@ planner:
 disturbances:
   pushes:
     # Up and outward at the left foot for 0.1 s (10 N s up, 5 N s to the left): it lifts
-    # the foot 4.3 cm, twice the contact supervision's loss distance (2 cm).
+    # the foot 4.7 cm, past the contact supervision's loss distance (2 cm).
     - {body: l_foot, start_time: 4.0, duration: 0.1, force_W: [0.0, 50.0, 100.0]}

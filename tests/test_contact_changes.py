@@ -176,7 +176,7 @@ def _events(summary, kind):
 @pytest.mark.slow
 def test_push_then_recover_reacquires_the_kicked_foot():
     """The left foot, lightly loaded (~80 N) with the CoM over the right foot, is kicked
-    up (10 N s; 4.3 cm) at 4.0 s: the contact supervision declares it lost (2 cm off its
+    up (10 N s; 4.7 cm) at 4.0 s: the contact supervision declares it lost (2 cm off its
     reference), the balancer presses it back onto the floor and re-acquires it from the
     ankle F/T's load (above 15 N for 20 ms); both feet carry the weight at the end. The
     estimator's errors stay within the paper's 0.01 m / 0.25 deg (section 5) through the

@@ -73,8 +73,10 @@ class MultiContactBalancer(Leaf):
     leaves its reference by more than that is declared lost (latched, ``contacts_lost``):
     it blends to interaction within ``contact_loss_blend_time``, its F^d is dropped, the
     QP keeps its wrench at the impedance's (``free_weight``, as for the
-    end effectors marked ``free``), and the CoM reference holds at the CoM's x-y moved into the
-    remaining feet's polygon. ``contact_lost`` outputs the flags (for the estimator).
+    end effectors marked ``free``), and the CoM reference holds: at the planner's if the
+    remaining feet's CoP rectangles carry it, else at the CoM's x-y moved into them shrunk
+    by ``contact_loss_polygon_margin``. ``contact_lost`` outputs the flags (for the
+    estimator).
     Re-acquisition (``contact_reacquire_force`` > 0, the optional input ``contact_loads``
     connected: the measured normal load per end effector [N], NaN where not measured): a
     lost contact back within ``contact_loss_distance`` of its contact surface (the plane
