@@ -269,7 +269,7 @@ class MultiContactBalancer(Leaf):
             [specs[i].cop_x for i in feet],
             [specs[i].cop_y for i in feet],
         )
-        ref = np.asarray(com_ref[0:2], dtype=np.float64)
+        ref = np.asarray(com_ref, dtype=np.float64)
         if np.array_equal(closest_point_in_polygon(ref, support_polygon(*args)), ref):
             return ref.copy()
         hull = support_polygon(*args, self._cfg.contact_loss_polygon_margin)
