@@ -1,4 +1,4 @@
-# The right hand starts 5 cm short of the bar (redundancy_right's posture and bar), reaches
+# The right hand starts 5 cm short of the bar (redundancy_right's bar), reaches
 # it along its pad's normal, touches down once its load has been read (a simulated
 # tactile pad: TORO's hands have no force sensor), then balances in its local z force
 # while the CoM shifts 0.10 m toward the bar. docs/results.md, "Making and breaking
@@ -19,10 +19,18 @@ posture:
     l_ankle_pitch: -0.3
     l_shoulder_2: 0.15
     l_elbow: 0.4
-    r_shoulder_2: 1.465
-    r_elbow: 0.9
-    r_forearm_roll: 1.5
-    r_wrist: 0.9
+    # The right arm folded so that its pad lies 5 cm short of where redundancy_right's
+    # arm puts it, along the pad's normal, with the same orientation (the six arm joints
+    # solved for that pose; tests/test_contact_changes.py checks it): the reach ends in
+    # redundancy_right's arm (elbow 0.9 rad). Reaching from redundancy_right's arm
+    # instead stretches the elbow to 0.49 rad, near the straight arm's singularity,
+    # where the torso yaws 14 deg (docs/results.md, "Making and breaking contacts").
+    r_shoulder_1: -0.241
+    r_shoulder_2: 1.491
+    r_shoulder_3: 0.165
+    r_elbow: 1.278
+    r_forearm_roll: 1.548
+    r_wrist: 1.141
 controller:
   type: balancer
 planner:

@@ -273,12 +273,57 @@ def test_hand_on_bar_reaches_touches_down_and_leans_on_the_bar():
     # on its surface, BalancerConfig.contact_reacquire_tilt; a 6 cm pad 5 deg off lifts
     # an edge 2.6 mm).
     assert touch["landed_error_m"] < 0.01 and touch["tilt_deg"] < 5.0
+    # Its load never overshoots the settled value by more than 20 % (issue 25).
+    assert touch["force_overshoot"] < 0.20
     # It carries the bar's share while the CoM shifts (5-8 s) and after.
     tw, W = result.logs["contact_wrenches"]
     hand = result.station.ee_names.index("r_hand")
     late = tw >= 6.0
     assert np.mean(W[late, 6 * hand + 2]) > 20.0
     assert s["contacts"]["r_hand"]["fz_final"] > 20.0
+
+
+@pytest.mark.slow
+def test_the_hands_touchdown_is_smooth_in_the_torques():
+    """Noise-free sensors, logged every tick: from the approach's start through the end of
+    the touch-down's blend the largest torque change from one tick to the next is below
+    2 N m, as for a foot."""
+    result, s = run_scenario("hand_on_bar", *QUIET, "analysis.log_period=0.001", duration=4.0)
+    assert not s["fell"]
+    (touch,) = [e for e in s["contact_transitions"] if e["kind"] == "touchdown"]
+    ta, U = result.logs["actuation"]
+    dU = np.abs(np.diff(np.asarray(U), axis=0)).max(axis=1)
+    window = (ta[1:] >= touch["start_s"]) & (ta[1:] <= touch["contact_s"] + 1.1)
+    assert window.sum() > 2000
+    assert dU[window].max() < 2.0, dU[window].max()
+
+
+def test_hand_on_bars_reach_ends_in_redundancy_rights_arm():
+    """``hand_on_bar``'s right arm puts its pad 5 cm short of where ``redundancy_right``'s
+    puts it, along the pad's normal (the bar lies 5 cm beyond it), with the same
+    orientation: the reach ends in the arm whose elbow has room to fold."""
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from toro_balance.diagram import add_toro
+
+    plant = MultibodyPlant(0.0)
+    robot = add_toro(plant)
+    plant.Finalize()
+    poses = []
+    for name in ("redundancy_right", "hand_on_bar"):
+        ctx = plant.CreateDefaultContext()
+        for joint, q in load_scenario(scenario_path(name)).posture.joints.items():
+            plant.GetJointByName(joint, robot).set_angle(ctx, q)
+        pelvis = plant.GetBodyByName("pelvis", robot).body_frame()
+        poses.append(
+            plant.CalcRelativeTransform(ctx, pelvis, plant.GetFrameByName("r_hand_contact", robot))
+        )
+    rr, hb = poses
+    n = rr.rotation().matrix()[:, 2]  # the pad's normal, away from the bar
+    np.testing.assert_allclose(hb.translation(), rr.translation() + 0.05 * n, atol=1e-3)
+    angle = (rr.rotation().inverse() @ hb.rotation()).ToAngleAxis().angle()
+    assert angle < np.radians(0.1)
+    assert load_scenario(scenario_path("hand_on_bar")).scene.support_bar.gap == 0.05
 
 
 @pytest.mark.slow
@@ -381,3 +426,50 @@ def test_a_loss_holds_the_planners_com_reference_where_the_remaining_feet_carry_
     # Already that far in: the CoM where it is.
     out.p_WC = np.array([0.05, -0.11, 0.95])
     np.testing.assert_allclose(hold([0.0, 0.0]), [0.05, -0.11])
+
+
+def test_a_free_end_effectors_load_moves_with_its_blend():
+    """A free end effector between the impedance task and balancing (the hand of
+    ``hand_on_bar`` touching down on the bar): the QP is solved pinned and balancing and
+    the wrenches combined with the blend's progress s (``BalancerAlgorithm._stages``),
+    so at one state its load is s times the balancing one. Blending the QP's weights
+    instead keeps it pinned through half the blend and moves a third of it in the last
+    tenth (here: 0 N at s = 0.5, 18 N at 0.9, 27.4 N at 1)."""
+    from toro_balance.balancing import BalancerAlgorithm
+    from toro_balance.diagram import build_diagram
+
+    station = build_diagram(load_scenario(scenario_path("hand_on_bar")))
+    alg = station.balancer.algorithm
+    m = alg.model
+    x = m.plant.GetPositionsAndVelocities(m.ctx)
+    ref = station.planner.reference(0.5)
+    # The CoM reference 2 cm away from the bar: the hand's push is worth using.
+    alg.layout.unpack(ref)["com_p"][1] += 0.02
+    i = station.ee_names.index("r_hand")
+    n = len(station.ee_names)
+
+    def hand_load(s, staged=True):
+        w = np.zeros((n, 6))
+        w[[station.ee_names.index("r_foot"), station.ee_names.index("l_foot")]] = 1.0
+        w[i, 2] = s  # the touch-down's balance: [0, 0, 1, 0, 0, 0]
+        out = alg.tick(x, ref, w, None, None, None, alg.free if staged else None)
+        assert out.qp_ok and out.delta_c < 1e-3
+        return out.F_local.reshape(n, 6)[i, 2]
+
+    full = hand_load(1.0)
+    assert full > 25.0  # above f_min = 20 N: the QP uses the hand's lever
+    assert hand_load(0.0) == pytest.approx(0.0, abs=1e-6)
+    for s in (0.1, 0.25, 0.5, 0.75, 0.9, 0.99):
+        assert hand_load(s) == pytest.approx(s * full, rel=1e-6)
+    assert hand_load(0.5, staged=False) < 0.01 * full
+    assert hand_load(0.9, staged=False) < 0.7 * full
+    # The stages: their coefficients are non-negative and sum to 1, the pinned first.
+    w = np.zeros((n, 6))
+    w[i, 2], w[-1, 2] = 0.3, 0.6
+    both = np.zeros(n, dtype=bool)
+    both[[i, n - 1]] = True
+    stages = BalancerAlgorithm._stages(w, both, both)
+    assert [c for c, _ in stages] == pytest.approx([0.4, 0.3, 0.3])
+    assert not stages[0][1][[i, n - 1]].any()
+    assert stages[1][1][n - 1, 2] == 1.0 and not stages[1][1][i].any()
+    assert stages[2][1][i, 2] == 1.0 and stages[2][1][n - 1, 2] == 1.0

@@ -390,8 +390,9 @@ def test_a_free_end_effector_keeps_its_impedance_wrench():
 
 
 def test_free_weight_blends_continuously_to_balancing():
-    """A free end effector blended towards balancing (it reaches a support): its (28)
-    weight moves from free_weight back to Q_int with the assignment, log-linearly, so the
+    """A free end effector with a fractional assignment (a contact declared lost, blended
+    to interaction): its (28) weight moves between free_weight and Q_int with the
+    assignment, log-linearly, so the
     log of the blended DoF's total weight is the quadratic (1-s)^2 a + s(1-s) b + s c in
     the blend s (a = ln 1e8, b = ln Q_int = ln 1e3, c = ln Q_bal = ln 1e-3), without jumps;
     its slope is largest at s = 0: |-2a + b + c| = 36.8, i.e. 0.074 per 1 ms tick of a

@@ -24,7 +24,7 @@ import numpy as np
 from pydrake.multibody.tree import BodyIndex, SpatialInertia
 
 from .config import BalancerConfig, EndEffectorConfig
-from .core.balance import all_finite, any_nonzero, balance_qp, balance_torques
+from .core.balance import all_finite, any_nonzero, balance_qp, balance_torques, stage_qp
 from .core.contact import ROWS_PER_CONTACT
 from .core.wrench_qp import ContactSpec, QpData, WrenchQpBuilder
 from .gains import joint_inertias, null_gain_problem
@@ -113,6 +113,7 @@ class BalancerAlgorithm:
         # Contact rows (30)-(32), torque rows (33), and the 6 rows of (29).
         n_rows = ROWS_PER_CONTACT * model.num_ee + self.torque_rows.size + 6
         self.solver = WrenchQpSolver(cfg.qp_solver, 6 * model.num_ee, n_rows)
+        self._stage_solvers: list[WrenchQpSolver] = []  # (_staged_tick's other stages)
         self.qp_builder = WrenchQpBuilder(
             self.specs, cfg.relax_force, cfg.relax_torque, cfg.free_weight
         )
@@ -231,6 +232,7 @@ class BalancerAlgorithm:
         F_warm: np.ndarray | None,
         F_fallback: np.ndarray | None,
         lost: np.ndarray | None = None,
+        blended: np.ndarray | None = None,
     ) -> TickOutput:
         """Compute the actuation for state ``x``, reference vector ``ref`` and the
         (already blended) assignment ``weights`` (Psi, 6).
@@ -239,6 +241,9 @@ class BalancerAlgorithm:
         ``F_fallback``: the wrench used if the QP fails (last valid solution).
         ``lost``: (Psi,) contacts known to touch nothing any more; like the free end
         effectors, the QP keeps their wrench at the impedance's (weight free_weight).
+        ``blended``: (Psi,) free end effectors (not lost) whose load may move between
+        the impedance task and balancing (a touch-down, a re-acquisition, a release):
+        while their assignment is in between, the QP is solved in :meth:`_stages`.
         """
         m, cfg = self.model, self.cfg
         M_D, J_D, p_WB, R_WB, p_WE, R_WE = m.query(x)
@@ -257,6 +262,12 @@ class BalancerAlgorithm:
                 )
         w = np.ascontiguousarray(weights, dtype=np.float64).reshape(n_ee, 6)
         free = self._free(lost)
+        stages = self._stages(w, free, blended)
+        if stages is not None:
+            return self._staged_tick(
+                M_D, J_D, x, p_WB, R_WB, p_WE, R_WE, ref, w, free, ff1, ff2, stages,
+                F_warm, F_fallback,
+            )  # fmt: skip
         qb, qi, ub_c = self.qp_builder.weights(w, free)
         (p_WC, J, G, W_c, targets, tau_null, H, g, A, lb, ub, x_shift, pinned, g_s, lo,
          hi) = balance_qp(
@@ -278,18 +289,29 @@ class BalancerAlgorithm:
             dense=(g_s, lo, hi),
         )
         sol = self.solver.solve(qp, F_warm)
+        return self._output(
+            sol.y, x_shift, sol.success, sol.iterations, sol.solve_time_s, F_fallback, J, ff2,
+            tau_null, G, W_c, R_WE, w, targets, p_WC, p_WE,
+        )  # fmt: skip
+
+    def _output(
+        self, y, x_shift, ok, iterations, solve_time, F_fallback, J, ff2, tau_null, G, W_c,
+        R_WE, w, targets, p_WC, p_WE,
+    ) -> TickOutput:  # fmt: skip
+        """The torque mapping (35) + (37) of the wrenches ``y + x_shift`` (or of
+        ``F_fallback`` if the QP failed), as the tick's output."""
         F, tau_cmd, tau, saturated, dc, di, F_local = balance_torques(
-            sol.y, x_shift, sol.success, self._zero_F if F_fallback is None else F_fallback,
-            J, ff2, tau_null, self.servo, self.tau_max, G, W_c, R_WE, w, targets,
+            y, x_shift, ok, self._zero_F if F_fallback is None else F_fallback, J, ff2,
+            tau_null, self.servo, self.tau_max, G, W_c, R_WE, w, targets,
         )  # fmt: skip
         return TickOutput(
-            u=m.actuation_from_joint_torques(tau),
+            u=self.model.actuation_from_joint_torques(tau),
             F_world=F,
             F_local=F_local,
             W_c=W_c,
-            qp_ok=sol.success,
-            qp_iterations=sol.iterations,
-            qp_time_s=sol.solve_time_s,
+            qp_ok=ok,
+            qp_iterations=iterations,
+            qp_time_s=solve_time,
             delta_c=dc,
             delta_int=di,
             saturated=saturated,
@@ -298,3 +320,100 @@ class BalancerAlgorithm:
             R_WE=R_WE,
             tau_cmd=tau_cmd,
         )
+
+    def _staged_tick(
+        self, M_D, J_D, x, p_WB, R_WB, p_WE, R_WE, ref, w, free, ff1, ff2, stages,
+        F_warm, F_fallback,
+    ) -> TickOutput:  # fmt: skip
+        """:meth:`tick` with free end effectors in a blend: the QP of each of
+        :meth:`_stages` (the last, all balancing, with the tick's own solver so that its
+        warm start carries on after the blend), the wrenches combined."""
+        m, cfg = self.model, self.cfg
+        nF = 6 * m.num_ee
+        F = np.zeros(nF)
+        ok, iterations, solve_time = True, 0, 0.0
+        last = len(stages) - 1
+        while len(self._stage_solvers) < last:
+            self._stage_solvers.append(
+                WrenchQpSolver(cfg.qp_solver, self.solver.num_vars, self.solver.num_rows)
+            )
+        for j, (coef, w_j) in enumerate(stages):
+            if coef <= 0.0 and j > 0:
+                continue
+            qb, qi, ub_c = self.qp_builder.weights(w_j, free)
+            if j == 0:  # (the tick's quantities, the same for every stage)
+                (p_WC, J, G, W_c, targets, tau_null, H, g, A, lb, ub, x_shift, _, g_s, lo,
+                 hi) = balance_qp(
+                    M_D, J_D, x, p_WB, R_WB, p_WE, R_WE, m.mass, m._vs, m.joint_q, m.joint_v,
+                    ref, w_j, qb, qi, ub_c, free, self.com_gains, self.ee_gains, self.Q_c,
+                    self._mg, self.q0, self.K_null, self.D_null, float(cfg.null_space_damping),
+                    self.qp_builder.C, self.tau_max_rows, self.torque_rows, ff1, ff2,
+                )  # fmt: skip
+            else:
+                H, g, A, lb, ub, x_shift, _, g_s, lo, hi = stage_qp(
+                    G, W_c, self.Q_c, R_WE, w_j, qb, qi, ub_c, free, self.qp_builder.C,
+                    targets, J, ff2, tau_null, self.tau_max_rows, self.torque_rows,
+                )  # fmt: skip
+            if coef <= 0.0:
+                continue
+            qp = QpData(
+                H=H, g=g, A=A, lb=lb, ub=ub, blocks=self._blocks, num_wrench=nF,
+                x_shift=x_shift, pinned=None, dense=(g_s, lo, hi),
+            )  # fmt: skip
+            solver = self.solver if j == last else self._stage_solvers[j]
+            sol = solver.solve(qp, F_warm)
+            ok = ok and sol.success
+            iterations += sol.iterations
+            solve_time += sol.solve_time_s
+            F += coef * (sol.y[:nF] + x_shift[:nF])
+        return self._output(
+            F, np.zeros(nF), ok, iterations, solve_time, F_fallback, J, ff2, tau_null, G,
+            W_c, R_WE, w, targets, p_WC, p_WE,
+        )  # fmt: skip
+
+    @staticmethod
+    def _stages(
+        w: np.ndarray, free: np.ndarray, blended: np.ndarray | None
+    ) -> list[tuple[float, np.ndarray]] | None:
+        """The load transfer of free end effectors between the impedance task and
+        balancing.
+
+        A free end effector wholly in the impedance task is held at its impedance's wrench
+        (pinned); with its assignment at its target it is a balancing contact. Blending the
+        QP's weights between the two moves the load late and fast: the (28) weight must
+        stay above Q_c while the CoM wrench (29) may not take the end effector, and it
+        falls below the other contacts' (27) weights only near the end (a hand touching
+        down on a bar: its command fell from 12 to 8 N through 90 % of the blend, then
+        rose to 28 N within 0.2 s). Instead, with the blended end effectors' progress
+        s_1 >= ... >= s_k (each one's largest assignment weight), the QP is solved for
+        k + 1 stages, stage j with the first j balancing (their assignment at its target,
+        w_i / s_i) and the others pinned (w_i = 0), and the wrenches are combined with the
+        coefficients 1 - s_1, s_1 - s_2, ..., s_k (non-negative, summing to 1). Each
+        stage satisfies the contact model (30)-(32), the torque limits (33) and the rows
+        of (29) for its assignment, so the combination satisfies them for the blended
+        bounds (f_min in proportion), and the load moves with the progress: from the
+        pinned wrench at s = 0 to the balancing one at s = 1, continuous in between (where
+        two progresses cross, the stage that changes has coefficient zero).
+
+        Returns:
+            [(coefficient, stage assignment), ...], pinned first, all balancing last; None
+            when no free end effector is in between (0 < s < 1).
+        """
+        if blended is None:
+            return None
+        s = w.max(axis=1)
+        idx = [i for i in np.flatnonzero(blended & free) if 0.0 < s[i] < 1.0]
+        if not idx:
+            return None
+        idx.sort(key=lambda i: -s[i])
+        stages = []
+        w_j = w.copy()
+        w_j[idx] = 0.0
+        prev = 1.0
+        for i in [*idx, None]:
+            coef = prev - (s[i] if i is not None else 0.0)
+            stages.append((coef, w_j.copy()))
+            if i is not None:
+                w_j[i] = w[i] / s[i]
+                prev = s[i]
+        return stages

@@ -222,8 +222,9 @@ class EndEffectorConfig:
     # True: in the impedance task the end effector pushes on nothing fixed (a hand in the
     # air, or holding a free object): the wrench the QP gives it beyond its impedance
     # F_int^ctrl could only accelerate the limb, so (28) holds exactly while it is wholly
-    # in the impedance task (weighted BalancerConfig.free_weight while it is blended
-    # towards balancing) and is not relaxed for the CoM wrench (29). (Table 1's Q_c = 1e6
+    # in the impedance task and is not relaxed for the CoM wrench (29); while its
+    # assignment is between that and balancing (a touch-down) its load moves with the
+    # blend (BalancerAlgorithm._stages). (Table 1's Q_c = 1e6
     # against Q_int = 1e3 would relax it first: the paper's "choosing the ratio between
     # Q_c and Q_int", section 3.3.) False for one touching a wall or a table.
     free: bool = False
@@ -295,10 +296,10 @@ class BalancerConfig:
     contact_reacquire_depth: float = num(0.05, "m", ge=0.0)
     contact_reacquire_tilt: float = num(5.0, "deg", gt=0.0, le=90.0)
     contact_reacquire_blend_time: float = num(1.0, "s", gt=0.0)
-    # Q_int of (28) for the end effectors marked ``free`` and for contacts declared lost
-    # while their assignment blends towards balancing (wholly in the impedance task
-    # their wrench is held exactly at F_int^ctrl): far above Q_c, so the QP does not
-    # relax (28) to meet (29) (see EndEffectorConfig.free).
+    # Q_int of (28) for a contact declared lost while its assignment blends to the
+    # impedance task (wholly there, its wrench is held exactly at F_int^ctrl, as a free
+    # end effector's): far above Q_c, so the QP does not relax (28) to meet (29) (see
+    # EndEffectorConfig.free).
     free_weight: float = num(1e8, gt=0.0)
     K_null: float = num(20.0, "N m/rad", ge=0.0)  # (39), on every joint not in K_null_joints
     D_null: float = num(2.0, "N m s/rad", ge=0.0)  # on every joint not in D_null_joints

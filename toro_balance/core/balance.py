@@ -252,6 +252,48 @@ def balance_qp(
     tau_null = null_space_torque(
         J, M22, null_space_pd(x[joint_q], q0, v[joint_v], K_null, D_null), null_space_damping
     )
+    H, g, A, lb, ub, x_shift, pinned, g_s, lo, hi = stage_qp(
+        G, W_c, Q_c, R_WE, w, qb, qi, ub_c, free, C, targets, J, ff2, tau_null,
+        tau_max_rows, torque_rows,
+    )  # fmt: skip
+    return p_WC, J, G, W_c, targets, tau_null, H, g, A, lb, ub, x_shift, pinned, g_s, lo, hi
+
+
+@jit
+def stage_qp(
+    G: FloatArray,
+    W_c: FloatArray,
+    Q_c: FloatArray,
+    R_WE: FloatArray,
+    w: FloatArray,
+    qb: FloatArray,
+    qi: FloatArray,
+    ub_c: FloatArray,
+    free: NDArray[np.bool_],
+    C: FloatArray,
+    targets: FloatArray,
+    J: FloatArray,
+    ff2: FloatArray,
+    tau_null: FloatArray,
+    tau_max_rows: FloatArray,
+    torque_rows: IndexArray,
+) -> tuple[
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+]:
+    """The QP (26)-(33) for the assignment ``w`` and the end effectors marked ``free``
+    (their weights and bounds qb, qi, ub_c), from the tick's quantities of
+    :func:`balance_qp`: H, g, A, lb, ub with the pinned wrenches decoupled
+    (``wrench_qp.decouple``), x_shift, pinned, and the shifted form g_s, lo, hi
+    (``wrench_qp.shifted_qp``)."""
     H, g, A, lb, ub = assemble_qp(
         G, W_c, Q_c, R_WE, qb, qi, ub_c, C, targets, targets, J, ff2, tau_null,
         tau_max_rows, torque_rows,
@@ -261,7 +303,7 @@ def balance_qp(
     if not np.isnan(pinned).all():
         H, g, A, lb, ub = decouple(H, g, A, lb, ub, pinned)
     g_s, lo, hi = shifted_qp(H, g, A, lb, ub, x_shift)
-    return p_WC, J, G, W_c, targets, tau_null, H, g, A, lb, ub, x_shift, pinned, g_s, lo, hi
+    return H, g, A, lb, ub, x_shift, pinned, g_s, lo, hi
 
 
 @jit

@@ -12,8 +12,10 @@ with the cost of (26):
 * interaction impedance task (28): sum_i |F_i - F_i^ctrl|^2 weighted by (1 - w_i) Q_int,i
   (for an end effector marked free, one that pushes on nothing fixed and whose (28) must
   not be relaxed for (29): held exactly at F_i^ctrl while wholly in the impedance task,
-  :func:`decouple`; weighted ``free_weight``, moving log-linearly to Q_int,i, while it
-  is blended towards balancing),
+  :func:`decouple`; weighted ``free_weight``, moving log-linearly to Q_int,i, with a
+  fractional assignment: a contact declared lost as it blends to interaction; the
+  balancer solves a free end effector's other blends in stages,
+  ``BalancerAlgorithm._stages``),
 * CoM task (29): |delta_c|^2 weighted by Q_c, with G~ F - delta_c = W_c as 6 equality
   rows (the last rows of A),
 
@@ -181,9 +183,9 @@ def qp_weights(
     for the assignment ``w`` (Psi, 6), with the end effectors marked ``free`` (Psi,)
     weighted by ``free_weight`` in (28).
 
-    A free end effector as it is blended towards balancing (it touches a contact): its
-    (28) weight moves log-linearly back to Q_int with its largest balancing weight s,
-    so neither the pin nor its release jumps.
+    A free end effector with a fractional assignment (a contact declared lost, blended
+    to interaction): its (28) weight moves log-linearly between Q_int and the pin with
+    its largest balancing weight s, so neither the pin nor its release jumps.
     """
     Q = Q_int.copy()
     for i in range(w.shape[0]):

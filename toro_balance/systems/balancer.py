@@ -71,9 +71,9 @@ class MultiContactBalancer(Leaf):
     the largest excess [N m] (n counts, then n excesses).
     Contact supervision (``contact_loss_distance`` > 0): a balancing contact whose frame
     leaves its reference by more than that is declared lost (latched, ``contacts_lost``):
-    it blends to interaction within ``contact_loss_blend_time``, its F^d is dropped, the
-    QP keeps its wrench at the impedance's (``free_weight``, as for the
-    end effectors marked ``free``), and the CoM reference holds: at the planner's if the
+    it blends to interaction within ``contact_loss_blend_time`` (its (28) weighted
+    ``free_weight`` as it goes), its F^d is dropped, the QP keeps its wrench at the
+    impedance's (as for the end effectors marked ``free``), and the CoM reference holds: at the planner's if the
     remaining feet's CoP rectangles carry it, else at the CoM's x-y moved into them shrunk
     by ``contact_loss_polygon_margin``. ``contact_lost`` outputs the flags (for the
     estimator).
@@ -86,7 +86,9 @@ class MultiContactBalancer(Leaf):
     load has stayed above ``contact_reacquire_force`` for ``contact_reacquire_hold_time``;
     then its flag clears (the estimator captures its pose again), its reference returns
     to the landed position (kept from then on as an offset to the planner's), and its
-    assignment and F^d blend back minimum-jerk over ``contact_reacquire_blend_time``.
+    assignment and F^d blend back minimum-jerk over ``contact_reacquire_blend_time``, its
+    load moving with the blend (``BalancerAlgorithm._stages``, as for a free end
+    effector's touch-down).
     Once no contact is lost, the CoM reference returns from the hold point to the
     planner's over the same time.
 
@@ -302,9 +304,9 @@ class MultiContactBalancer(Leaf):
         towards the planner's reference. Returns the anchored positions (Psi, 3), before
         the press and the return (what the contact supervision measures against),
         whether the CoM hold still holds, and the contacts blending back (None: none),
-        which the QP treats as free end effectors blended towards balancing (their (28)
-        weighted from ``free_weight`` down to Q_int as they blend: the CoM wrench (29)
-        takes their load over gradually); ``rq`` records the blends that ended."""
+        which the QP treats as free end effectors blended towards balancing (their load
+        moves with the blend, ``BalancerAlgorithm._stages``); ``rq`` records the blends
+        that ended."""
         cfg = self._cfg
         T = cfg.contact_reacquire_blend_time
         p_anchor = r["ee_p"] + rq[: _RQ * self._n_ee].reshape(-1, _RQ)[:, 3:6]
@@ -478,6 +480,12 @@ class MultiContactBalancer(Leaf):
         free = (lost | released) if released.any() else (lost if any_lost else None)
         if blending is not None:  # re-acquired contacts blending back
             free = blending if free is None else free | blending
+        # Free end effectors not lost (the hands, re-acquired contacts blending back):
+        # while their assignment is in between, their load moves in the QP's stages
+        # (BalancerAlgorithm._stages). A lost contact is released by free_weight.
+        blended = self._alg.free if blending is None else self._alg.free | blending
+        if any_lost:
+            blended = blended & ~lost
         try:
             out = self._alg.tick(
                 x,
@@ -486,6 +494,7 @@ class MultiContactBalancer(Leaf):
                 F_last if initialized else None,
                 F_last if initialized else None,
                 free,
+                blended,
             )
         except np.linalg.LinAlgError:
             # Finite inputs whose arithmetic overflows (a reference 1e300 m away): as a
