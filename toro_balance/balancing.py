@@ -402,18 +402,15 @@ class BalancerAlgorithm:
         if blended is None:
             return None
         s = w.max(axis=1)
-        idx = [i for i in np.flatnonzero(blended & free) if 0.0 < s[i] < 1.0]
-        if not idx:
+        between = blended & free & (s > 0.0) & (s < 1.0)
+        if not between.any():
             return None
-        idx.sort(key=lambda i: -s[i])
-        stages = []
+        idx = np.flatnonzero(between)
+        idx = idx[np.argsort(-s[idx], kind="stable")]
         w_j = w.copy()
         w_j[idx] = 0.0
-        prev = 1.0
-        for i in [*idx, None]:
-            coef = prev - (s[i] if i is not None else 0.0)
-            stages.append((coef, w_j.copy()))
-            if i is not None:
-                w_j[i] = w[i] / s[i]
-                prev = s[i]
+        stages = [(1.0 - s[idx[0]], w_j.copy())]
+        for k, i in enumerate(idx):
+            w_j[i] = w[i] / s[i]
+            stages.append((s[i] - (s[idx[k + 1]] if k + 1 < idx.size else 0.0), w_j.copy()))
         return stages
