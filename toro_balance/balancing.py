@@ -382,9 +382,8 @@ class BalancerAlgorithm:
         (pinned); with its assignment at its target it is a balancing contact. Blending the
         QP's weights between the two moves the load late and fast: the (28) weight must
         stay above Q_c while the CoM wrench (29) may not take the end effector, and it
-        falls below the other contacts' (27) weights only near the end (a hand touching
-        down on a bar: its command fell from 12 to 8 N through 90 % of the blend, then
-        rose to 28 N within 0.2 s). Instead, with the blended end effectors' progress
+        falls below the other contacts' (27) weights only near the end (docs/results.md,
+        "Making and breaking contacts"). Instead, with the blended end effectors' progress
         s_1 >= ... >= s_k (each one's largest assignment weight), the QP is solved for
         k + 1 stages, stage j with the first j balancing (their assignment at its target,
         w_i / s_i) and the others pinned (w_i = 0), and the wrenches are combined with the
