@@ -263,36 +263,76 @@ class BalancerAlgorithm:
         w = np.ascontiguousarray(weights, dtype=np.float64).reshape(n_ee, 6)
         free = self._free(lost)
         stages = self._stages(w, free, blended)
-        if stages is not None:
-            return self._staged_tick(
-                M_D, J_D, x, p_WB, R_WB, p_WE, R_WE, ref, w, free, ff1, ff2, stages,
-                F_warm, F_fallback,
-            )  # fmt: skip
-        qb, qi, ub_c = self.qp_builder.weights(w, free)
-        (p_WC, J, G, W_c, targets, tau_null, H, g, A, lb, ub, x_shift, pinned, g_s, lo,
+        w0 = w if stages is None else stages[0][1]  # (stage 0: the blended ones pinned)
+        qb, qi, ub_c = self.qp_builder.weights(w0, free)
+        (p_WC, J, G, W_c, targets, tau_null, H, g, A, lb, ub, x_shift, _, g_s, lo,
          hi) = balance_qp(
-            M_D, J_D, x, p_WB, R_WB, p_WE, R_WE, m.mass, m._vs, m.joint_q, m.joint_v, ref, w,
+            M_D, J_D, x, p_WB, R_WB, p_WE, R_WE, m.mass, m._vs, m.joint_q, m.joint_v, ref, w0,
             qb, qi, ub_c, free, self.com_gains, self.ee_gains, self.Q_c, self._mg, self.q0,
             self.K_null, self.D_null, float(cfg.null_space_damping), self.qp_builder.C,
             self.tau_max_rows, self.torque_rows, ff1, ff2,
         )  # fmt: skip
-        qp = QpData(
+        qp = self._qp_data(H, g, A, lb, ub, x_shift, g_s, lo, hi)
+        if stages is None:
+            sol = self.solver.solve(qp, F_warm)
+            y, ok, iterations, solve_time = sol.y, sol.success, sol.iterations, sol.solve_time_s
+        else:
+            y, ok, iterations, solve_time = self._solve_stages(
+                stages, qp, free, G, W_c, R_WE, targets, J, ff2, tau_null, F_warm
+            )
+            x_shift = np.zeros(6 * n_ee)
+        return self._output(
+            y, x_shift, ok, iterations, solve_time, F_fallback, J, ff2, tau_null, G, W_c,
+            R_WE, w, targets, p_WC, p_WE,
+        )  # fmt: skip
+
+    def _qp_data(self, H, g, A, lb, ub, x_shift, g_s, lo, hi) -> QpData:
+        """The QP of one tick (or stage) for the back ends, its pinned wrenches already
+        decoupled (``core.balance.stage_qp``)."""
+        return QpData(
             H=H,
             g=g,
             A=A,
             lb=lb,
             ub=ub,
             blocks=self._blocks,
-            num_wrench=6 * n_ee,
+            num_wrench=self.solver.num_vars,
             x_shift=x_shift,
-            pinned=None,  # (balance_qp decoupled them)
+            pinned=None,
             dense=(g_s, lo, hi),
         )
-        sol = self.solver.solve(qp, F_warm)
-        return self._output(
-            sol.y, x_shift, sol.success, sol.iterations, sol.solve_time_s, F_fallback, J, ff2,
-            tau_null, G, W_c, R_WE, w, targets, p_WC, p_WE,
-        )  # fmt: skip
+
+    def _solve_stages(
+        self, stages, qp0, free, G, W_c, R_WE, targets, J, ff2, tau_null, F_warm
+    ) -> tuple[np.ndarray, bool, int, float]:
+        """The wrenches (6 Psi,) combined over :meth:`_stages` (stage 0's QP ``qp0`` built
+        by the tick, the others by ``core.balance.stage_qp`` from its quantities; the last,
+        all balancing, solved by the tick's own solver so that its warm start carries on
+        after the blend), whether every stage solved, their iterations and solve time."""
+        nF = self.solver.num_vars
+        F = np.zeros(nF)
+        ok, iterations, solve_time = True, 0, 0.0
+        last = len(stages) - 1
+        while len(self._stage_solvers) < last:
+            self._stage_solvers.append(WrenchQpSolver(self.cfg.qp_solver, nF, self.solver.num_rows))
+        for j, (coef, w_j) in enumerate(stages):
+            if coef <= 0.0:
+                continue
+            qp = qp0
+            if j > 0:
+                qb, qi, ub_c = self.qp_builder.weights(w_j, free)
+                H, g, A, lb, ub, x_shift, _, g_s, lo, hi = stage_qp(
+                    G, W_c, self.Q_c, R_WE, w_j, qb, qi, ub_c, free, self.qp_builder.C,
+                    targets, J, ff2, tau_null, self.tau_max_rows, self.torque_rows,
+                )  # fmt: skip
+                qp = self._qp_data(H, g, A, lb, ub, x_shift, g_s, lo, hi)
+            solver = self.solver if j == last else self._stage_solvers[j]
+            sol = solver.solve(qp, F_warm)
+            ok = ok and sol.success
+            iterations += sol.iterations
+            solve_time += sol.solve_time_s
+            F += coef * (sol.y[:nF] + qp.x_shift[:nF])
+        return F, ok, iterations, solve_time
 
     def _output(
         self, y, x_shift, ok, iterations, solve_time, F_fallback, J, ff2, tau_null, G, W_c,
@@ -320,56 +360,6 @@ class BalancerAlgorithm:
             R_WE=R_WE,
             tau_cmd=tau_cmd,
         )
-
-    def _staged_tick(
-        self, M_D, J_D, x, p_WB, R_WB, p_WE, R_WE, ref, w, free, ff1, ff2, stages,
-        F_warm, F_fallback,
-    ) -> TickOutput:  # fmt: skip
-        """:meth:`tick` with free end effectors in a blend: the QP of each of
-        :meth:`_stages` (the last, all balancing, with the tick's own solver so that its
-        warm start carries on after the blend), the wrenches combined."""
-        m, cfg = self.model, self.cfg
-        nF = 6 * m.num_ee
-        F = np.zeros(nF)
-        ok, iterations, solve_time = True, 0, 0.0
-        last = len(stages) - 1
-        while len(self._stage_solvers) < last:
-            self._stage_solvers.append(
-                WrenchQpSolver(cfg.qp_solver, self.solver.num_vars, self.solver.num_rows)
-            )
-        for j, (coef, w_j) in enumerate(stages):
-            if coef <= 0.0 and j > 0:
-                continue
-            qb, qi, ub_c = self.qp_builder.weights(w_j, free)
-            if j == 0:  # (the tick's quantities, the same for every stage)
-                (p_WC, J, G, W_c, targets, tau_null, H, g, A, lb, ub, x_shift, _, g_s, lo,
-                 hi) = balance_qp(
-                    M_D, J_D, x, p_WB, R_WB, p_WE, R_WE, m.mass, m._vs, m.joint_q, m.joint_v,
-                    ref, w_j, qb, qi, ub_c, free, self.com_gains, self.ee_gains, self.Q_c,
-                    self._mg, self.q0, self.K_null, self.D_null, float(cfg.null_space_damping),
-                    self.qp_builder.C, self.tau_max_rows, self.torque_rows, ff1, ff2,
-                )  # fmt: skip
-            else:
-                H, g, A, lb, ub, x_shift, _, g_s, lo, hi = stage_qp(
-                    G, W_c, self.Q_c, R_WE, w_j, qb, qi, ub_c, free, self.qp_builder.C,
-                    targets, J, ff2, tau_null, self.tau_max_rows, self.torque_rows,
-                )  # fmt: skip
-            if coef <= 0.0:
-                continue
-            qp = QpData(
-                H=H, g=g, A=A, lb=lb, ub=ub, blocks=self._blocks, num_wrench=nF,
-                x_shift=x_shift, pinned=None, dense=(g_s, lo, hi),
-            )  # fmt: skip
-            solver = self.solver if j == last else self._stage_solvers[j]
-            sol = solver.solve(qp, F_warm)
-            ok = ok and sol.success
-            iterations += sol.iterations
-            solve_time += sol.solve_time_s
-            F += coef * (sol.y[:nF] + x_shift[:nF])
-        return self._output(
-            F, np.zeros(nF), ok, iterations, solve_time, F_fallback, J, ff2, tau_null, G,
-            W_c, R_WE, w, targets, p_WC, p_WE,
-        )  # fmt: skip
 
     @staticmethod
     def _stages(
