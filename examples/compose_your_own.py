@@ -9,12 +9,6 @@ pushes the body sideways and prints how the CoM recovers.
 
 from __future__ import annotations
 
-if __name__ == "__main__":  # first, before the heavy imports: run under mimalloc (optional;
-    # about 13 % faster, toro_balance/allocator.py), as toro-balance itself does
-    from toro_balance.allocator import use_mimalloc
-
-    use_mimalloc("compose_your_own.py")
-
 import argparse
 
 import numpy as np

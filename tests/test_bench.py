@@ -7,8 +7,6 @@ import json
 import pytest
 from conftest import run_cli
 
-from toro_balance import allocator
-
 
 @pytest.mark.slow
 def test_bench_quick_writes_complete_json(tmp_path):
@@ -31,12 +29,18 @@ def test_bench_quick_writes_complete_json(tmp_path):
         assert {
             "p50",
             "p99",
+            "p99.9",
             "max",
+            "over_1ms",
             "breakdown",
             "sensors_excluded_p50",
             "estimator_update_p50",
         } <= (tick.keys())
         assert set(tick["breakdown"]) == parts
+        assert tick["p50"] <= tick["p99"] <= tick["p99.9"] <= tick["max"]
+        # The share of ticks over 1 ms is a count over the ticks.
+        assert 0.0 <= tick["over_1ms"] <= 1.0
+        assert (tick["over_1ms"] > 0) == (tick["max"] > 1000.0)
         # stand holds its references: no feed-forward; every other stage runs each tick.
         assert tick["breakdown"]["feedforward"] == 0
         assert all(v > 0 for k, v in tick["breakdown"].items() if k != "feedforward")
@@ -64,9 +68,7 @@ def test_bench_quick_writes_complete_json(tmp_path):
     assert base["stand_wall_over_baseline"] == pytest.approx(
         runs["stand_joint_pd"][0] / runs["stand"][0]
     )
-    # The command line ran under mimalloc where it is installed (allocator.py).
-    expected = "mimalloc" if allocator.library_path() is not None else "system"
-    assert b["machine"]["allocator"] == expected
+    assert {"platform", "processor", "python", "cpus"} <= set(b["machine"])
     assert b["memory"]["peak_rss_MB"] > 50  # (Drake and TORO's plant alone take more)
     # The logs of stand: nine loggers, 200 samples per simulated second of a few hundred
     # numbers in all (8 bytes each), so between 0.1 and 1 MB per simulated second.
@@ -75,3 +77,28 @@ def test_bench_quick_writes_complete_json(tmp_path):
     # Start-up with an empty compile cache (numba compiles core) and a filled one.
     up = b["startup"]
     assert up["first_run_s"] > up["cached_run_s"] > 0
+
+
+def test_bench_scenario_runs_a_scenario_without_the_balancer():
+    """``--scenario`` on the joint-PD baseline itself: no controller tick to time (it is
+    not in the loop), the scenario is its own baseline."""
+    p = run_cli("bench", "--scenario", "stand_joint_pd", "--quick", timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert "no controller tick (the balancer is not in the loop)" in p.stdout
+    assert "wall time / the baseline's 1.00" in p.stdout
+
+
+def test_bench_scenario_takes_overrides_and_a_failed_simulation_is_one_line(tmp_path):
+    """``--set`` applies to ``--scenario``; a simulation that Drake cannot run (a
+    hydroelastic plant without hydroelastic geometry) ends in one line naming the
+    scenario and the time, exit code 1, as ``run`` does."""
+    p = run_cli(
+        "bench", "--scenario", "stand", "--quick", "--set", "plant.contact_model=hydroelastic"
+    )
+    assert p.returncode == 1, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1, p.stderr
+    assert lines[0].startswith("toro-balance: error: bench: the simulation of stand failed at t =")
+    assert "hydroelastic representation" in lines[0]
+    p = run_cli("bench", "--set", "duration=1")
+    assert p.returncode == 2 and "--set needs --scenario" in p.stderr

@@ -74,3 +74,44 @@ def test_the_jit_switch_is_numbas():
         first, status = p.stdout.splitlines()
         assert first == f"{kind} {kind}"
         assert status.startswith("python:" if flag == "1" else "numba")
+
+
+def _run_pkg(root, env_extra: dict[str, str]) -> str:
+    env = {**os.environ, "PYTHONPATH": str(root), "NUMBA_DISABLE_JIT": "0", **env_extra}
+    env.pop("NUMBA_CACHE_DIR", None)
+    p = subprocess.run(
+        [sys.executable, "-c", "from pkg.caller import g; print(g(1.0))"],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
+    return p.stdout.strip()
+
+
+def test_an_edited_callee_in_another_file_invalidates_its_callers_cache(tmp_path):
+    """A caller compiled and cached with a callee from another file of its folder is
+    recompiled after the callee's file changes (core/_jit.py keys the cache on the
+    folder's sources). The control: numba's own ``cache=True``, keyed on the caller's file
+    only, keeps the stale machine code (the mechanism of the failure it replaces)."""
+    for kind, decorator in (
+        ("folder", "from toro_balance.core._jit import jit"),
+        ("numba", "import numba\njit = numba.njit(cache=True)"),
+    ):
+        pkg = tmp_path / kind / "pkg"
+        pkg.mkdir(parents=True)
+        (pkg / "__init__.py").write_text("")
+        (pkg / "deco.py").write_text(decorator + "\n")
+        (pkg / "callee.py").write_text(
+            "from .deco import jit\n\n@jit\ndef f(x):\n    return x + 1.0\n"
+        )
+        (pkg / "caller.py").write_text(
+            "from .deco import jit\nfrom .callee import f\n\n@jit\ndef g(x):\n    return f(x) * 10.0\n"
+        )
+        assert _run_pkg(tmp_path / kind, {}) == "20.0"
+        assert list(pkg.glob("__pycache__/caller.g-*.nbi")), "the caller was not cached"
+        (pkg / "callee.py").write_text(
+            "from .deco import jit\n\n@jit\ndef f(x):\n    return x + 2.0\n"
+        )
+        expected = "30.0" if kind == "folder" else "20.0"
+        assert _run_pkg(tmp_path / kind, {}) == expected, kind

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
-import gc
 import math
 import os
 import shutil
@@ -42,20 +40,6 @@ class RunResult:
     # The planner's touch-downs' contact times [s] at the end (NaN: not made), in
     # schedule order.
     touchdown_times: np.ndarray | None = None
-
-
-@contextlib.contextmanager
-def frozen_gc() -> Iterator[None]:
-    """Move every object alive now (the diagram, Drake's and numba's modules) to the
-    garbage collector's permanent generation while the block runs, so that the
-    collections the simulation's allocations trigger scan only what it allocated; the
-    objects go back to the collected generations afterwards."""
-    gc.collect()
-    gc.freeze()
-    try:
-        yield
-    finally:
-        gc.unfreeze()
 
 
 class _LogSpool:
@@ -156,37 +140,34 @@ def simulate(
     next_flush = LOG_FLUSH_PERIOD
     error = None
     try:
-        with frozen_gc():
-            wall0 = time.perf_counter()
-            while t < duration - 1e-12:
-                t = min(duration, t + chunk)
-                try:
-                    simulator.AdvanceTo(t)
-                except RuntimeError as e:  # (SAP's NaN Hessian, missing hydroelastic geometry)
-                    t = context.get_time()
-                    error = f"the simulation failed at t = {t:.4g} s: {_first_sentence(e)}"
-                    break
-                if not np.isfinite(station.plant.GetPositionsAndVelocities(plant_ctx)).all():
-                    error = (
-                        f"the simulation failed at t = {t:.4g} s: the plant's state is not finite"
-                    )
-                    break
-                if t >= next_flush:
-                    spool.flush()
-                    next_flush += LOG_FLUSH_PERIOD
-                if progress is not None:
-                    wall = time.perf_counter() - wall0
-                    progress(t, duration, t / wall if wall > 0 else float("inf"))
-                if _pelvis_z(station, context) < threshold:
-                    t_height = t if t_height is None else t_height
-                    if stop_on_fall:
-                        break
+        wall0 = time.perf_counter()
+        while t < duration - 1e-12:
+            t = min(duration, t + chunk)
+            try:
+                simulator.AdvanceTo(t)
+            except RuntimeError as e:  # (SAP's NaN Hessian, missing hydroelastic geometry)
+                t = context.get_time()
+                error = f"the simulation failed at t = {t:.4g} s: {_first_sentence(e)}"
+                break
+            if not np.isfinite(station.plant.GetPositionsAndVelocities(plant_ctx)).all():
+                error = f"the simulation failed at t = {t:.4g} s: the plant's state is not finite"
+                break
+            if t >= next_flush:
+                spool.flush()
+                next_flush += LOG_FLUSH_PERIOD
+            if progress is not None:
+                wall = time.perf_counter() - wall0
+                progress(t, duration, t / wall if wall > 0 else float("inf"))
+            if _pelvis_z(station, context) < threshold:
+                t_height = t if t_height is None else t_height
                 if stop_on_fall:
-                    v = _base_speed(station, context)
-                    if v > scenario.analysis.fall_speed:
-                        speed_seen = (t, v)  # (the logs, at 50 Hz, may miss the peak)
-                        break
-            wall = time.perf_counter() - wall0
+                    break
+            if stop_on_fall:
+                v = _base_speed(station, context)
+                if v > scenario.analysis.fall_speed:
+                    speed_seen = (t, v)  # (the logs, at 50 Hz, may miss the peak)
+                    break
+        wall = time.perf_counter() - wall0
     except BaseException:
         spool.discard()  # (a failed or interrupted run leaves no files behind)
         raise

@@ -25,8 +25,7 @@ from typing import Any
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from . import allocator, balancing, compiled
-from .analysis import frozen_gc
+from . import balancing, compiled
 from .config import load_scenario
 from .core.wrench_qp import max_violation
 from .diagram import build_diagram
@@ -115,13 +114,40 @@ class _Probe:
                 setattr(owner, name, orig)
 
 
+# A 1 kHz loop's deadline [us].
+DEADLINE_US = 1000.0
+
+
 def _pct(x: list[float]) -> dict[str, float]:
+    """p50, p99, p99.9 and max [us] of the times ``x`` [s], and the share of them over
+    the 1 kHz deadline (``over_1ms``, a fraction)."""
     a = np.asarray(x) * 1e6
     return {
         "p50": float(np.percentile(a, 50)),
         "p99": float(np.percentile(a, 99)),
+        "p99.9": float(np.percentile(a, 99.9)),
         "max": float(a.max()),
+        "over_1ms": float(np.count_nonzero(a > DEADLINE_US)) / a.size,
     }
+
+
+class SimulationFailed(Exception):
+    """A benchmark's simulation failed (Drake raised, e.g. SAP on a NaN or a hydroelastic
+    pair without its geometry): the message names the scenario, the time and Drake's
+    first sentence."""
+
+
+def _advance(sim: Simulator, t: float, name: str) -> None:
+    """``sim.AdvanceTo(t)``, a failure raised as :class:`SimulationFailed`."""
+    try:
+        sim.AdvanceTo(t)
+    except RuntimeError as e:
+        from .analysis import _first_sentence  # noqa: PLC0415
+
+        now = sim.get_context().get_time()
+        raise SimulationFailed(
+            f"bench: the simulation of {name} failed at t = {now:.4g} s: {_first_sentence(e)}"
+        ) from None
 
 
 def _instrumented_run(
@@ -138,10 +164,9 @@ def _instrumented_run(
         sim = Simulator(st.diagram)
         sim.Initialize()
         probe.ticks.clear()  # (the initialization tick)
-        with frozen_gc():
-            t0 = time.perf_counter()
-            sim.AdvanceTo(duration)
-            wall = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        _advance(sim, duration, name)
+        wall = time.perf_counter() - t0
     ticks, stages = [], defaultdict(list)
     for dt, parts in probe.steps():
         sensors = parts.get("sensors", 0.0)
@@ -225,7 +250,6 @@ def _machine() -> dict[str, Any]:
         "processor": platform.processor() or platform.machine(),
         "python": platform.python_version(),
         "cpus": os.cpu_count(),
-        **allocator.describe(),
     }
 
 
@@ -331,10 +355,9 @@ def bench(quick: bool = False) -> dict[str, Any]:
             station = build_diagram(scenario)
             sim = Simulator(station.diagram)
             sim.Initialize()
-            with frozen_gc():  # (as ``analysis.simulate`` runs)
-                t0 = time.perf_counter()
-                sim.AdvanceTo(dur)
-                factors.append(dur / (time.perf_counter() - t0))
+            t0 = time.perf_counter()
+            sim.AdvanceTo(dur)
+            factors.append(dur / (time.perf_counter() - t0))
             if name == "stand":
                 log_rate = _log_MB(station, sim.get_context()) / dur
     med = {name: float(np.median(f)) for name, f in runs.items()}
@@ -390,56 +413,71 @@ def _legged_tick_p50(num_legs: int, n_ticks: int) -> float:
     return float(np.percentile(np.asarray(ticks) * 1e6, 50))
 
 
-def bench_scenario(scenario: str, quick: bool = False) -> dict[str, Any]:
+def bench_scenario(
+    scenario: str, quick: bool = False, overrides: list[str] | None = None
+) -> dict[str, Any]:
     """The controller tick and the real-time factor of any scenario (a robot described
-    in its ``robot`` section included), against the same robot held by the plant's joint
-    PD (``controller.type=joint_pd``) in interleaved runs."""
+    in its ``robot`` section included; ``overrides`` as ``--set``), against the same
+    robot held by the plant's joint PD (``controller.type=joint_pd``) in interleaved
+    runs. A scenario without the balancer in the loop (``controller.type=joint_pd``) has
+    no controller tick (``controller_tick_us`` None) and is its own baseline."""
+    overrides = list(overrides or [])
+    kind = load_scenario(scenario_path(scenario), overrides).controller.type
     out: dict[str, Any] = {
         "scenario": scenario,
+        "controller": kind,
         "machine": _machine(),
         "compiled": compiled.status(),
     }
     n_ticks = 500 if quick else 5000
-    _, ticks, stages, _, _ = _instrumented_run(scenario, n_ticks / 1000.0)
-    out["controller_tick_us"] = _tick_summary(ticks, stages)
+    out["controller_tick_us"] = None
+    if kind == "balancer":
+        _, ticks, stages, _, _ = _instrumented_run(scenario, n_ticks / 1000.0, overrides)
+        out["controller_tick_us"] = _tick_summary(ticks, stages)
     dur = 1.0 if quick else 5.0
-    runs: dict[str, list[float]] = {"balancer": [], "joint_pd": []}
+    runs: dict[str, list[float]] = {kind: [], "joint_pd": []}  # (one entry for joint_pd)
     for _ in range(1 if quick else 3):
-        for kind, factors in runs.items():
+        for k, factors in runs.items():
             sc = load_scenario(
-                scenario_path(scenario), [f"duration={dur}", f"controller.type={kind}"]
+                scenario_path(scenario), overrides + [f"duration={dur}", f"controller.type={k}"]
             )
             station = build_diagram(sc)
             sim = Simulator(station.diagram)
             sim.Initialize()
-            with frozen_gc():
-                t0 = time.perf_counter()
-                sim.AdvanceTo(dur)
-                factors.append(dur / (time.perf_counter() - t0))
+            t0 = time.perf_counter()
+            _advance(sim, dur, scenario)
+            factors.append(dur / (time.perf_counter() - t0))
     out["real_time_factor_runs"] = runs
-    out["real_time_factor"] = float(np.median(runs["balancer"]))
+    out["real_time_factor"] = float(np.median(runs[kind]))
     out["baseline"] = {
         "joint_pd_real_time_factor": float(np.median(runs["joint_pd"])),
         "wall_over_baseline": float(
-            np.median([b / s for s, b in zip(runs["balancer"], runs["joint_pd"], strict=True)])
+            np.median([b / s for s, b in zip(runs[kind], runs["joint_pd"], strict=True)])
         ),
     }
     return out
 
 
-def _tick_line(tick: dict[str, Any]) -> str:
+def _tick_line(tick: dict[str, Any] | None) -> str:
+    if tick is None:
+        return "no controller tick (the balancer is not in the loop)"
     return (
-        f"tick p50 {tick['p50']:.0f} us, p99 {tick['p99']:.0f} us, max {tick['max']:.0f} us "
+        f"tick p50 {tick['p50']:.0f} us, p99 {tick['p99']:.0f} us, p99.9 "
+        f"{tick['p99.9']:.0f} us, max {tick['max']:.0f} us, "
+        f"{100.0 * tick['over_1ms']:.2f} % over 1 ms "
         f"({tick['ticks']} ticks); breakdown p50 "
         + ", ".join(f"{k} {v:.0f} us" for k, v in tick["breakdown"].items())
     )
 
 
-def main(quick: bool = False, scenario: str | None = None) -> dict[str, Any]:
+def main(
+    quick: bool = False, scenario: str | None = None, overrides: list[str] | None = None
+) -> dict[str, Any]:
     """Run every benchmark (or, with ``scenario``, that scenario's tick and real-time
-    factor) and print the figures; returns them (``--json`` writes them)."""
+    factor, ``overrides`` applied) and print the figures; returns them (``--json``
+    writes them)."""
     if scenario is not None:
-        result = bench_scenario(scenario, quick)
+        result = bench_scenario(scenario, quick, overrides)
         tick = result["controller_tick_us"]
         base = result["baseline"]
         print(
@@ -486,8 +524,7 @@ def main(quick: bool = False, scenario: str | None = None) -> dict[str, Any]:
     )
     m = result["machine"]
     print(
-        f"allocator: {m['allocator']}"
-        + (f" {m['version']}" if m["version"] else "")
+        f"machine: {m['processor']}, {m['cpus']} CPUs, {m['platform']}, Python {m['python']}"
         + f"; peak resident memory {result['memory']['peak_rss_MB']:.0f} MB; a running "
         f"stand's logs take {result['memory']['stand_logs_MB_per_simulated_s']:.2f} MB per "
         "simulated second"

@@ -5,9 +5,6 @@ what and when, the outputs written with what was reached and the summary's ``err
 set; or the robot fell with ``--require-up``),
 2 bad input (unknown scenario, unknown key, bad value, malformed YAML, an output file
 that cannot be written), 141 the reader of the output went away (a closed pipe).
-
-Run as a program, it first restarts itself with mimalloc preloaded where that is
-installed (``allocator.py``; ``TORO_BALANCE_ALLOCATOR=system`` keeps the system's).
 """
 
 from __future__ import annotations
@@ -124,7 +121,7 @@ def _cmd_info() -> int:
     import platform
     from importlib import metadata
 
-    from . import allocator, compiled
+    from . import compiled
 
     def ver(dist: str) -> str:
         try:
@@ -132,7 +129,6 @@ def _cmd_info() -> int:
         except metadata.PackageNotFoundError:
             return "not installed"
 
-    alloc = allocator.describe()
     rows = [
         ("toro-balance", ver("toro-balance")),
         ("python", f"{platform.python_version()} ({sys.executable})"),
@@ -142,12 +138,6 @@ def _cmd_info() -> int:
         ("numba", ver("numba")),
         ("platform", platform.platform()),
         ("compiled", compiled.status()),
-        (
-            "allocator",
-            f"{alloc['allocator']}"
-            + (f" {alloc['version']} ({alloc['library']})" if alloc["version"] else "")
-            + f"; {allocator.ENV}={alloc['choice']}",
-        ),
     ]
     for name, value in rows:
         print(f"{name:13s} {value}")
@@ -351,10 +341,6 @@ def _finish_run(args: argparse.Namespace, path: Any, result: Any, meshcat: Any) 
 
 
 def main(argv: list[str] | None = None) -> int:
-    if argv is None:  # the program itself (not a call from Python): under mimalloc
-        from .allocator import use_mimalloc  # (standard library only: allocator.py)
-
-        use_mimalloc("toro-balance")  # (restarts the process, or returns)
     try:
         return _main(argv)
     except BrokenPipeError:
@@ -371,13 +357,12 @@ def _main(argv: list[str] | None) -> int:
         "(Henze, Roa, Ott, IJRR 2016): scenarios, benchmarks, sweeps.",
         epilog="exit codes: 0 done, 1 the run failed (the simulation failed, or --require-up "
         "and a fall), 2 bad input, "
-        "141 the output's reader went away. TORO_BALANCE_ALLOCATOR=auto|mimalloc|system "
-        "chooses the allocator (docs/cli.md). `toro-balance COMMAND --help` for a "
+        "141 the output's reader went away. `toro-balance COMMAND --help` for a "
         "command's options.",
     )
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     sub.add_parser("list", help="scenarios with one-line descriptions")
-    sub.add_parser("info", help="versions, the compiled core's cache and the allocator in use")
+    sub.add_parser("info", help="versions and the compiled core's cache")
     run = sub.add_parser("run", help="simulate a scenario headless")
     run.add_argument("scenario", help="a name from `toro-balance list` or a YAML file")
     run.add_argument("--duration", type=float, help="simulated time [s]")
@@ -405,6 +390,9 @@ def _main(argv: list[str] | None) -> int:
         metavar="NAME_OR_YAML",
         help="only this scenario's controller tick and real-time factor (any robot), "
         "against the same robot under the plant's joint PD",
+    )
+    bench.add_argument(
+        "--set", action="append", metavar="KEY=YAML", help="override a key of --scenario"
     )
     sweep = sub.add_parser(
         "sweep", help="parameter sweeps (pushes: largest survived push per direction)"
@@ -463,20 +451,26 @@ def _main(argv: list[str] | None) -> int:
 
         return _writing(write_sweep)
     if args.command == "bench":
+        from .bench import SimulationFailed
         from .bench import main as bench_main
 
+        if args.set and args.scenario is None:
+            return _fail("bench: --set needs --scenario")
         if args.scenario is not None:
             from .config import load_scenario
             from .resources import scenario_path
 
             try:
-                load_scenario(scenario_path(args.scenario))
+                load_scenario(scenario_path(args.scenario), args.set or [])
             except (ConfigError, LookupError) as e:
                 return _fail(str(e))
         try:
-            result = bench_main(args.quick, args.scenario)
+            result = bench_main(args.quick, args.scenario, args.set)
         except ConfigError as e:
             return _fail(str(e))
+        except SimulationFailed as e:
+            sys.stderr.write(f"toro-balance: error: {e}\n")
+            return 1
         return _writing(lambda: _write_json(args.json, result))
     if args.command == "list":
         return _cmd_list(args)

@@ -7,11 +7,6 @@ self-contained Meshcat replay), then prints a short table.
 
 from __future__ import annotations
 
-if __name__ == "__main__":  # first, before the heavy imports: under mimalloc (allocator.py)
-    from toro_balance.allocator import use_mimalloc
-
-    use_mimalloc("toro_balance.demo")
-
 import argparse
 import json
 import sys

@@ -156,12 +156,9 @@ def sweep_pushes(
     if scheduler:
         client = Client(scheduler)
     else:
-        from .allocator import preload_for_children
-
-        with preload_for_children():  # the workers simulate: under mimalloc like this one
-            cluster = LocalCluster(
-                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
-            )
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        )
         client = Client(cluster)
     try:
         for _ in range(steps):
