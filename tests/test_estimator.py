@@ -339,3 +339,19 @@ def test_a_constant_gyro_bias_is_estimated_and_removed():
     filtered, s = run_scenario("stand", bias, duration=15.0)
     assert np.abs(_rate_error(filtered, 13.0)).max() < 0.0015
     assert not s["fell"] and s["com_error_final_m"] < 0.001
+
+
+def test_a_shared_model_must_be_the_estimators_robot():
+    """BaseStateEstimator(model=...) takes the balancer's RobotModel (one kinematics pass
+    for both); a model of other frames or another base is refused naming what it has."""
+    from toro_balance.robot import RobotModel
+
+    plant = _toro()
+    ctx = plant.CreateDefaultContext()
+    X_WE = [plant.GetFrameByName(f).CalcPoseInWorld(ctx) for f in FRAMES]
+    shared = RobotModel(plant, FRAMES, "pelvis")
+    est = BaseStateEstimator(plant, EstimatorConfig(), FRAMES, X_WE, "pelvis", "imu", model=shared)
+    assert est._model is shared
+    other = RobotModel(plant, FRAMES[:2], "pelvis")
+    with pytest.raises(ValueError, match="model: a RobotModel of another plant"):
+        BaseStateEstimator(plant, EstimatorConfig(), FRAMES, X_WE, "pelvis", "imu", model=other)

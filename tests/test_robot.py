@@ -209,3 +209,47 @@ def test_a_table_welded_to_the_world_is_not_part_of_the_robot():
     x = plant.GetPositionsAndVelocities(ctx)
     expected = plant.CalcCenterOfMassPositionInWorld(ctx, [robot])
     np.testing.assert_allclose(m.update(x).p_WC, expected, atol=1e-12)
+
+
+def test_one_kinematics_pass_rotated_to_the_base_pose_is_drakes(toro, rng):
+    """query(x) (the base-frame pass of the joint positions, rotated to x's base pose by
+    core.balance.base_to_world) equals Drake's mass matrix, frame Jacobians and poses
+    computed at x itself, on random base poses and joint positions."""
+    plant, model = toro
+    ctx = plant.CreateDefaultContext()
+    W = plant.world_frame()
+    for _ in range(10):
+        x = _random_state(plant, rng)
+        M_D, J_D, p_WB, R_WB, p_WE, R_WE = model.query(x)
+        plant.SetPositionsAndVelocities(ctx, x)
+        M = plant.CalcMassMatrix(ctx)
+        np.testing.assert_allclose(M_D, M, atol=1e-12 * np.abs(M).max())
+        X_WB = model.base.EvalPoseInWorld(ctx)
+        np.testing.assert_allclose(p_WB, X_WB.translation(), atol=1e-12)
+        np.testing.assert_allclose(R_WB, X_WB.rotation().matrix(), atol=1e-12)
+        for i, frame in enumerate(model.frames):
+            J = plant.CalcJacobianSpatialVelocity(
+                ctx, JacobianWrtVariable.kV, frame, np.zeros(3), W, W
+            )
+            np.testing.assert_allclose(J_D[6 * i : 6 * i + 6], J, atol=1e-12)
+            X = frame.CalcPoseInWorld(ctx)
+            np.testing.assert_allclose(p_WE[i], X.translation(), atol=1e-12)
+            np.testing.assert_allclose(R_WE[i], X.rotation().matrix(), atol=1e-12)
+
+
+def test_the_kinematics_pass_runs_once_per_joint_positions(toro, rng, monkeypatch):
+    """Two queries at states with the same joint positions (another base pose and other
+    velocities) ask Drake once; new joint positions ask again."""
+    plant, model = toro
+    calls = []
+    real = plant.CalcMassMatrix
+    monkeypatch.setattr(plant, "CalcMassMatrix", lambda c: calls.append(c) or real(c))
+    x = _random_state(plant, rng)
+    model.query(x)
+    y = _random_state(plant, rng)
+    y[model.joint_q] = x[model.joint_q]
+    model.query(y)
+    assert len(calls) == 1
+    y[model.joint_q[0]] += 1e-9
+    model.query(y)
+    assert len(calls) == 2

@@ -55,8 +55,16 @@ class TickOutput:
 
 def apply_model_error(model: RobotModel, mass_scale: float, com_offset: np.ndarray) -> None:
     """Scale the controller model's masses and inertias and shift its base COM, in the
-    model's own context (the simulated plant is untouched)."""
-    plant, ctx = model.plant, model.ctx
+    model's own contexts (the simulated plant is untouched)."""
+    for ctx in model.contexts():
+        _scale_inertias(model, ctx, mass_scale, com_offset)
+    model.refresh_inertias()
+
+
+def _scale_inertias(
+    model: RobotModel, ctx: object, mass_scale: float, com_offset: np.ndarray
+) -> None:
+    plant = model.plant
     for i in range(plant.num_bodies()):
         body = plant.get_body(BodyIndex(i))
         if body.index() == plant.world_body().index():
@@ -70,7 +78,6 @@ def apply_model_error(model: RobotModel, mass_scale: float, com_offset: np.ndarr
             G_c = G.ShiftToCenterOfMass(M.get_com())
             Mnew = SpatialInertia(M.get_mass() * mass_scale, com, G_c.ShiftFromCenterOfMass(-com))
         body.SetSpatialInertiaInBodyFrame(ctx, Mnew)
-    model.refresh_inertias()
 
 
 class BalancerAlgorithm:

@@ -232,6 +232,7 @@ def _add_controller_stack(builder, plant, robot, scenario: Scenario, planner, in
                 cfg.base_body,
                 "imu",
                 se.period,
+                model=ports.balancer.model,
             ),
         )
         builder.Connect(enc.GetOutputPort("joint_state"), estimator.GetInputPort("joint_state"))

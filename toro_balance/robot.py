@@ -32,7 +32,7 @@ import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, JointIndex, ModelInstanceIndex
 
-from .core.balance import com_coordinates, com_from_mass_matrix
+from .core.balance import base_to_world, com_coordinates, com_from_mass_matrix
 from .core.spatial import skew
 from .core.torque import damped_pinv
 
@@ -76,6 +76,12 @@ class RobotModel:
 
     The model owns its own plant context; ``update(x)`` fills it from a full plant
     state ``x = [q; v]``. Frames and indices are looked up once here, never per tick.
+
+    The tick's multibody quantities come from one kinematics pass per set of joint
+    positions (:meth:`joint_kinematics`, on a second context with the base at the
+    identity pose), rotated to the base's pose in compiled code
+    (``core.balance.base_to_world``): an estimator sharing the model
+    (``BaseStateEstimator(model=...)``) and the balancer then ask Drake once per tick.
 
     Args:
         plant: a finalized plant holding the robot (and only the robot's DoFs).
@@ -153,11 +159,25 @@ class RobotModel:
         # The hip rows of the task Jacobian calT (w_c = w_WB: constant).
         self._Jw = np.zeros((3, self.nv))
         self._Jw[:, self.w_idx] = np.eye(3)
+        # The kinematics pass: a context with the base at the identity pose (its
+        # velocities zero), the positions' template, the base's rows of q, and the last
+        # pass (joint positions' bytes, result).
+        self._ctx0 = plant.CreateDefaultContext()
+        self._q0 = plant.GetPositions(self._ctx0).copy()
+        self._q0[qs : qs + 7] = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self._base_q = slice(qs, qs + 7)
+        self._pass: tuple[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+
+    def contexts(self) -> tuple:
+        """The model's plant contexts (the state's and the kinematics pass's): a change of
+        the bodies' parameters goes into both (then :meth:`refresh_inertias`)."""
+        return (self.ctx, self._ctx0)
 
     def refresh_inertias(self) -> None:
-        """After the bodies' inertias changed in the model's context: the robot's mass is
-        recomputed."""
+        """After the bodies' inertias changed in the model's contexts: the robot's mass is
+        recomputed and the kinematics pass forgotten."""
         self.mass = self.moving_mass()
+        self._pass = None
 
     def moving_mass(self) -> float:
         """The mass of the bodies moving with the floating base (the robot), from the mass
@@ -197,37 +217,49 @@ class RobotModel:
     def set_state(self, x: np.ndarray) -> None:
         self.plant.SetPositionsAndVelocities(self.ctx, x)
 
+    def joint_kinematics(self, q_joints: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Drake's mass matrix (nv, nv), the contact frames' spatial velocity Jacobians
+        (6 Psi, nv) (rows (w, v) per frame, about the frame origin) and the frames' poses
+        (Psi, 3, 4) with the base at the identity pose and the joints at ``q_joints``
+        (paper order): the base-frame quantities, which depend on the joint positions
+        only. One Drake pass per distinct ``q_joints``: the last pass is kept and
+        returned again for the same positions (do not modify the arrays)."""
+        key = q_joints.tobytes()
+        last = self._pass
+        if last is not None and last[0] == key:
+            return last[1]
+        plant, ctx, W = self.plant, self._ctx0, self.W
+        q = self._q0.copy()
+        q[self.joint_q] = q_joints
+        plant.SetPositions(ctx, q)
+        M = plant.CalcMassMatrix(ctx)
+        X = np.array([frame.CalcPoseInWorld(ctx).GetAsMatrix34() for frame in self.frames])
+        J = np.empty((6 * len(self.frames), self.nv))
+        zero = self._zero3
+        for i, frame in enumerate(self.frames):
+            J[6 * i : 6 * i + 6] = plant.CalcJacobianSpatialVelocity(
+                ctx, JacobianWrtVariable.kV, frame, zero, W, W
+            )
+        result = (M, J, X)
+        self._pass = (key, result)
+        return result
+
     def query(
         self, x: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Drake's multibody quantities at the plant state ``x`` (q, v), on the model's
-        context (which is left at ``x``): (M_D (nv, nv), J_D (6 Psi, nv) the contact
-        frames' spatial velocity Jacobians in world (rows (w, v) per frame), p_WB, R_WB,
-        p_WE (Psi, 3), R_WE (Psi, 3, 3))."""
-        plant, ctx, W = self.plant, self.ctx, self.W
-        plant.SetPositionsAndVelocities(ctx, x)
-        X_WB = self.base.EvalPoseInWorld(ctx).GetAsMatrix34()
-        M_D = plant.CalcMassMatrix(ctx)
-        X = np.array([frame.CalcPoseInWorld(ctx).GetAsMatrix34() for frame in self.frames])
-        J_D = np.empty((6 * len(self.frames), self.nv))
-        zero = self._zero3
-        for i, frame in enumerate(self.frames):
-            J_D[6 * i : 6 * i + 6] = plant.CalcJacobianSpatialVelocity(
-                ctx, JacobianWrtVariable.kV, frame, zero, W, W
-            )
-        return (
-            M_D,
-            J_D,
-            X_WB[:, 3].copy(),
-            np.ascontiguousarray(X_WB[:, 0:3]),
-            np.ascontiguousarray(X[:, :, 3]),
-            np.ascontiguousarray(X[:, :, 0:3]),
-        )
+        """Drake's multibody quantities at the plant state ``x`` (q, v): (M_D (nv, nv),
+        J_D (6 Psi, nv) the contact frames' spatial velocity Jacobians in world (rows (w,
+        v) per frame), p_WB, R_WB, p_WE (Psi, 3), R_WE (Psi, 3, 3)), from
+        :meth:`joint_kinematics` at x's joint positions and x's base pose
+        (``core.balance.base_to_world``). The model's context is not touched."""
+        M_B, J_B, X_BE = self.joint_kinematics(x[self.joint_q])
+        return base_to_world(M_B, J_B, X_BE, x[self._base_q], self._vs)
 
     def update(self, x: np.ndarray) -> Kinematics:
         """All paper quantities at the plant state ``x`` (q, v): :meth:`query`, then
-        ``core.balance.com_coordinates``."""
+        ``core.balance.com_coordinates``; the model's context is left at ``x``."""
         M_D, J_D, p_WB, R_WB, p_WE, R_WE = self.query(x)
+        self.plant.SetPositionsAndVelocities(self.ctx, x)
         v = x[self.nq :]
         J_com, p_WC, v_WC, V_WE, J, M22, G, J_bc = com_coordinates(
             M_D, J_D, v, p_WB, p_WE, self.mass, self._vs, self.joint_v
@@ -325,11 +357,12 @@ class RobotModel:
                 (xdot_c, w_c, v_1, ..., v_Psi) (6 + 6 Psi,), twists (linear, angular).
             rho: damping of the pseudo-inverse (36).
             coriolis: "polarization" or "bias_at_desired" (module docstring).
-            queried: (M_D, J_D) of :meth:`query` at this ``x``, to reuse them (the model's
-                context must still be at ``x``); queried here when None.
+            queried: (M_D, J_D) of :meth:`query` at this ``x``, to reuse them; queried
+                here when None. The model's context is left at ``x``.
         """
         plant, ctx = self.plant, self.ctx
         M_D, J_D = self.query(x)[0:2] if queried is None else queried
+        plant.SetPositionsAndVelocities(ctx, x)
         v = x[self.nq :].copy()
         # calT: rows (xdot_c, w_c, v_1, w_1, ...); J_com is M_D's v_WB rows over m.
         calT = np.vstack((M_D[self.v_idx] / self.mass, self._Jw, J_D[self._row_perm]))

@@ -56,6 +56,75 @@ def any_nonzero(a: FloatArray, rows: IndexArray) -> bool:
 
 
 @jit
+def _rotate_rows(out: FloatArray, src: FloatArray, R: FloatArray, r0: int) -> None:
+    """out[r0:r0+3, :] = R @ src[r0:r0+3, :]."""
+    for j in range(src.shape[1]):
+        x, y, z = src[r0, j], src[r0 + 1, j], src[r0 + 2, j]
+        for a in range(3):
+            out[r0 + a, j] = R[a, 0] * x + R[a, 1] * y + R[a, 2] * z
+
+
+@jit
+def _rotate_columns(out: FloatArray, R: FloatArray, c0: int) -> None:
+    """out[:, c0:c0+3] = out[:, c0:c0+3] @ R^T, in place."""
+    for i in range(out.shape[0]):
+        x, y, z = out[i, c0], out[i, c0 + 1], out[i, c0 + 2]
+        for a in range(3):
+            out[i, c0 + a] = x * R[a, 0] + y * R[a, 1] + z * R[a, 2]
+
+
+@jit
+def base_to_world(
+    M_B: FloatArray, J_B: FloatArray, X_BE: FloatArray, q_base: FloatArray, vs: int
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Drake's mass matrix, frame Jacobians and frame poses at the base pose ``q_base``
+    from the same quantities computed with the base at the identity pose (one kinematics
+    pass of the joint positions, shared by the estimator and the balancer).
+
+    With the floating base's velocities (w_WB, v_WB) expressed in world at ``vs`` and
+    R = R_WB, the base-frame velocities are T^T v with T = blockdiag(R, R, I) over v's
+    blocks. The kinetic energy does not depend on the base pose in those coordinates, so
+    M_D = T M_B T^T; a frame's spatial velocity in world is blockdiag(R, R) times the one
+    in the base frame, so J_D = blockdiag(R, R) J_B T^T per frame; X_WE = X_WB X_BE.
+
+    Args:
+        M_B: (nv, nv) the mass matrix with the base at the identity pose.
+        J_B: (6 Psi, nv) the contact frames' spatial velocity Jacobians there (rows (w,
+            v) per frame, about the frame origin).
+        X_BE: (Psi, 3, 4) the frames' poses there (the poses relative to the base).
+        q_base: (7,) the base's quaternion (w, x, y, z; normalized here) and position.
+        vs: the base's first velocity index.
+
+    Returns:
+        (M_D, J_D, p_WB (3,), R_WB (3, 3), p_WE (Psi, 3), R_WE (Psi, 3, 3)).
+    """
+    R = quat_to_matrix(q_base[0:4])
+    p = q_base[4:7].copy()
+    k = X_BE.shape[0]
+    M = M_B.copy()
+    J = J_B.copy()
+    _rotate_rows(M, M_B, R, vs)  # T M_B
+    _rotate_rows(M, M_B, R, vs + 3)
+    _rotate_columns(M, R, vs)  # (T M_B) T^T
+    _rotate_columns(M, R, vs + 3)
+    for r in range(2 * k):  # blockdiag(R, R) J_B, then T^T
+        _rotate_rows(J, J_B, R, 3 * r)
+    _rotate_columns(J, R, vs)
+    _rotate_columns(J, R, vs + 3)
+    p_WE = np.empty((k, 3))
+    R_WE = np.empty((k, 3, 3))
+    for i in range(k):
+        for a in range(3):
+            p_WE[i, a] = p[a]
+            for c in range(3):
+                p_WE[i, a] += R[a, c] * X_BE[i, c, 3]
+                R_WE[i, a, c] = (
+                    R[a, 0] * X_BE[i, 0, c] + R[a, 1] * X_BE[i, 1, c] + R[a, 2] * X_BE[i, 2, c]
+                )
+    return M, J, p, R, p_WE, R_WE
+
+
+@jit
 def com_from_mass_matrix(M_D: FloatArray, p_WB: FloatArray, vs: int) -> FloatArray:
     """The CoM of the bodies moving with the base, from Drake's mass matrix ``M_D`` and
     the base position: with v's base block (w_WB, v_WB) at ``vs`` in world, M's

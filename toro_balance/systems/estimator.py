@@ -47,6 +47,11 @@ class BaseStateEstimator(Leaf):
     returns from 0 (repositioning); until then it is not used. The captured poses live
     in the Context's discrete state, refreshed at ``period``.
 
+    The end effectors' poses and velocities relative to the base come from ``model``'s
+    kinematics pass (``RobotModel.joint_kinematics``): given the balancer's model (as
+    :func:`AddBaseStateEstimator` does), the balancer's tick at the estimate reuses the
+    same pass, so Drake computes the tick's kinematics once.
+
     .. pydrake_system::
 
         name: BaseStateEstimator
@@ -69,10 +74,22 @@ class BaseStateEstimator(Leaf):
         base_body: str,
         imu_frame: str,
         period: float = 0.001,
+        model: RobotModel | None = None,
     ) -> None:
         super().__init__()
         validate_estimator(config)
-        self._model = RobotModel(plant, ee_frames, base_body)
+        if model is None:
+            model = RobotModel(plant, ee_frames, base_body)
+        elif (
+            model.plant is not plant
+            or model.base.name() != base_body
+            or [f.name() for f in model.frames] != list(ee_frames)
+        ):
+            raise ValueError(
+                "model: a RobotModel of another plant, base body or end-effector frames "
+                f"(it has {model.base.name()!r}, {[f.name() for f in model.frames]})"
+            )
+        self._model = model
         self._cfg = config
         self._plant = plant
         self._ctx = plant.CreateDefaultContext()
@@ -154,13 +171,12 @@ class BaseStateEstimator(Leaf):
 
     def _relative(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The end effectors' poses (Psi, 3, 4) and spatial velocities (Psi, 6) (w, v)
-        relative to the base, in the base frame, from Drake's kinematics at ``x``
-        (:meth:`_joint_template`)."""
-        ctx = self._ctx
-        self._plant.SetPositionsAndVelocities(ctx, x)
-        frames = self._model.frames
-        X = np.array([f.CalcPoseInWorld(ctx).GetAsMatrix34() for f in frames])
-        V = np.array([f.CalcSpatialVelocityInWorld(ctx).get_coeffs() for f in frames])
+        relative to the base, in the base frame, at ``x`` (:meth:`_joint_template`: the
+        base at rest), from the model's kinematics pass: the poses as they are, the
+        velocities its Jacobians times x's velocities."""
+        m = self._model
+        _, J, X = m.joint_kinematics(x[m.joint_q])
+        V = (J @ x[m.nq :]).reshape(-1, 6)
         return X, V
 
     def _calc_relative(self, context: Context, value: AbstractValue) -> None:
@@ -337,6 +353,7 @@ def AddBaseStateEstimator(
                 cfg.base_body,
                 frame,
                 period or cfg.control_period,
+                model=model,
             ),
         )
     except ValueError as e:
