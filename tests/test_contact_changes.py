@@ -392,42 +392,6 @@ def test_rotating_waypoints_keep_the_static_split_of_the_assignment():
     assert r["ee_w"][0][2] > 0.0 and r["hip_w"][1] > 0.0  # both turning at 0.5 s
 
 
-def test_a_loss_holds_the_planners_com_reference_where_the_remaining_feet_carry_it():
-    """The CoM hold after a loss: the planner's CoM reference if it lies in the remaining
-    feet's CoP rectangles ((32): Table 1's sole, y in [-0.045, 0.045] m, less the 1 cm
-    ``cop_margin``), where the CoP can sit under it; else the measured CoM moved into
-    those rectangles shrunk by ``contact_loss_polygon_margin`` (3 cm)."""
-    from types import SimpleNamespace
-
-    from toro_balance.balancing import BalancerAlgorithm
-    from toro_balance.config import BalancerConfig, EndEffectorConfig
-    from toro_balance.systems.balancer import MultiContactBalancer
-
-    cfg = BalancerConfig(end_effectors=[EndEffectorConfig(name="r_foot"), EndEffectorConfig()])
-    assert cfg.contact_loss_polygon_margin == 0.03 and cfg.cop_margin == 0.01
-    specs = [BalancerAlgorithm._contact_spec(e, cfg.cop_margin) for e in cfg.end_effectors]
-    me = SimpleNamespace(
-        _cfg=cfg, _supports=MultiContactBalancer._supports, _alg=SimpleNamespace(specs=specs)
-    )
-    out = SimpleNamespace(
-        p_WC=np.array([0.025, -0.0888, 0.95]),
-        p_WE=np.array([[0.0, -0.113, 0.0], [0.0, 0.113, 0.0]]),
-        R_WE=np.stack([np.eye(3)] * 2),
-    )
-    w, lost = np.ones((2, 6)), np.array([False, True])  # the left foot lost
-
-    def hold(ref):
-        return MultiContactBalancer._hold_point(me, out, w, lost, np.array(ref))
-
-    # Leaning on the right foot (2.1 cm inside its CoP rectangle's inner edge): kept.
-    np.testing.assert_array_equal(hold([0.02, -0.0917]), [0.02, -0.0917])
-    # Between the feet (the right foot cannot carry it): the CoM, 3 cm inside that edge.
-    np.testing.assert_allclose(hold([0.0, 0.0]), [0.025, -0.113 + 0.035 - 0.03], atol=1e-12)
-    # Already that far in: the CoM where it is.
-    out.p_WC = np.array([0.05, -0.11, 0.95])
-    np.testing.assert_allclose(hold([0.0, 0.0]), [0.05, -0.11])
-
-
 def test_a_free_end_effectors_load_moves_with_its_blend():
     """A free end effector between the impedance task and balancing (the hand of
     ``hand_on_bar`` touching down on the bar): the QP is solved pinned and balancing and

@@ -18,6 +18,8 @@ Drake computes the multibody quantities (``robot.RobotModel``), the compiled
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,8 +31,9 @@ from .core.contact import ROWS_PER_CONTACT
 from .core.wrench_qp import ContactSpec, QpData, WrenchQpBuilder
 from .gains import joint_inertias, null_gain_problem
 from .robot import RobotModel
-from .signals import ReferenceLayout
+from .signals import DIAG, ReferenceLayout
 from .solvers import WrenchQpSolver
+from .supervision import ContactSupervisor, SupervisorState
 
 G0 = np.array([0.0, 0.0, 9.81])
 
@@ -51,6 +54,30 @@ class TickOutput:
     p_WE: np.ndarray  # (Psi, 3) contact frame origins
     R_WE: np.ndarray  # (Psi, 3, 3) contact frame orientations
     tau_cmd: np.ndarray  # (n,) joint torques before the clamp (paper joint order) [N m]
+
+
+# Diagnostics indices, looked up once.
+_QP_STATUS, _SAT, _SAFE, _NAN = (
+    DIAG.index(n) for n in ("qp_status", "torque_saturated", "safe_mode", "nan_input")
+)
+_FAILS, _CLAMPED = (DIAG.index(n) for n in ("qp_failures_total", "torque_clamped_total"))
+_LOST, _LOST_TOTAL, _REACQ_TOTAL = (
+    DIAG.index(n) for n in ("contacts_lost", "contacts_lost_total", "contacts_reacquired_total")
+)
+# The tick's results are written as one slice of the diagnostics: in this order.
+_TICK_ROWS = ("qp_status", "qp_iterations", "qp_solve_time_s", "delta_c_norm")
+_TICK_ROWS += ("delta_int_norm", "fallback", "safe_mode", "torque_saturated")
+assert tuple(DIAG.index(n) for n in _TICK_ROWS) == tuple(range(_QP_STATUS, _SAT + 1))
+
+
+@dataclass(slots=True)
+class StepOutput:
+    """What one controller step gives the balancer system to output."""
+
+    u: np.ndarray  # actuation (plant actuator order) [N m]
+    F_local: np.ndarray | None  # (6 Psi,) F^opt in the local frames; None: held (safe mode)
+    lost_changed: bool  # the lost flags (SupervisorState.lost_flags) changed
+    tick: TickOutput | None  # the tick's output (None in safe mode)
 
 
 def apply_model_error(model: RobotModel, mass_scale: float, com_offset: np.ndarray) -> None:
@@ -145,7 +172,180 @@ class BalancerAlgorithm:
             )
         )
 
+        # The supports: end effectors that balance fully by default (the feet).
+        self.support = np.array([min(e.balance) >= 1.0 for e in ees])
+        self.supervisor = ContactSupervisor(
+            cfg,
+            self.specs,
+            self.support,
+            model.nq + model.joint_v,
+            model.u_limit,
+            model.actuation_from_joint_torques,
+        )
+        self._ee_p_rows = self.layout.ee_positions(np.arange(self.layout.size)).ravel()
         self._compile()
+
+    def new_state(self) -> SupervisorState:
+        """The controller's memory before its first step."""
+        return SupervisorState(self.model.num_ee, self.model.nu, self.model.n)
+
+    def step(
+        self,
+        s: SupervisorState,
+        t: float,
+        x: np.ndarray,
+        ref: np.ndarray,
+        w_raw: np.ndarray,
+        loads: Callable[[], np.ndarray | None],
+        diag: np.ndarray,
+    ) -> StepOutput:
+        """One controller step at time ``t``: the contact supervision around the tick
+        (``supervision``), the fallback and the safe mode, with the memory ``s``
+        updated in place and the diagnostics ``diag`` (``signals.DIAG``) written.
+
+        Args:
+            s: the memory (:meth:`new_state` before the first step).
+            x, ref, w_raw: the estimated state, the reference vector and the task
+                assignment input (6 Psi,).
+            loads: returns the measured normal loads (Psi,) [N] (NaN: not measured), or
+                None when none are measured; called only while a contact is lost.
+        """
+        sup, cfg = self.supervisor, self.cfg
+        initialized = s.initialized
+        any_lost = bool(s.lost_flags.any())
+        lost = s.lost if any_lost else sup._none_lost
+        # A held assignment is finite (it was checked when it arrived).
+        held = initialized and w_raw.tobytes() == s.weights.tobytes()
+        finite = self.inputs_finite(x, ref) and (held or math.isfinite(w_raw.sum()))
+        diag[_NAN] = 0.0 if finite else 1.0
+        if not finite:
+            return self._safe_step(s, t, x, diag)
+        w_eff = sup.blend_assignment(s, w_raw, held)
+        p_ref = ref[self._ee_p_rows]  # where the contact supervision measures from
+        r = p_anchor = blending = None
+        undo = None
+        if s.reacquiring:
+            # Lost contacts' F^d dropped, the CoM reference held at the hold point;
+            # re-acquisition's presses, returns and blends.
+            undo = (s.hold, s.hold_release_t, s.reacquired_at.copy())  # (see below)
+            ref = ref.copy()
+            r = self.layout.unpack(ref)
+            r["F_d"][lost] = 0.0
+            p_anchor, blending = sup.reacquire_reference(s, t, r, w_eff, w_raw)
+            p_ref = p_anchor.ravel()
+        # A support released wholly to interaction (a lifted foot) touches nothing: like
+        # a lost contact, the QP holds its wrench at its impedance's.
+        released = self.support & (w_eff.max(axis=1) <= 1e-9)
+        free = (lost | released) if released.any() else (lost if any_lost else None)
+        if blending is not None:  # re-acquired contacts blending back
+            free = blending if free is None else free | blending
+        # Free end effectors not lost (the hands, re-acquired contacts blending back):
+        # while their assignment is in between, their load moves in the QP's stages
+        # (_stages). A lost contact is released by free_weight.
+        blended = self.free if blending is None else self.free | blending
+        if any_lost:
+            blended = blended & ~lost
+        F_last = s.F_last if initialized else None
+        try:
+            out = self.tick(x, ref, w_eff, F_last, F_last, free, blended)
+        except np.linalg.LinAlgError:
+            # Finite inputs whose arithmetic overflows (a reference 1e300 m away): as a
+            # non-finite input (the reference's changes to the memory undone).
+            if undo is not None:
+                s.hold, s.hold_release_t = undo[0], undo[1]
+                s.reacquired_at[:] = undo[2]
+            diag[_NAN] = 1.0
+            return self._safe_step(s, t, x, diag)
+        n_lost = int(np.count_nonzero(lost)) if any_lost else 0
+        lost_before = lost
+        newly = None
+        lost_changed = False
+        if cfg.contact_loss_distance > 0 and initialized:
+            newly = sup.detect_lost(out.p_WE, out.R_WE, p_ref, w_eff, lost)
+            if newly is not None and newly.any():
+                lost = lost | newly
+                n_lost = int(np.count_nonzero(lost))
+                s.contacts_lost_total += int(np.count_nonzero(newly))
+                lost_changed = True
+                releasing = not math.isnan(s.hold_release_t)
+                # Any press or blend of theirs ends, and the CoM hold's release.
+                s.press_start[newly] = math.nan
+                s.load_since[newly] = math.nan
+                s.reacquired_at[newly] = math.nan
+                s.hold_release_t = math.nan
+                if not s.hold or releasing:
+                    s.hold_xy[:] = sup.hold_point(
+                        out.p_WC, out.p_WE, out.R_WE, w_eff, lost, ref[0:2]
+                    )
+                    s.hold = True
+            else:
+                newly = None
+        if any_lost and cfg.contact_reacquire_force > 0:
+            f = loads()
+            if f is not None:
+                kept = sup.reacquire_check(
+                    s, t, f, out.p_WE, out.R_WE, r, p_anchor, w_eff, lost_before
+                )
+                back = lost_before & ~kept
+                if back.any():
+                    lost = kept if newly is None else kept | newly
+                    n_lost = int(np.count_nonzero(lost))
+                    s.contacts_reacquired_total += int(np.count_nonzero(back))
+                    lost_changed = True
+                    if n_lost == 0:
+                        s.hold_release_t = t  # the CoM reference returns from the hold
+        if lost_changed:
+            s.lost_flags[:] = lost
+        if out.qp_ok:
+            s.fail_streak = 0
+            s.F_last[:] = out.F_world
+            u = out.u
+            s.u_valid[:] = out.u
+            status = 0.0
+            s.t_fault = -1.0
+        else:
+            s.fail_streak += 1
+            s.qp_failures_total += 1
+            status = 1.0
+            u = out.u  # computed from the last valid solution (fallback)
+        safe = s.fail_streak > cfg.max_failed_solves
+        if safe:
+            if s.t_fault < 0:
+                s.t_fault = t
+            u = sup.safe_torques(x, s.u_valid, t - s.t_fault)
+        diag[_QP_STATUS : _SAT + 1] = (  # (one slice: _TICK_ROWS)
+            status,
+            out.qp_iterations,
+            out.qp_time_s,
+            out.delta_c,
+            out.delta_int,
+            0.0 if out.qp_ok else 1.0,
+            1.0 if safe else 0.0,
+            out.saturated,
+        )
+        s.torque_clamped_total += out.saturated
+        diag[_FAILS] = s.qp_failures_total
+        diag[_CLAMPED] = s.torque_clamped_total
+        diag[DIAG.WC : DIAG.WC + 6] = out.W_c
+        diag[_LOST] = n_lost
+        diag[_LOST_TOTAL] = s.contacts_lost_total
+        diag[_REACQ_TOTAL] = s.contacts_reacquired_total
+        s.weights[:] = w_eff.ravel()
+        s.initialized = True
+        return StepOutput(u, out.F_local, lost_changed, out)
+
+    def _safe_step(
+        self, s: SupervisorState, t: float, x: np.ndarray, diag: np.ndarray
+    ) -> StepOutput:
+        """Safe output: the last valid torques, decaying, plus joint damping where the
+        velocities are finite; flagged (``safe_mode``, QP skipped). The next valid input
+        resumes control."""
+        if s.t_fault < 0:
+            s.t_fault = t
+        u = self.supervisor.safe_torques(x, s.u_valid, t - s.t_fault)
+        diag[_QP_STATUS] = 2.0
+        diag[_SAFE] = 1.0
+        return StepOutput(u, None, False, None)
 
     @staticmethod
     def _contact_spec(e: EndEffectorConfig, cop_margin: float) -> ContactSpec:

@@ -31,13 +31,39 @@ _DAQP_EQUALITY = 5  # DAQP's constraint sense: ACTIVE (1) + IMMUTABLE (4)
 
 @dataclass(slots=True)
 class QpSolution:
-    x: np.ndarray  # the wrenches F of the solution [N, N m] (6 Psi,)
-    y: np.ndarray  # the same in the QP's shifted variables, x - QpData.x_shift
-    delta_c: np.ndarray  # the CoM task's slack of (29) [N, N m] (6,)
+    """One solve: ``z`` the solver's solution in the shifted variables (wrenches, then
+    the slack delta_c), ``shift`` the shift (:attr:`QpData.x_shift`); the wrenches and
+    the slack in the original variables are computed when asked for."""
+
+    z: np.ndarray
+    shift: np.ndarray
+    num_wrench: int
     success: bool
     iterations: int
     solve_time_s: float  # as the solver reports it
-    status: str
+    backend: str
+    code: int | str  # DAQP's exit flag, or the MathematicalProgram's result
+
+    @property
+    def y(self) -> np.ndarray:
+        """The wrenches in the QP's shifted variables, x - QpData.x_shift (6 Psi,)."""
+        return self.z[: self.num_wrench]
+
+    @property
+    def x(self) -> np.ndarray:
+        """The wrenches F of the solution [N, N m] (6 Psi,)."""
+        n = self.num_wrench
+        return self.z[:n] + self.shift[:n]
+
+    @property
+    def delta_c(self) -> np.ndarray:
+        """The CoM task's slack of (29) [N, N m] (6,)."""
+        n = self.num_wrench
+        return self.z[n:] + self.shift[n:]
+
+    @property
+    def status(self) -> str:
+        return f"daqp exitflag {self.code}" if self.backend == "daqp" else str(self.code)
 
 
 class WrenchQpSolver:
@@ -124,15 +150,13 @@ class WrenchQpSolver:
         details = result.get_solver_details()
         iters = int(details.iter) if self.backend == "osqp" else int(details.iterations)
         return self._solution(
-            z, shift, ok, iters, float(details.solve_time), str(result.get_solution_result())
+            z, shift, ok, iters, float(details.solve_time), result.get_solution_result()
         )
 
     def _solution(
-        self, z: np.ndarray, shift: np.ndarray, ok: bool, iters: int, t: float, status: str
+        self, z: np.ndarray, shift: np.ndarray, ok: bool, iters: int, t: float, code: object
     ) -> QpSolution:
-        n = self.num_vars
-        y = z[:n]
-        return QpSolution(y + shift[:n], y, z[n:] + shift[n:], ok, iters, t, status)
+        return QpSolution(z, shift, self.num_vars, ok, iters, t, self.backend, code)  # type: ignore[arg-type]
 
     def _solve_daqp(self, qp: QpData, shift: np.ndarray) -> QpSolution:
         """DAQP on the QP in the shifted variables y = x - x_shift (bounds finite, +-1e30
@@ -148,7 +172,7 @@ class WrenchQpSolver:
             flag, _ = model.setup(qp.H, g_s, qp.A, hi, lo, self._sense)
             if flag < 0:
                 zero = np.zeros(self._nz)
-                return self._solution(zero, shift, False, 0, 0.0, f"daqp setup exitflag {flag}")
+                return self._solution(zero, shift, False, 0, 0.0, flag)
             self._model = model
         else:
             model.update(H=qp.H, f=g_s, A=qp.A, bupper=hi, blower=lo)
@@ -157,10 +181,5 @@ class WrenchQpSolver:
         if not ok:
             self._model = None
         return self._solution(
-            z,
-            shift,
-            ok,
-            info["iterations"],
-            info["solve_time"] + info["setup_time"],
-            f"daqp exitflag {exitflag}",
+            z, shift, ok, info["iterations"], info["solve_time"] + info["setup_time"], exitflag
         )
