@@ -26,7 +26,15 @@ import numpy as np
 from pydrake.multibody.tree import BodyIndex, SpatialInertia
 
 from .config import BalancerConfig, EndEffectorConfig
-from .core.balance import all_finite, any_nonzero, balance_qp, balance_torques, stage_qp
+from .core.balance import (
+    all_finite,
+    any_nonzero,
+    balance_qp,
+    balance_torques,
+    base_to_world_into,
+    qp_arrays,
+    stage_qp,
+)
 from .core.contact import ROWS_PER_CONTACT
 from .core.wrench_qp import ContactSpec, QpData, WrenchQpBuilder
 from .gains import joint_inertias, null_gain_problem
@@ -40,6 +48,9 @@ G0 = np.array([0.0, 0.0, 9.81])
 
 @dataclass(slots=True)
 class TickOutput:
+    """One tick's results. The arrays are the algorithm's workspace, overwritten by the
+    next tick: copy what you keep."""
+
     u: np.ndarray  # actuation (plant actuator order) [N m]
     F_world: np.ndarray  # (6 Psi,) F^opt in world
     F_local: np.ndarray  # (6 Psi,) F^opt in the local contact frames
@@ -183,6 +194,21 @@ class BalancerAlgorithm:
             model.actuation_from_joint_torques,
         )
         self._ee_p_rows = self.layout.ee_positions(np.arange(self.layout.size)).ravel()
+        # The tick's workspace: Drake's quantities at the estimated state (query), the
+        # tick's quantities of balance_qp, its QP, the torque mapping's results.
+        k, n, nv = model.num_ee, model.n, model.nv
+        self._ws_query = (
+            np.zeros((nv, nv)), np.zeros((6 * k, nv)), np.zeros(3), np.zeros((3, 3)),
+            np.zeros((k, 3)), np.zeros((k, 3, 3)),
+        )  # fmt: skip
+        self._ws_tick = (
+            np.zeros(3), np.zeros((6 * k, n)), np.zeros((6, 6 * k)), np.zeros(6),
+            np.zeros((k, 6)), np.zeros(n),
+        )  # fmt: skip
+        self._ws_qp = qp_arrays(k, self.torque_rows.size)
+        self._qp = self._qp_data(self._ws_qp)  # (the back ends' view of it)
+        self._ws_stage_qp: list = []  # (the other stages' QPs, _solve_stages: arrays, view)
+        self._ws_torques = (np.zeros(6 * k), np.zeros(n), np.zeros(n), np.zeros(6 * k))
         self._compile()
 
     def new_state(self) -> SupervisorState:
@@ -453,7 +479,10 @@ class BalancerAlgorithm:
         while their assignment is in between, the QP is solved in :meth:`_stages`.
         """
         m, cfg = self.model, self.cfg
-        M_D, J_D, p_WB, R_WB, p_WE, R_WE = m.query(x)
+        M_B, J_B, X_BE = m.joint_kinematics(x[m.joint_q])
+        ws = self._ws_query
+        base_to_world_into(M_B, J_B, X_BE, x[m.base_q], m.vs, *ws)
+        M_D, J_D, p_WB, R_WB, p_WE, R_WE = ws
         n_ee = m.num_ee
         ff1, ff2 = self._zero_ff
         if cfg.feedforward:
@@ -472,14 +501,15 @@ class BalancerAlgorithm:
         stages = self._stages(w, free, blended)
         w0 = w if stages is None else stages[0][1]  # (stage 0: the blended ones pinned)
         qb, qi, ub_c = self.qp_builder.weights(w0, free)
-        (p_WC, J, G, W_c, targets, tau_null, H, g, A, lb, ub, x_shift, _, g_s, lo,
-         hi) = balance_qp(
+        balance_qp(
             M_D, J_D, x, p_WB, R_WB, p_WE, R_WE, m.mass, m._vs, m.joint_q, m.joint_v, ref, w0,
             qb, qi, ub_c, free, self.com_gains, self.ee_gains, self.Q_c, self._mg, self.q0,
             self.K_null, self.D_null, float(cfg.null_space_damping), self.qp_builder.C,
-            self.tau_max_rows, self.torque_rows, ff1, ff2,
+            self.tau_max_rows, self.torque_rows, ff1, ff2, self._ws_tick, self._ws_qp,
         )  # fmt: skip
-        qp = self._qp_data(H, g, A, lb, ub, x_shift, g_s, lo, hi)
+        p_WC, J, G, W_c, targets, tau_null = self._ws_tick
+        qp = self._qp
+        x_shift = qp.x_shift
         if stages is None:
             sol = self.solver.solve(qp, F_warm)
             y, ok, iterations, solve_time = sol.y, sol.success, sol.iterations, sol.solve_time_s
@@ -493,9 +523,10 @@ class BalancerAlgorithm:
             R_WE, w, targets, p_WC, p_WE,
         )  # fmt: skip
 
-    def _qp_data(self, H, g, A, lb, ub, x_shift, g_s, lo, hi) -> QpData:
-        """The QP of one tick (or stage) for the back ends, its pinned wrenches already
-        decoupled (``core.balance.stage_qp``)."""
+    def _qp_data(self, arrays: tuple) -> QpData:
+        """The QP of one tick (or stage) for the back ends (``core.balance.QpArrays``),
+        its pinned wrenches already decoupled (``core.balance.stage_qp``)."""
+        H, g, A, lb, ub, x_shift, _, g_s, lo, hi = arrays
         return QpData(
             H=H,
             g=g,
@@ -522,17 +553,19 @@ class BalancerAlgorithm:
         last = len(stages) - 1
         while len(self._stage_solvers) < last:
             self._stage_solvers.append(WrenchQpSolver(self.cfg.qp_solver, nF, self.solver.num_rows))
+            arrays = qp_arrays(self.model.num_ee, self.torque_rows.size)
+            self._ws_stage_qp.append((arrays, self._qp_data(arrays)))
         for j, (coef, w_j) in enumerate(stages):
             if coef <= 0.0:
                 continue
             qp = qp0
             if j > 0:
                 qb, qi, ub_c = self.qp_builder.weights(w_j, free)
-                H, g, A, lb, ub, x_shift, _, g_s, lo, hi = stage_qp(
+                arrays, qp = self._ws_stage_qp[j - 1]
+                stage_qp(
                     G, W_c, self.Q_c, R_WE, w_j, qb, qi, ub_c, free, self.qp_builder.C,
-                    targets, J, ff2, tau_null, self.tau_max_rows, self.torque_rows,
+                    targets, J, ff2, tau_null, self.tau_max_rows, self.torque_rows, arrays,
                 )  # fmt: skip
-                qp = self._qp_data(H, g, A, lb, ub, x_shift, g_s, lo, hi)
             solver = self.solver if j == last else self._stage_solvers[j]
             sol = solver.solve(qp, F_warm)
             ok = ok and sol.success
@@ -547,10 +580,11 @@ class BalancerAlgorithm:
     ) -> TickOutput:  # fmt: skip
         """The torque mapping (35) + (37) of the wrenches ``y + x_shift`` (or of
         ``F_fallback`` if the QP failed), as the tick's output."""
-        F, tau_cmd, tau, saturated, dc, di, F_local = balance_torques(
+        saturated, dc, di = balance_torques(
             y, x_shift, ok, self._zero_F if F_fallback is None else F_fallback, J, ff2,
-            tau_null, self.servo, self.tau_max, G, W_c, R_WE, w, targets,
+            tau_null, self.servo, self.tau_max, G, W_c, R_WE, w, targets, self._ws_torques,
         )  # fmt: skip
+        F, tau_cmd, tau, F_local = self._ws_torques
         return TickOutput(
             u=self.model.actuation_from_joint_torques(tau),
             F_world=F,

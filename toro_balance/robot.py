@@ -166,6 +166,7 @@ class RobotModel:
         self._q0 = plant.GetPositions(self._ctx0).copy()
         self._q0[qs : qs + 7] = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._base_q = slice(qs, qs + 7)
+        self.base_q, self.vs = self._base_q, vs  # (the base's rows of q, its first in v)
         self._pass: tuple[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
 
     def contexts(self) -> tuple:

@@ -20,11 +20,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._jit import jit
+from .contact import ROWS_PER_CONTACT
 from .impedance import impedance_wrenches
 from .rotation import quat_to_matrix, quats_to_matrices
 from .spatial import mat_mat, mat_t_vec, rotated_grasp_matrix
 from .torque import null_space_pd, null_space_torque, torque_mapping
-from .wrench_qp import assemble_qp, decouple, pinned_values, residuals, shift_point, shifted_qp
+from .wrench_qp import (
+    assemble_qp_into,
+    decouple_into,
+    pinned_values,
+    residuals,
+    shift_point,
+    shifted_qp_into,
+)
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
@@ -98,11 +106,35 @@ def base_to_world(
     Returns:
         (M_D, J_D, p_WB (3,), R_WB (3, 3), p_WE (Psi, 3), R_WE (Psi, 3, 3)).
     """
-    R = quat_to_matrix(q_base[0:4])
-    p = q_base[4:7].copy()
     k = X_BE.shape[0]
-    M = M_B.copy()
-    J = J_B.copy()
+    M = np.empty_like(M_B)
+    J = np.empty_like(J_B)
+    p, R = np.empty(3), np.empty((3, 3))
+    p_WE, R_WE = np.empty((k, 3)), np.empty((k, 3, 3))
+    base_to_world_into(M_B, J_B, X_BE, q_base, vs, M, J, p, R, p_WE, R_WE)
+    return M, J, p, R, p_WE, R_WE
+
+
+@jit
+def base_to_world_into(
+    M_B: FloatArray,
+    J_B: FloatArray,
+    X_BE: FloatArray,
+    q_base: FloatArray,
+    vs: int,
+    M: FloatArray,
+    J: FloatArray,
+    p: FloatArray,
+    R: FloatArray,
+    p_WE: FloatArray,
+    R_WE: FloatArray,
+) -> None:
+    """:func:`base_to_world` written into M, J, p (p_WB), R (R_WB), p_WE, R_WE."""
+    R[:] = quat_to_matrix(q_base[0:4])
+    p[:] = q_base[4:7]
+    k = X_BE.shape[0]
+    M[:] = M_B
+    J[:] = J_B
     _rotate_rows(M, M_B, R, vs)  # T M_B
     _rotate_rows(M, M_B, R, vs + 3)
     _rotate_columns(M, R, vs)  # (T M_B) T^T
@@ -111,8 +143,6 @@ def base_to_world(
         _rotate_rows(J, J_B, R, 3 * r)
     _rotate_columns(J, R, vs)
     _rotate_columns(J, R, vs + 3)
-    p_WE = np.empty((k, 3))
-    R_WE = np.empty((k, 3, 3))
     for i in range(k):
         for a in range(3):
             p_WE[i, a] = p[a]
@@ -121,7 +151,6 @@ def base_to_world(
                 R_WE[i, a, c] = (
                     R[a, 0] * X_BE[i, 0, c] + R[a, 1] * X_BE[i, 1, c] + R[a, 2] * X_BE[i, 2, c]
                 )
-    return M, J, p, R, p_WE, R_WE
 
 
 @jit
@@ -201,6 +230,26 @@ def com_coordinates(
     return J_com, p_WC, v_WC, V_WE, J, M22, G, J_bc
 
 
+# The QP's arrays of one tick or stage, written by :func:`stage_qp`: H, g, A, lb, ub (the
+# pinned wrenches decoupled, ``wrench_qp.decouple``), x_shift, pinned, and the shifted
+# form g_s, lo, hi (``wrench_qp.shifted_qp``).
+QpArrays = tuple[
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
+]  # fmt: skip
+
+
+def qp_arrays(num_ee: int, num_torque_rows: int) -> QpArrays:
+    """Allocate the :data:`QpArrays` of a QP with ``num_ee`` end effectors and
+    ``num_torque_rows`` rows of (33)."""
+    nz = 6 * num_ee + 6
+    rows = ROWS_PER_CONTACT * num_ee + num_torque_rows + 6
+    return (
+        np.zeros((nz, nz)), np.zeros(nz), np.zeros((rows, nz)), np.zeros(rows), np.zeros(rows),
+        np.zeros(nz), np.zeros(nz), np.zeros(nz), np.zeros(rows), np.zeros(rows),
+    )  # fmt: skip
+
+
 @jit
 def balance_qp(
     M_D: FloatArray,
@@ -233,25 +282,11 @@ def balance_qp(
     torque_rows: IndexArray,
     ff1: FloatArray,
     ff2: FloatArray,
-) -> tuple[
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-]:
-    """The desired CoM wrench, the null-space torque and the QP of one tick.
+    out: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    qp: QpArrays,
+) -> None:
+    """The desired CoM wrench, the null-space torque and the QP of one tick, written into
+    the workspace ``out`` and ``qp``.
 
     Args:
         M_D, J_D, p_WB, R_WB, p_WE, R_WE: Drake's mass matrix, the contact frames'
@@ -270,13 +305,11 @@ def balance_qp(
         C: (Psi, 17, 6) local contact rows; tau_max_rows, torque_rows: the limits and the
             joints with a row of (33).
         ff1, ff2: (6,), (6 Psi,) the feed-forward Lambda vdot_d + mu v_d of (25)/(35).
-
-    Returns:
-        (p_WC, J (12), G (7), W_c (6,) of (25), targets (Psi, 6) = F^d + F^imp of (20),
-        tau_null (n,) of (37), the QP H, g, A, lb, ub (the pinned wrenches decoupled,
-        ``wrench_qp.decouple``), x_shift, pinned of ``wrench_qp``,
-        and its shifted form g_s, lo, hi (``wrench_qp.shifted_qp``)).
+        out: written: p_WC (3,), J (6 Psi, n) of (12), G (6, 6 Psi) of (7), W_c (6,) of
+            (25), targets (Psi, 6) = F^d + F^imp of (20), tau_null (n,) of (37).
+        qp: written: the QP (:data:`QpArrays`, :func:`stage_qp`).
     """
+    p_WC_o, J_o, G_o, W_c_o, targets_o, tau_null_o = out
     k = p_WE.shape[0]
     v = x[x.size - M_D.shape[0] :]
     J_com, p_WC, v_WC, V_WE, J, M22, G, J_bc = com_coordinates(
@@ -321,11 +354,16 @@ def balance_qp(
     tau_null = null_space_torque(
         J, M22, null_space_pd(x[joint_q], q0, v[joint_v], K_null, D_null), null_space_damping
     )
-    H, g, A, lb, ub, x_shift, pinned, g_s, lo, hi = stage_qp(
+    p_WC_o[:] = p_WC
+    J_o[:] = J
+    G_o[:] = G
+    W_c_o[:] = W_c
+    targets_o[:] = targets
+    tau_null_o[:] = tau_null
+    stage_qp(
         G, W_c, Q_c, R_WE, w, qb, qi, ub_c, free, C, targets, J, ff2, tau_null,
-        tau_max_rows, torque_rows,
+        tau_max_rows, torque_rows, qp,
     )  # fmt: skip
-    return p_WC, J, G, W_c, targets, tau_null, H, g, A, lb, ub, x_shift, pinned, g_s, lo, hi
 
 
 @jit
@@ -346,33 +384,23 @@ def stage_qp(
     tau_null: FloatArray,
     tau_max_rows: FloatArray,
     torque_rows: IndexArray,
-) -> tuple[
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-]:
+    qp: QpArrays,
+) -> None:
     """The QP (26)-(33) for the assignment ``w`` and the end effectors marked ``free``
     (their weights and bounds qb, qi, ub_c), from the tick's quantities of
-    :func:`balance_qp`: H, g, A, lb, ub with the pinned wrenches decoupled
-    (``wrench_qp.decouple``), x_shift, pinned, and the shifted form g_s, lo, hi
-    (``wrench_qp.shifted_qp``)."""
-    H, g, A, lb, ub = assemble_qp(
+    :func:`balance_qp`, written into ``qp`` (:data:`QpArrays`): H, g, A, lb, ub with the
+    pinned wrenches decoupled (``wrench_qp.decouple``), x_shift, pinned, and the shifted
+    form g_s, lo, hi (``wrench_qp.shifted_qp``)."""
+    H, g, A, lb, ub, x_shift, pinned, g_s, lo, hi = qp
+    assemble_qp_into(
         G, W_c, Q_c, R_WE, qb, qi, ub_c, C, targets, targets, J, ff2, tau_null,
-        tau_max_rows, torque_rows,
+        tau_max_rows, torque_rows, H, g, A, lb, ub,
     )  # fmt: skip
-    pinned = pinned_values(w, free, targets)
-    x_shift = shift_point(G, W_c, pinned)
+    pinned[:] = pinned_values(w, free, targets)
+    x_shift[:] = shift_point(G, W_c, pinned)
     if not np.isnan(pinned).all():
-        H, g, A, lb, ub = decouple(H, g, A, lb, ub, pinned)
-    g_s, lo, hi = shifted_qp(H, g, A, lb, ub, x_shift)
-    return H, g, A, lb, ub, x_shift, pinned, g_s, lo, hi
+        decouple_into(H, g, A, lb, ub, pinned)
+    shifted_qp_into(H, g, A, lb, ub, x_shift, g_s, lo, hi)
 
 
 @jit
@@ -391,7 +419,8 @@ def balance_torques(
     R_WE: FloatArray,
     w: FloatArray,
     targets: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray, int, float, float, FloatArray]:
+    out: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+) -> tuple[int, float, float]:
     """Joint torques of (35) + (37) for the contact wrenches of the QP's solution.
 
     Args:
@@ -403,16 +432,20 @@ def balance_torques(
             tau_max: the limits [N m].
         G, W_c, R_WE, w, targets: for the residuals of (28)/(29).
 
+        out: written: F (6 Psi,) in world, tau_cmd (n,) before the clamp, tau (n,)
+            clamped to +-tau_max, F in the local contact frames (6 Psi,).
+
     Returns:
-        (F (6 Psi,) in world, tau_cmd (n,) before the clamp, tau (n,) clamped to
-        +-tau_max, the number of joints clamped, |delta_c| of (29), |delta_int| of (28),
-        F in the local contact frames (6 Psi,)).
+        (the number of joints clamped, |delta_c| of (29), |delta_int| of (28)).
     """
+    F, tau_cmd, tau, F_local = out
     nF = 6 * R_WE.shape[0]
-    F = y[:nF] + x_shift[:nF] if solved else F_fallback.copy()
-    tau_cmd = torque_mapping(J, ff2, F) + tau_null
+    if solved:
+        F[:] = y[:nF] + x_shift[:nF]
+    else:
+        F[:] = F_fallback
+    tau_cmd[:] = torque_mapping(J, ff2, F) + tau_null
     saturated = 0
-    tau = np.empty_like(tau_cmd)
     for j in range(tau.size):
         if servo[j]:
             tau_cmd[j] = 0.0
@@ -421,8 +454,7 @@ def balance_torques(
             saturated += 1
     dc, di = residuals(G, W_c, F, R_WE, w, targets)
     k = R_WE.shape[0]
-    F_local = np.empty(6 * k)
     for i in range(k):
         F_local[6 * i : 6 * i + 3] = mat_t_vec(R_WE[i], F[6 * i : 6 * i + 3])
         F_local[6 * i + 3 : 6 * i + 6] = mat_t_vec(R_WE[i], F[6 * i + 3 : 6 * i + 6])
-    return F, tau_cmd, tau, saturated, dc, di, F_local
+    return saturated, dc, di

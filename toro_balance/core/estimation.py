@@ -24,7 +24,7 @@ from .rotation import (
     quaternion_average,
     split_vertical_horizontal,
 )
-from .spatial import cross, mat_mat, mat_vec
+from .spatial import cross, mat_mat, mat_t_vec, mat_vec
 
 FloatArray = NDArray[np.float64]
 
@@ -195,3 +195,33 @@ def estimated_state(
     out[vs : vs + 3] = w
     out[vs + 3 : vs + 6] = v
     return out
+
+
+@jit
+def gyro_bias_step(
+    bias: FloatArray,
+    gain: float,
+    gyro: FloatArray,
+    alpha: FloatArray,
+    V_BE: FloatArray,
+    R_BI: FloatArray,
+) -> bool:
+    """One step of the gyro bias filter, in place: ``bias`` (3,) [rad/s], in the IMU
+    frame, moves by ``gain`` toward the gyro's reading ``gyro`` (3,) minus the angular
+    velocity that the contacts measure (a contact that does not rotate in the world
+    gives w_B = -w_BE), their weights ``alpha`` (Psi,) times their captured flags, their
+    velocities relative to the base ``V_BE`` (Psi, 6) (w, v) in the base frame; R_BI the
+    IMU's orientation in the base. Returns False (and leaves ``bias``) when no contact
+    weighs: nothing then measures the rate besides the gyro."""
+    total = alpha.sum()
+    if not total > 0.0:
+        return False
+    w_B = np.zeros(3)
+    for i in range(alpha.size):
+        for a in range(3):
+            w_B[a] -= alpha[i] * V_BE[i, a]
+    w_B /= total
+    w_I = mat_t_vec(R_BI, w_B)
+    for a in range(3):
+        bias[a] += gain * (gyro[a] - w_I[a] - bias[a])
+    return True

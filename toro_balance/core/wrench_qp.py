@@ -108,18 +108,26 @@ def decouple(
     H: FloatArray, g: FloatArray, A: FloatArray, lb: FloatArray, ub: FloatArray, pinned: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """(H, g, A, lb, ub) with every variable that ``pinned`` gives a value (not NaN) fixed
-    there and decoupled from the others: its coupling moved into g and the bounds, its
-    own block a unit-scale quadratic (the median of the free diagonal) with the minimum
-    at the value, its columns of A zero (rows left without coefficients unbounded).
-    Every QP back end solves this form: a pinned wrench is exact, not weighted."""
+    there and decoupled from the others (:func:`decouple_into`), as copies."""
+    H, g, A, lb, ub = H.copy(), g.copy(), A.copy(), lb.copy(), ub.copy()
+    decouple_into(H, g, A, lb, ub, pinned)
+    return H, g, A, lb, ub
+
+
+@jit
+def decouple_into(
+    H: FloatArray, g: FloatArray, A: FloatArray, lb: FloatArray, ub: FloatArray, pinned: FloatArray
+) -> None:
+    """In place: every variable that ``pinned`` gives a value (not NaN) fixed there and
+    decoupled from the others: its coupling moved into g and the bounds, its own block
+    a unit-scale quadratic (the median of the free diagonal) with the minimum at the
+    value, its columns of A zero (rows left without coefficients unbounded). Every QP
+    back end solves this form: a pinned wrench is exact, not weighted."""
     p = ~np.isnan(pinned)
     r = ~p
     pi = np.flatnonzero(p)
     ri = np.flatnonzero(r)
     t = pinned[pi]
-    H = H.copy()
-    g = g.copy()
-    A = A.copy()
     g[ri] += H[ri][:, pi] @ t
     scale = float(np.median(np.diag(H)[ri])) if ri.size else 1.0
     for i in pi:
@@ -128,15 +136,19 @@ def decouple(
         H[i, i] = scale
         g[i] = -scale * pinned[i]
     At = A[:, pi] @ t
-    lb = lb - At
-    ub = ub - At
+    lb -= At
+    ub -= At
     for i in pi:
         A[:, i] = 0.0
     for k in range(A.shape[0]):
-        if not (A[k] != 0.0).any():
+        empty = True
+        for j in range(A.shape[1]):
+            if A[k, j] != 0.0:
+                empty = False
+                break
+        if empty:
             lb[k] = -np.inf
             ub[k] = np.inf
-    return H, g, A, lb, ub
 
 
 @jit
@@ -235,9 +247,66 @@ def assemble_qp(
         torque_rows: the joints that get a row of (33) (finite positive limit).
     """
     k = R_WE.shape[0]
+    nz = 6 * k + 6
+    n_rows = ROWS_PER_CONTACT * k + torque_rows.size + 6
+    H = np.empty((nz, nz))
+    g = np.empty(nz)
+    A = np.empty((n_rows, nz))
+    lb = np.empty(n_rows)
+    ub = np.empty(n_rows)
+    assemble_qp_into(
+        G, W_c, Q_c, R_WE, qb, qi, ub_c, C, F_bal_target, F_int_target, J, ff, tau_offset,
+        tau_max, torque_rows, H, g, A, lb, ub,
+    )  # fmt: skip
+    return H, g, A, lb, ub
+
+
+@jit
+def assemble_qp_into(
+    G: FloatArray,
+    W_c: FloatArray,
+    Q_c: FloatArray,
+    R_WE: FloatArray,
+    qb: FloatArray,
+    qi: FloatArray,
+    ub_c: FloatArray,
+    C: FloatArray,
+    F_bal_target: FloatArray,
+    F_int_target: FloatArray,
+    J: FloatArray,
+    ff: FloatArray,
+    tau_offset: FloatArray,
+    tau_max: FloatArray,
+    torque_rows: NDArray[np.intp],
+    H: FloatArray,
+    g: FloatArray,
+    A: FloatArray,
+    lb: FloatArray,
+    ub: FloatArray,
+) -> None:
+    """H, g, A, lb, ub of (26)-(33) in z = (F, delta_c) (module docstring), written into the
+    given arrays (their sizes: :func:`assemble_qp`).
+
+    Args:
+        G: (6, 6 Psi) rotated grasp matrix (7).
+        W_c: (6,) desired total wrench at the CoM, the right-hand side of (25).
+        Q_c: (6,) diagonal of Q_c.
+        R_WE: (Psi, 3, 3) rotations of the local contact frames.
+        qb, qi: (Psi, 6) weights of (27) and (28) in the local frames (:func:`qp_weights`).
+        ub_c: (17 Psi,) upper bounds of the contact rows (:func:`qp_weights`).
+        C: (Psi, 17, 6) contact rows in the local frames (:func:`contact_rows_local`).
+        F_bal_target, F_int_target: (Psi, 6) world targets of (27) (F^d_bal) and (28)
+            (F^ctrl).
+        J: (6 Psi, n) Jacobian in CoM coordinates for the torque rows (33).
+        ff: (6 Psi,) Lambda_2 vdot_d + mu_2 v_d of (33)/(35).
+        tau_offset: (n,) torque added after the mapping (null-space term).
+        tau_max: (n,) torque limits [N m].
+        torque_rows: the joints that get a row of (33) (finite positive limit).
+    """
+    k = R_WE.shape[0]
     nx = 6 * k
-    H = np.zeros((nx + 6, nx + 6))
-    g = np.zeros(nx + 6)
+    H[:] = 0.0
+    g[:] = 0.0
     for j in range(6):
         H[nx + j, nx + j] = Q_c[j]
     for i in range(k):
@@ -251,9 +320,8 @@ def assemble_qp(
             g[s : s + 3] -= mat_vec(R, loc)
     n_contact = ROWS_PER_CONTACT * k
     n_rows = n_contact + torque_rows.size + 6
-    A = np.zeros((n_rows, nx + 6))
-    lb = np.full(n_rows, -np.inf)
-    ub = np.empty(n_rows)
+    A[:] = 0.0
+    lb[:] = -np.inf
     ub[:n_contact] = ub_c
     for i in range(k):
         # Contact rows C F~ <= d with F~ = blockdiag(R^T, R^T) F_W.
@@ -274,8 +342,11 @@ def assemble_qp(
         A[e + j, nx + j] = -1.0
     lb[e:] = W_c
     ub[e:] = W_c
-    H = 0.5 * (H + H.T)
-    return H, g, A, lb, ub
+    for i in range(nx + 6):  # symmetric: the mean of H and its transpose
+        for j in range(i + 1, nx + 6):
+            h = 0.5 * (H[i, j] + H[j, i])
+            H[i, j] = h
+            H[j, i] = h
 
 
 @jit
@@ -319,10 +390,35 @@ def shifted_qp(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(g', lb', ub') of the QP in y = x - x_shift, infinite bounds as +-1e30 (the form
     dense solvers take)."""
+    g_s, lo, hi = np.empty_like(g), np.empty_like(lb), np.empty_like(ub)
+    shifted_qp_into(H, g, A, lb, ub, x_shift, g_s, lo, hi)
+    return g_s, lo, hi
+
+
+@jit
+def shifted_qp_into(
+    H: FloatArray,
+    g: FloatArray,
+    A: FloatArray,
+    lb: FloatArray,
+    ub: FloatArray,
+    x_shift: FloatArray,
+    g_s: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+) -> None:
+    """:func:`shifted_qp` written into ``g_s``, ``lo``, ``hi``."""
     Ax = A @ x_shift
-    lo = np.maximum(lb - Ax, -1e30)
-    hi = np.minimum(ub - Ax, 1e30)
-    return g + H @ x_shift, lo, hi
+    for r in range(lo.size):  # (NaN stays NaN, as numpy's maximum and minimum keep it)
+        lo[r] = lb[r] - Ax[r]
+        if lo[r] < -1e30:
+            lo[r] = -1e30
+        hi[r] = ub[r] - Ax[r]
+        if hi[r] > 1e30:
+            hi[r] = 1e30
+    Hx = H @ x_shift
+    for i in range(g_s.size):
+        g_s[i] = g[i] + Hx[i]
 
 
 class WrenchQpBuilder:

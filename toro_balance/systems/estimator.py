@@ -19,7 +19,7 @@ from pydrake.systems.framework import (
 )
 
 from ..config import EstimatorConfig, validate_estimator
-from ..core.estimation import estimated_state
+from ..core.estimation import estimated_state, gyro_bias_step
 from ..core.rotation import matrix_to_quat, quat_to_matrix, quats_to_matrices
 from ..errors import ConfigError
 from ..robot import RobotModel
@@ -160,6 +160,7 @@ class BaseStateEstimator(Leaf):
             np.zeros((k, 3)), np.tile(np.eye(3, 4), (k, 1, 1)), np.zeros((k, 6)),
             np.array([1.0, 0, 0, 0, 0, 0, 0]), self._R_BI,
         )  # fmt: skip
+        gyro_bias_step(np.zeros(3), 0.0, np.zeros(7)[4:7], np.ones(k), np.zeros((k, 6)), self._R_BI)
 
     def _joint_template(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The state with the encoders' joints, an identity base pose and zero base
@@ -252,19 +253,16 @@ class BaseStateEstimator(Leaf):
     def _update_bias(
         self, context: Context, discrete: DiscreteValues, weights: list[float]
     ) -> None:
-        """One step of the gyro bias filter: toward the gyro's reading minus the angular
-        velocity the captured contacts measure (a contact that does not rotate in the
-        world gives w_B = -w_BE, no bias), in the IMU frame."""
+        """One step of the gyro bias filter (``core.estimation.gyro_bias_step``): toward
+        the gyro's reading minus the angular velocity the captured contacts measure, in
+        the IMU frame."""
         valid = context.get_discrete_state(self._poses).get_value()[7 * self._n_ee :]
-        a = np.asarray(weights) * valid
-        total = a.sum()
-        if not total > 0.0:
-            return  # (nothing measures the rate without the gyro: the estimate holds)
         _, _, V_BE = self._relative_entry.Eval(context)
-        w_B_kin = -(a @ V_BE[:, 0:3]) / total
-        w_I_kin = self._R_BI.T @ w_B_kin
         bias = discrete.get_mutable_vector(self._bias).get_mutable_value()
-        bias += self._bias_gain * (self._imu_in.Eval(context)[4:7] - w_I_kin - bias)
+        gyro_bias_step(
+            bias, self._bias_gain, self._imu_in.Eval(context)[4:7],
+            np.asarray(weights) * valid, V_BE, self._R_BI,
+        )  # fmt: skip
 
     def _recapture(self, context: Context, discrete: DiscreteValues) -> EventStatus:
         current = context.get_discrete_state(self._poses).get_value()
