@@ -53,6 +53,22 @@ _STAGES: tuple[tuple[Any, str, str], ...] = (
 )
 
 
+def _copy_qp(qp: Any) -> Any:
+    """A QpData whose arrays are copies (the tick reuses its own every tick)."""
+    import dataclasses  # noqa: PLC0415
+
+    def own(v: Any) -> Any:
+        if isinstance(v, np.ndarray):
+            return v.copy()
+        if isinstance(v, tuple):
+            return tuple(own(e) for e in v)
+        return v
+
+    return dataclasses.replace(
+        qp, **{f.name: own(getattr(qp, f.name)) for f in dataclasses.fields(qp)}
+    )
+
+
 class _Probe:
     """Accumulated wall time per stage, from wrappers put around methods and functions
     (``with probe.installed(): build and run``), and one record per balancer update:
@@ -68,7 +84,7 @@ class _Probe:
 
         def timed(*args: Any, **kwargs: Any) -> Any:
             if qps is not None and stage == "qp_solve":
-                qps.append(args[1])
+                qps.append(_copy_qp(args[1]))  # (the tick's QpData is its workspace)
             t0 = time.perf_counter()
             try:
                 return fn(*args, **kwargs)
