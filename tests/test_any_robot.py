@@ -313,3 +313,34 @@ def test_a_described_robots_servo_joints_are_the_balancers(tmp_path):
     station = MakeStation(given)
     assert station.balancer.config.servo_joints == ["waist_roll_joint"]
     assert pd_joints(station) == {"waist_roll_joint"}
+
+
+def test_an_imu_behind_the_waist_gives_the_same_standing_as_one_on_the_pelvis():
+    """The G1's URDF has an IMU on the torso, behind the three waist joints: the
+    estimator maps it to the pelvis through the measured joints each tick, so the robot
+    stands as with the pelvis IMU (5 s: CoM error below 1 mm, the acceptance for a robot
+    the project did not model, and within 0.1 mm of the pelvis IMU's run; the estimate's
+    orientation error within 0.05 deg of it). Taking the torso's mounting once from the
+    default posture made the robot fall at 2.5 s."""
+    from conftest import run_scenario
+
+    runs = {}
+    for frame in ("imu_in_pelvis", "imu_in_torso"):
+        _, s = run_scenario(
+            str(ROOT / "examples" / "g1_stand.yaml"),
+            f"robot.imu_frame={frame}",
+            "planner.com_waypoints=[]",
+            duration=5.0,
+        )
+        assert not s["fell"], (frame, s["fall_reason"])
+        runs[frame] = s
+    torso, pelvis = runs["imu_in_torso"], runs["imu_in_pelvis"]
+    assert torso["com_error_max_m"] < 1e-3, torso["com_error_max_m"]
+    assert abs(torso["com_error_max_m"] - pelvis["com_error_max_m"]) < 1e-4
+    assert (
+        abs(
+            torso["estimator_orientation_error_max_deg"]
+            - pelvis["estimator_orientation_error_max_deg"]
+        )
+        < 0.05
+    )

@@ -304,7 +304,7 @@ def test_estimate_is_invariant_to_the_imus_yaw_drift(rng):
         turn = axis_angle_to_matrix(np.array([0.0, 0.0, yaw]))
         imu = np.concatenate((matrix_to_quat(turn @ R_WI), w_I))
         return estimated_state(
-            x, 0, 7, np.array([1.0, 1.0]), 1.0, R_WE, p_WE, X_BE, V_BE, imu, R_BI
+            x, 0, 7, np.array([1.0, 1.0]), 1.0, R_WE, p_WE, X_BE, V_BE, imu, R_BI, np.zeros(3)
         )
 
     ref = estimate(0.0)
@@ -355,3 +355,77 @@ def test_a_shared_model_must_be_the_estimators_robot():
     other = RobotModel(plant, FRAMES[:2], "pelvis")
     with pytest.raises(ValueError, match="model: a RobotModel of another plant"):
         BaseStateEstimator(plant, EstimatorConfig(), FRAMES, X_WE, "pelvis", "imu", model=other)
+
+
+def test_an_imu_behind_joints_gives_the_true_state(rng):
+    """The IMU on TORO's torso, behind the waist joint: its orientation and angular
+    velocity relative to the base come from the joint kinematics each tick, so with
+    perfect sensors (feet where they were captured) the estimate is the true full state,
+    as with the IMU on the pelvis (1e-9), at random waist angles and rates. The control:
+    with the torso's orientation taken once from the default posture (as for an IMU on
+    the base), the same state is misestimated by the waist's rotation."""
+    from pydrake.math import RigidTransform, RotationMatrix
+    from pydrake.multibody.tree import FixedOffsetFrame
+
+    from toro_balance.core.estimation import estimated_state as est_fn
+
+    plant = MultibodyPlant(0.0)
+    add_toro(plant)
+    torso = plant.GetBodyByName("torso")
+    X_TI = RigidTransform(RotationMatrix.MakeXRotation(0.3), [0.05, 0.0, 0.2])
+    plant.AddFrame(FixedOffsetFrame("imu_on_torso", torso.body_frame(), X_TI))
+    plant.Finalize()
+    ctx = plant.CreateDefaultContext()
+    q = plant.GetDefaultPositions()
+    quat = rng.normal(size=4)
+    q[0:4] = quat / np.linalg.norm(quat) * np.sign(quat[0])
+    q[4:7] = rng.normal(size=3)
+    q[7:] += rng.uniform(-0.2, 0.2, size=q.size - 7)
+    plant.SetPositions(ctx, q)
+    W = plant.world_frame()
+    Jf = np.vstack(
+        [
+            plant.CalcJacobianSpatialVelocity(
+                ctx, JacobianWrtVariable.kV, plant.GetFrameByName(f), np.zeros(3), W, W
+            )
+            for f in ("r_sole", "l_sole")
+        ]
+    )
+    _, _, Vt = np.linalg.svd(Jf)
+    v = Vt[Jf.shape[0] :].T @ rng.normal(size=plant.num_velocities() - Jf.shape[0])
+    plant.SetVelocities(ctx, v)
+    waist = plant.GetJointByName("waist_yaw")
+    assert abs(v[waist.velocity_start()]) > 1e-3  # (the torso turns on the pelvis)
+    X_WE = [plant.GetFrameByName(f).CalcPoseInWorld(ctx) for f in FRAMES]
+    est = BaseStateEstimator(plant, EstimatorConfig(), FRAMES, X_WE, "pelvis", "imu_on_torso")
+    assert est._imu_tracked is not None
+    ectx = est.CreateDefaultContext()
+    model = est._model
+    x = plant.GetPositionsAndVelocities(ctx)
+    est.GetInputPort("joint_state").FixValue(
+        ectx, np.concatenate((x[model.joint_q], x[model.nq + model.joint_v]))
+    )
+    imu_frame = plant.GetFrameByName("imu_on_torso")
+    X_WI = imu_frame.CalcPoseInWorld(ctx)
+    w_WI = imu_frame.CalcSpatialVelocityInWorld(ctx).rotational()
+    imu = np.concatenate((X_WI.rotation().ToQuaternion().wxyz(), X_WI.rotation().matrix().T @ w_WI))
+    est.GetInputPort("imu").FixValue(ectx, imu)
+    est.GetInputPort("contact_weights").FixValue(ectx, [0.5, 0.5, 0.0, 0.0])
+    xe = est.GetOutputPort("estimated_state").Eval(ectx)
+    q_err = min(np.abs(xe[0:4] - x[0:4]).max(), np.abs(xe[0:4] + x[0:4]).max())
+    assert q_err < 1e-9 and np.abs(xe[4:] - x[4:]).max() < 1e-9
+    # The control: the IMU's mounting fixed at its default posture.
+    x_rel, X_BE, V_BE, _, _ = est._relative_entry.Eval(ectx)
+    R_WE = np.array([X.rotation().matrix() for X in X_WE])
+    p_WE = np.array([X.translation() for X in X_WE])
+    wrong = est_fn(
+        x_rel, 0, plant.num_positions(), np.array([0.5, 0.5, 0.0, 0.0]), 1.0, R_WE, p_WE,
+        X_BE, V_BE, imu, est._R_BI, np.zeros(3),
+    )  # fmt: skip
+    assert (
+        np.abs(
+            wrong[plant.num_positions() : plant.num_positions() + 3]
+            - x[plant.num_positions() : plant.num_positions() + 3]
+        ).max()
+        > 1e-3
+    )

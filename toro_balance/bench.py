@@ -45,7 +45,8 @@ _STAGES: tuple[tuple[Any, str, str], ...] = (
     (ContactLoadSensor, "_calc", "sensors"),
     (BaseStateEstimator, "_calc", "estimator_output"),
     (BaseStateEstimator, "_recapture", "estimator_update"),
-    (RobotModel, "query", "plant_queries"),
+    (RobotModel, "_drake_pass", "kinematics_pass"),
+    (balancing, "base_to_world_into", "base_rotation"),
     (RobotModel, "feedforward", "feedforward"),
     (balancing, "balance_qp", "qp_assembly"),
     (WrenchQpSolver, "solve", "qp_solve"),
@@ -187,10 +188,17 @@ def _instrumented_run(
     for dt, parts in probe.steps():
         sensors = parts.get("sensors", 0.0)
         ticks.append(dt - sensors + parts.get("estimator_update", 0.0))
-        for k in ("plant_queries", "feedforward", "qp_assembly", "qp_solve", "torque_mapping"):
+        for k in ("feedforward", "qp_assembly", "qp_solve", "torque_mapping"):
             stages[k].append(parts.get(k, 0.0))
+        # The tick's one Drake pass runs inside the estimator's output (the balancer's
+        # query at the same joint positions reuses it): counted as the plant queries.
+        drake = parts.get("kinematics_pass", 0.0)
+        stages["plant_queries"].append(drake + parts.get("base_rotation", 0.0))
         stages["estimator"].append(
-            parts.get("estimator_output", 0.0) - sensors + parts.get("estimator_update", 0.0)
+            parts.get("estimator_output", 0.0)
+            - sensors
+            - drake
+            + parts.get("estimator_update", 0.0)
         )
         stages["sensors_excluded"].append(sensors)
         stages["estimator_update"].append(parts.get("estimator_update", 0.0))

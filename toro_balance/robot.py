@@ -168,6 +168,13 @@ class RobotModel:
         self._base_q = slice(qs, qs + 7)
         self.base_q, self.vs = self._base_q, vs  # (the base's rows of q, its first in v)
         self._pass: tuple[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+        # Further frames the pass computes (track_frame: a sensor's), and their last
+        # poses (m, 3, 4) and Jacobians (6 m, nv).
+        self._tracked: list = []
+        self._tracked_last: tuple[np.ndarray, np.ndarray] = (
+            np.zeros((0, 3, 4)),
+            np.zeros((0, self.nv)),
+        )
 
     def contexts(self) -> tuple:
         """The model's plant contexts (the state's and the kinematics pass's): a change of
@@ -218,6 +225,25 @@ class RobotModel:
     def set_state(self, x: np.ndarray) -> None:
         self.plant.SetPositionsAndVelocities(self.ctx, x)
 
+    def track_frame(self, name: str) -> int:
+        """Have the kinematics pass also compute the frame ``name``'s pose and Jacobian
+        (a sensor mounted behind joints, :meth:`tracked_kinematics`); returns its index
+        there."""
+        frame = self.plant.GetFrameByName(name)
+        for i, f in enumerate(self._tracked):
+            if f.index() == frame.index():
+                return i
+        self._tracked.append(frame)
+        self._pass = None
+        return len(self._tracked) - 1
+
+    def tracked_kinematics(self, q_joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The tracked frames' poses (m, 3, 4) and spatial velocity Jacobians (6 m, nv)
+        (rows (w, v) per frame) with the base at the identity pose and the joints at
+        ``q_joints``, from the same pass as :meth:`joint_kinematics`."""
+        self.joint_kinematics(q_joints)
+        return self._tracked_last
+
     def joint_kinematics(self, q_joints: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Drake's mass matrix (nv, nv), the contact frames' spatial velocity Jacobians
         (6 Psi, nv) (rows (w, v) per frame, about the frame origin) and the frames' poses
@@ -229,6 +255,12 @@ class RobotModel:
         last = self._pass
         if last is not None and last[0] == key:
             return last[1]
+        result = self._drake_pass(q_joints)
+        self._pass = (key, result)
+        return result
+
+    def _drake_pass(self, q_joints: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The Drake calls of :meth:`joint_kinematics` (the tracked frames' too)."""
         plant, ctx, W = self.plant, self._ctx0, self.W
         q = self._q0.copy()
         q[self.joint_q] = q_joints
@@ -241,9 +273,16 @@ class RobotModel:
             J[6 * i : 6 * i + 6] = plant.CalcJacobianSpatialVelocity(
                 ctx, JacobianWrtVariable.kV, frame, zero, W, W
             )
-        result = (M, J, X)
-        self._pass = (key, result)
-        return result
+        if self._tracked:
+            X_t = np.array([f.CalcPoseInWorld(ctx).GetAsMatrix34() for f in self._tracked])
+            J_t = np.vstack(
+                [
+                    plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, f, zero, W, W)
+                    for f in self._tracked
+                ]
+            )
+            self._tracked_last = (X_t, J_t)
+        return M, J, X
 
     def query(
         self, x: np.ndarray

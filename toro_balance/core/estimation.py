@@ -155,6 +155,7 @@ def estimated_state(
     V_BE: FloatArray,
     imu: FloatArray,
     R_BI: FloatArray,
+    w_BI: FloatArray,
 ) -> FloatArray:
     """The plant state ``x`` (joints filled, q and v) with the floating base of
     :func:`estimate_base_arrays` written in at ``qs`` (quaternion, position) and ``vs``
@@ -167,13 +168,17 @@ def estimated_state(
             V_BE: (Psi, 6) their spatial velocities relative to the base (w, v), both in
             the base frame (the joint kinematics).
         imu: (7,) the IMU's orientation quaternion (w, x, y, z) in world and its angular
-            velocity in its own frame I; R_BI: the IMU's orientation in the base.
+            velocity in its own frame I; R_BI: the IMU's orientation in the base and
+            w_BI (3,) its angular velocity relative to the base, in the base frame (both
+            from the joint kinematics; constant and zero for an IMU on the base).
+    The base's orientation from the IMU is R_WI R_BI^T and its angular velocity, in the
+    base frame, R_BI w_I - w_BI.
     With no contact to lean on (every alpha_i 0) the orientation and angular velocity
     are the IMU's and the position and velocity zero.
     """
     R_WI = quat_to_matrix(imu[0:4])
     R_WB_imu = mat_mat(R_WI, R_BI.T)
-    w_B_imu = mat_vec(R_BI, imu[4:7])
+    w_B_imu = mat_vec(R_BI, imu[4:7]) - w_BI
     out = x.copy()
     if alpha.sum() > 0.0:
         R, w, p, v = estimate_base_arrays(
@@ -205,13 +210,15 @@ def gyro_bias_step(
     alpha: FloatArray,
     V_BE: FloatArray,
     R_BI: FloatArray,
+    w_BI: FloatArray,
 ) -> bool:
     """One step of the gyro bias filter, in place: ``bias`` (3,) [rad/s], in the IMU
     frame, moves by ``gain`` toward the gyro's reading ``gyro`` (3,) minus the angular
     velocity that the contacts measure (a contact that does not rotate in the world
     gives w_B = -w_BE), their weights ``alpha`` (Psi,) times their captured flags, their
-    velocities relative to the base ``V_BE`` (Psi, 6) (w, v) in the base frame; R_BI the
-    IMU's orientation in the base. Returns False (and leaves ``bias``) when no contact
+    velocities relative to the base ``V_BE`` (Psi, 6) (w, v) in the base frame; R_BI and
+    w_BI the IMU's orientation and angular velocity relative to the base (the latter in
+    the base frame; :func:`estimated_state`). Returns False (and leaves ``bias``) when no contact
     weighs: nothing then measures the rate besides the gyro."""
     total = alpha.sum()
     if not total > 0.0:
@@ -221,7 +228,7 @@ def gyro_bias_step(
         for a in range(3):
             w_B[a] -= alpha[i] * V_BE[i, a]
     w_B /= total
-    w_I = mat_t_vec(R_BI, w_B)
+    w_I = mat_t_vec(R_BI, w_B + w_BI)
     for a in range(3):
         bias[a] += gain * (gyro[a] - w_I[a] - bias[a])
     return True

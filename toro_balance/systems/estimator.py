@@ -95,8 +95,18 @@ class BaseStateEstimator(Leaf):
         self._ctx = plant.CreateDefaultContext()
         n_ee = len(ee_frames)
         self._n_ee = n_ee
-        X_BI = plant.GetFrameByName(imu_frame).CalcPose(self._ctx, self._model.base.body_frame())
+        imu = plant.GetFrameByName(imu_frame)
+        X_BI = imu.CalcPose(self._ctx, self._model.base.body_frame())
         self._R_BI = X_BI.rotation().matrix()
+        self._w_BI0 = np.zeros(3)
+        # An IMU on another body than the base (behind joints: a torso's) moves relative
+        # to it: its orientation and angular velocity relative to the base come from the
+        # tick's kinematics pass at the measured joint positions and rates.
+        self._imu_tracked = (
+            self._model.track_frame(imu_frame)
+            if imu.body().index() != self._model.base.index()
+            else None
+        )
         n = self._model.n
         self._joint_in = self.DeclareVectorInputPort("joint_state", 2 * n)
         self._imu_in = self.DeclareVectorInputPort("imu", 7)
@@ -121,9 +131,7 @@ class BaseStateEstimator(Leaf):
         # output and the update event both read them each tick.
         self._relative_entry = self.DeclareCacheEntry(
             "relative kinematics",
-            ValueProducer(
-                allocate=AbstractValue.Make((None, None, None)).Clone, calc=self._calc_relative
-            ),
+            ValueProducer(allocate=AbstractValue.Make((None,) * 5).Clone, calc=self._calc_relative),
             {self.input_port_ticket(self._joint_in.get_index())},
         )
         # captured poses (quat 4 + p 3 per end effector) | valid flags
@@ -158,9 +166,12 @@ class BaseStateEstimator(Leaf):
         estimated_state(
             self._x0, self._qs, self._vs, np.ones(k), config.alpha_imu, np.tile(np.eye(3), (k, 1, 1)),
             np.zeros((k, 3)), np.tile(np.eye(3, 4), (k, 1, 1)), np.zeros((k, 6)),
-            np.array([1.0, 0, 0, 0, 0, 0, 0]), self._R_BI,
+            np.array([1.0, 0, 0, 0, 0, 0, 0]), self._R_BI, self._w_BI0,
         )  # fmt: skip
-        gyro_bias_step(np.zeros(3), 0.0, np.zeros(7)[4:7], np.ones(k), np.zeros((k, 6)), self._R_BI)
+        gyro_bias_step(
+            np.zeros(3), 0.0, np.zeros(7)[4:7], np.ones(k), np.zeros((k, 6)), self._R_BI,
+            self._w_BI0,
+        )  # fmt: skip
 
     def _joint_template(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The state with the encoders' joints, an identity base pose and zero base
@@ -180,11 +191,22 @@ class BaseStateEstimator(Leaf):
         V = (J @ x[m.nq :]).reshape(-1, 6)
         return X, V
 
+    def _imu_relative(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The IMU's orientation (3, 3) and angular velocity (3,) relative to the base, in
+        the base frame, at ``x`` (:meth:`_joint_template`): fixed for an IMU on the base,
+        else from the model's kinematics pass (its tracked frame)."""
+        i = self._imu_tracked
+        if i is None:
+            return self._R_BI, self._w_BI0
+        m = self._model
+        X, J = m.tracked_kinematics(x[m.joint_q])
+        return np.ascontiguousarray(X[i, :, 0:3]), J[6 * i : 6 * i + 3] @ x[m.nq :]
+
     def _calc_relative(self, context: Context, value: AbstractValue) -> None:
         js = self._joint_in.Eval(context)
         n = self._model.n
         x = self._joint_template(js[:n], js[n:])
-        value.set_value((x, *self._relative(x)))
+        value.set_value((x, *self._relative(x), *self._imu_relative(x)))
 
     def _captured(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(R_WE (k, 3, 3), p_WE (k, 3)) of the captured poses, cached while the poses
@@ -233,7 +255,7 @@ class BaseStateEstimator(Leaf):
     def _estimate(self, context: Context, valid_mask: np.ndarray) -> np.ndarray:
         """The estimated state (``core.estimation.estimated_state``) with the contacts'
         weights times ``valid_mask``, and the relative poses it used (Psi, 3, 4)."""
-        x, X_BE, V_BE = self._relative_entry.Eval(context)
+        x, X_BE, V_BE, R_BI, w_BI = self._relative_entry.Eval(context)
         poses = context.get_discrete_state(self._poses).get_value()
         R_WE, p_WE = self._captured(poses)
         imu = self._imu_in.Eval(context)
@@ -242,7 +264,7 @@ class BaseStateEstimator(Leaf):
             imu[4:7] -= context.get_discrete_state(self._bias).get_value()
         out = estimated_state(
             x, self._qs, self._vs, self._alpha(context) * valid_mask, self._cfg.alpha_imu,
-            R_WE, p_WE, X_BE, V_BE, imu, self._R_BI,
+            R_WE, p_WE, X_BE, V_BE, imu, R_BI, w_BI,
         )  # fmt: skip
         return out, X_BE
 
@@ -257,11 +279,11 @@ class BaseStateEstimator(Leaf):
         the gyro's reading minus the angular velocity the captured contacts measure, in
         the IMU frame."""
         valid = context.get_discrete_state(self._poses).get_value()[7 * self._n_ee :]
-        _, _, V_BE = self._relative_entry.Eval(context)
+        _, _, V_BE, R_BI, w_BI = self._relative_entry.Eval(context)
         bias = discrete.get_mutable_vector(self._bias).get_mutable_value()
         gyro_bias_step(
             bias, self._bias_gain, self._imu_in.Eval(context)[4:7],
-            np.asarray(weights) * valid, V_BE, self._R_BI,
+            np.asarray(weights) * valid, V_BE, R_BI, w_BI,
         )  # fmt: skip
 
     def _recapture(self, context: Context, discrete: DiscreteValues) -> EventStatus:
