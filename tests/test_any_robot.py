@@ -344,3 +344,75 @@ def test_an_imu_behind_the_waist_gives_the_same_standing_as_one_on_the_pelvis():
         )
         < 0.05
     )
+
+
+_TET = "v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0 0 0.1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
+_BOT = """<?xml version="1.0"?>
+<robot name="bot">
+  <link name="base">
+    <inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><geometry><mesh filename="meshes/tet.obj"/></geometry>
+      <material name="grey"><texture filename="meshes/grey.png"/></material></visual>
+    <collision><geometry><mesh filename="meshes/tet.obj"/></geometry></collision>
+    <collision><geometry><mesh filename="meshes/tet.stl"/></geometry></collision>
+  </link>
+  <link name="foot">
+    <inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+  </link>
+  <joint name="j" type="revolute"><parent link="base"/><child link="foot"/>
+    <axis xyz="0 0 1"/><limit effort="10" lower="-1" upper="1"/>
+    <safety_controller k_velocity="1"/></joint>
+  JOINT2
+</robot>
+"""
+
+
+def _bot(tmp_path, joint2: str = "") -> str:
+    (tmp_path / "meshes").mkdir(exist_ok=True)
+    (tmp_path / "meshes" / "tet.obj").write_text(_TET)
+    (tmp_path / "meshes" / "grey.png").write_bytes(b"")
+    path = tmp_path / "bot.urdf"
+    path.write_text(_BOT.replace("JOINT2", joint2))
+    return str(path)
+
+
+def _load(path):
+    from pydrake.all import AddMultibodyPlantSceneGraph, DiagramBuilder
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlantSceneGraph(builder, 0.001)
+    site = tb.ContactSite(name="f", frame="foot_sole", body="foot", contact="point")
+    return tb.load_robot(plant, path, [site])
+
+
+def test_relative_mesh_paths_load_and_drakes_messages_name_the_users_file(tmp_path, caplog):
+    """Most published URDFs name their meshes relative to the file: they load (a mesh and
+    a texture). Drake's warnings name the user's file and the line in it (the
+    safety_controller on line 15), not the string the loader parsed; the STL collision
+    mesh Drake cannot use is dropped and said so."""
+    path = _bot(tmp_path)
+    with caplog.at_level("WARNING", logger="drake"):
+        robot = _load(path)
+    assert "dropped 1 collision meshes" in robot.summary()
+    warned = [r.getMessage() for r in caplog.records if "safety_controller" in r.getMessage()]
+    assert warned and warned[0].startswith(f"{path}:15: warning"), warned
+    assert not any("<literal-string>" in r.getMessage() for r in caplog.records)
+
+
+def test_model_errors_name_the_users_file_and_line(tmp_path):
+    """A joint of a type Drake does not know (line 16): one ConfigError with the user's
+    file and line; a file that is not XML or not UTF-8: one line each."""
+    path = _bot(
+        tmp_path, '<joint name="k" type="banana"><parent link="base"/><child link="foot"/></joint>'
+    )
+    with pytest.raises(tb.ConfigError) as e:
+        _load(path)
+    assert str(e.value).startswith(f"load_robot: {path}:16: error"), str(e.value)
+    bad = tmp_path / "broken.urdf"
+    bad.write_text('<robot name="x">\n  <link name="a">\n</robot>\n')
+    with pytest.raises(tb.ConfigError, match=r"broken.urdf':3:\d+: malformed XML"):
+        _load(str(bad))
+    latin = tmp_path / "latin.urdf"
+    latin.write_bytes('<robot name="caf\xe9"/>'.encode("latin-1"))
+    with pytest.raises(tb.ConfigError, match="is not UTF-8 text"):
+        _load(str(latin))

@@ -11,6 +11,7 @@ every 1-DoF joint without one, and says in :attr:`LoadedRobot.notes` what it cha
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 import xml.etree.ElementTree as ET
@@ -47,40 +48,85 @@ class LoadedRobot:
         return "; ".join(self.notes) if self.notes else "loaded as is"
 
 
+_COLLISION = re.compile(r"<collision\b(?:[^>]*/>|.*?</collision\s*>)", re.DOTALL)
+_MESH_URI = re.compile(r"""\bfilename\s*=\s*["']([^"']*)["']|<uri>\s*([^<]*?)\s*</uri>""")
+_FILE_ATTR = re.compile(r"""(\bfilename\s*=\s*)(["'])([^"']*)\2""")
+_URI_ELEM = re.compile(r"(<uri>\s*)([^<]*?)(\s*</uri>)")
+_SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
+LITERAL = "<literal-string>"  # how Drake names a model parsed from a string
+
+
+def _blanked(text: str) -> str:
+    """``text`` with every character but its newlines removed (line numbers kept)."""
+    return "\n" * text.count("\n")
+
+
 def _filtered_text(path: str) -> tuple[str, str, int, dict[str, float]]:
-    """The model's text with the unusable collision meshes removed, relative mesh paths
-    made absolute (the text is parsed from a string); (text, format, number dropped,
-    the URDF joints' ``<limit effort>`` by joint name)."""
+    """The model's text with the collision meshes Drake cannot use removed and relative
+    file references (meshes, textures: URDF ``filename``, SDFormat ``<uri>``) made
+    ``file://`` URIs, both edited in place so that every line keeps its number (Drake's
+    messages then point into the user's file); (text, format, number dropped, the URDF
+    joints' ``<limit effort>`` by joint name)."""
     ext = os.path.splitext(path)[1].lower()
     if ext not in (".urdf", ".sdf"):
         raise ConfigError(f"load_robot: '{path}' is neither a .urdf nor a .sdf file")
     try:
-        tree = ET.parse(path)
-    except (OSError, ET.ParseError) as e:
-        raise ConfigError(f"load_robot: cannot read '{path}': {e}") from None
-    root = tree.getroot()
+        with open(path, "rb") as f:
+            raw = f.read()
+        text = raw.decode("utf-8")
+        root = ET.fromstring(raw)
+    except OSError as e:
+        raise ConfigError(f"load_robot: cannot read '{path}': {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"load_robot: '{path}' is not UTF-8 text (byte {e.start})") from None
+    except ET.ParseError as e:
+        line, col = e.position
+        raise ConfigError(f"load_robot: '{path}':{line}:{col}: malformed XML") from None
     base = os.path.dirname(os.path.abspath(path))
     dropped = 0
-    for parent in root.iter():
-        for child in list(parent):
-            if child.tag != "collision":
-                continue
-            for mesh in child.iter("mesh"):
-                uri = mesh.get("filename") or (mesh.findtext("uri") or "")
-                if not uri.lower().endswith(USABLE_MESHES):
-                    parent.remove(child)
-                    dropped += 1
-                    break
-    for mesh in root.iter("mesh"):
-        uri = mesh.get("filename")
-        if uri and not re.match(r"^[a-z]+://", uri) and not os.path.isabs(uri):
-            mesh.set("filename", os.path.join(base, uri))
+
+    def drop_unusable(m: re.Match[str]) -> str:
+        nonlocal dropped
+        block = m.group(0)
+        for uri_m in _MESH_URI.finditer(block):
+            uri = (uri_m.group(1) or uri_m.group(2) or "").strip()
+            if uri and "<mesh" in block and not uri.lower().endswith(USABLE_MESHES):
+                dropped += 1
+                return _blanked(block)
+        return block
+
+    def absolute(uri: str) -> str:
+        if not uri or _SCHEME.match(uri):
+            return uri
+        full = uri if os.path.isabs(uri) else os.path.normpath(os.path.join(base, uri))
+        return "file://" + full
+
+    text = _COLLISION.sub(drop_unusable, text)
+    text = _FILE_ATTR.sub(
+        lambda m: m.group(1) + m.group(2) + absolute(m.group(3)) + m.group(2), text
+    )
+    text = _URI_ELEM.sub(lambda m: m.group(1) + absolute(m.group(2)) + m.group(3), text)
     efforts = {}
     for joint in root.iter("joint"):
         limit = joint.find("limit")
         if joint.get("name") and limit is not None and limit.get("effort"):
             efforts[joint.get("name", "")] = float(limit.get("effort", "inf"))
-    return ET.tostring(root, encoding="unicode"), ext[1:], dropped, efforts
+    return text, ext[1:], dropped, efforts
+
+
+class _NameTheFile(logging.Filter):
+    """Drake's parser messages about a model parsed from a string name the user's file
+    instead (the lines are the file's: :func:`_filtered_text` keeps them)."""
+
+    def __init__(self, path: str, fmt: str) -> None:
+        super().__init__()
+        self._literal, self._path = f"{LITERAL}.{fmt}", path
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        if self._literal in message:
+            record.msg, record.args = message.replace(self._literal, self._path), ()
+        return True
 
 
 def _add_contact_geometry(
@@ -152,10 +198,17 @@ def load_robot(
     for pkg, where in (packages or {}).items():
         if not parser.package_map().Contains(pkg):
             parser.package_map().Add(pkg, where)
+    named = _NameTheFile(path, fmt)
+    drake_log = logging.getLogger("drake")
+    drake_log.addFilter(named)
     try:
         (instance,) = parser.AddModelsFromString(text, fmt)
     except RuntimeError as e:
-        raise ConfigError(f"load_robot: '{path}': {str(e).splitlines()[0]}") from None
+        first = str(e).splitlines()[0].replace(f"{LITERAL}.{fmt}", path)
+        where = "" if path in first else f"'{path}': "
+        raise ConfigError(f"load_robot: {where}{first}") from None
+    finally:
+        drake_log.removeFilter(named)
     if name:
         plant.RenameModelInstance(instance, name)
     result = LoadedRobot(instance)
