@@ -416,3 +416,76 @@ def test_model_errors_name_the_users_file_and_line(tmp_path):
     latin.write_bytes('<robot name="caf\xe9"/>'.encode("latin-1"))
     with pytest.raises(tb.ConfigError, match="is not UTF-8 text"):
         _load(str(latin))
+
+
+_SLIDER = """<link name="slider">
+    <inertial><mass value="MASS"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+  </link>
+  <joint name="slide" type="prismatic"><parent link="base"/><child link="slider"/>
+    <axis xyz="1 0 0"/><limit effort="10" lower="-1" upper="1"/></joint>"""
+
+
+def test_misuse_of_the_loading_api_is_one_config_error_naming_the_culprit(tmp_path):
+    """A finalized plant, an unknown base body or contact frame, a posture naming a joint
+    that is not revolute or an angle that is not finite, a joint that moves no mass, a
+    station for a scenario that names no robot: each one ConfigError naming what is
+    wrong."""
+    from pydrake.all import AddMultibodyPlantSceneGraph, DiagramBuilder
+
+    site = [tb.ContactSite(name="f", frame="foot_sole", body="foot", contact="point")]
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlantSceneGraph(builder, 0.001)
+    robot = tb.load_robot(plant, _bot(tmp_path, _SLIDER.replace("MASS", "1")), site)
+    plant.Finalize()
+    with pytest.raises(tb.ConfigError, match="the plant is finalized"):
+        tb.load_robot(plant, _bot(tmp_path), site)
+    for args, needle in (
+        (("nobody", {}, ["foot_sole"]), "no body 'nobody'"),
+        (("foot", {}, ["foot_sole"]), "'foot' is not the robot's floating base"),
+        (("base", {}, ["nope"]), "no frame 'nope'"),
+        (("base", {}, []), "no contact frames"),
+        (
+            ("base", {"slide": 0.1}, ["foot_sole"]),
+            "'posture.joints.slide': 'slide' is a prismatic joint",
+        ),
+        (("base", {"j": float("nan")}, ["foot_sole"]), "'posture.joints.j': nan is not a finite"),
+    ):
+        with pytest.raises(tb.ConfigError, match=needle):
+            tb.stand_on_ground(plant, robot.instance, *args)
+    # A link without <inertial> (mass 0; Drake's parser itself replaces a negative or
+    # zero <mass> with a warning naming the line) on a prismatic joint.
+    builder = DiagramBuilder()
+    p2, _ = AddMultibodyPlantSceneGraph(builder, 0.001)
+    massless = _SLIDER.split("<joint")[1]
+    tb.load_robot(p2, _bot(tmp_path, '<link name="slider"/>\n  <joint' + massless), site)
+    p2.Finalize()
+    with pytest.raises(tb.ConfigError, match="joint 'slide' moves no mass"):
+        tb.derive_balancer_config(p2, "base", site)
+    with pytest.raises(tb.ConfigError, match="the scenario names no robot"):
+        tb.MakeStation(tb.Scenario())
+
+
+def test_a_second_controller_on_the_same_robot_is_refused():
+    """The synthetic four-legged robot: a second AddBalancingController that would drive
+    the same actuation input, or one under a name the diagram has, is refused."""
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.framework import DiagramBuilder
+
+    from toro_balance.testing.synthetic import (
+        add_legged_robot,
+        legged_balancer_config,
+        nominal_posture,
+    )
+
+    diagram_builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.001), diagram_builder)
+    robot = add_legged_robot(plant, 4)
+    plant.Finalize()
+    nominal_posture(plant, robot, 4)
+    cfg = legged_balancer_config(4)
+    tb.AddBalancingController(diagram_builder, plant, cfg)
+    with pytest.raises(tb.ConfigError, match="actuation input is connected already"):
+        tb.AddBalancingController(diagram_builder, plant, cfg, name="second")
+    with pytest.raises(tb.ConfigError, match="a system named 'balancer'"):
+        tb.AddBalancingController(diagram_builder, plant, cfg, connect_actuation=False)

@@ -364,6 +364,13 @@ def MakeStation(
         ConfigError: for scenario values that only the model can check (joint names...).
     """
     interactive = interactive and meshcat is not None
+    bal = scenario.controller.balancer
+    if not scenario.robot.model and not (bal.base_body and bal.end_effectors):
+        raise ConfigError(
+            "MakeStation: the scenario names no robot (no robot.model, and no balancer "
+            "base body or end effectors): build it with load_scenario(FILE) or "
+            "scenario_from_data({...}), which add TORO's settings, or name robot.model"
+        )
     try:
         parts = (_described if scenario.robot.model else _toro)(scenario, interactive)
         return _finish(parts, scenario, meshcat, interactive)

@@ -145,6 +145,12 @@ def derive_balancer_config(
             raise ConfigError(f"'contacts[{i}].frame': the robot has no frame '{c.frame}'")
     ctx = plant.CreateDefaultContext()
     bodies = list(plant.GetBodyIndices(instance))
+    for b in bodies:
+        m_b = plant.get_body(b).get_mass(ctx)
+        if not m_b >= 0.0:
+            raise ConfigError(
+                f"derive_balancer_config: body '{plant.get_body(b).name()}' has mass {m_b} kg"
+            )
     mass = plant.CalcTotalMass(ctx, [instance])
     com = plant.CalcCenterOfMassPositionInWorld(ctx, [instance])
     inertia = plant.CalcSpatialInertia(ctx, plant.world_frame(), bodies).Shift(com)
@@ -231,6 +237,11 @@ def _stable_null_gains(
         if joint.num_velocities() != 1 or joint.name() in servo:
             continue
         inertia = float(M[joint.velocity_start(), joint.velocity_start()])
+        if not inertia > 0.0:
+            raise ConfigError(
+                f"derive_balancer_config: joint '{joint.name()}' moves no mass (its inertia "
+                "is 0): give its links mass or list it in servo_joints"
+            )
         D = min(cfg.D_null, 0.5 * inertia / dt)
         beta = D * dt / inertia
         K = min(cfg.K_null, 0.5 * beta * (1.0 - beta) * inertia / (dt * dt))

@@ -12,6 +12,7 @@ every 1-DoF joint without one, and says in :attr:`LoadedRobot.notes` what it cha
 from __future__ import annotations
 
 import logging
+import math
 import os
 import re
 import xml.etree.ElementTree as ET
@@ -190,8 +191,14 @@ def load_robot(
         name: rename the model instance.
 
     Raises:
-        ConfigError: an unreadable file, an unknown package, an unknown contact frame.
+        ConfigError: a finalized plant, an unreadable file (not UTF-8, malformed XML,
+            an error of Drake's parser: naming the file and line), an unknown package,
+            an unknown contact frame.
     """
+    if plant.is_finalized():
+        raise ConfigError(
+            "load_robot: the plant is finalized; load the robot before plant.Finalize()"
+        )
     validate_contact_sites(contacts)
     text, fmt, dropped, efforts = _filtered_text(path)
     parser = Parser(plant)
@@ -273,6 +280,13 @@ def set_default_angles(
         if not plant.HasJointNamed(name, instance):
             raise ConfigError(f"'posture.joints.{name}': the robot has no joint '{name}'")
         joint = plant.GetJointByName(name, instance)
+        if not hasattr(joint, "set_default_angle"):
+            raise ConfigError(
+                f"'posture.joints.{name}': '{name}' is a {joint.type_name()} joint; a "
+                "posture sets revolute joints' angles [rad]"
+            )
+        if not math.isfinite(angle):
+            raise ConfigError(f"'posture.joints.{name}': {angle} is not a finite angle")
         lo, hi = joint.position_lower_limits()[0], joint.position_upper_limits()[0]
         if not lo <= angle <= hi:
             raise ConfigError(
@@ -317,8 +331,21 @@ def stand_on_ground(
         The base body's pose X_WB.
 
     Raises:
-        ConfigError: an unknown joint or an angle outside its limits.
+        ConfigError: a plant not finalized, an unknown base body (or one that is not the
+            floating base), no or unknown contact frames, an unknown joint, a joint that
+            is not revolute, an angle that is not finite or outside the joint's limits.
     """
+    if not plant.is_finalized():
+        raise ConfigError("stand_on_ground: finalize the plant first")
+    if not plant.HasBodyNamed(base_body, instance):
+        raise ConfigError(f"stand_on_ground: the robot has no body '{base_body}'")
+    if not plant.GetBodyByName(base_body, instance).is_floating_base_body():
+        raise ConfigError(f"stand_on_ground: '{base_body}' is not the robot's floating base")
+    if not contact_frames:
+        raise ConfigError("stand_on_ground: no contact frames to stand on")
+    for f in contact_frames:
+        if not plant.HasFrameNamed(f, instance):
+            raise ConfigError(f"stand_on_ground: the robot has no frame '{f}'")
     set_default_angles(plant, instance, joints)
     base = plant.GetBodyByName(base_body, instance)
     plant.SetDefaultFloatingBaseBodyPose(base, RigidTransform())

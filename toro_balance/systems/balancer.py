@@ -254,6 +254,16 @@ def AddBalancingController(
     if not plant.is_finalized():
         raise ConfigError("AddBalancingController: finalize the plant first")
     model_instance = robot_instance(plant, model_instance, "AddBalancingController")
+    if connect_actuation and builder.IsConnectedOrExported(
+        plant.get_actuation_input_port(model_instance)
+    ):
+        raise ConfigError(
+            "AddBalancingController: the robot's actuation input is connected already (a "
+            "second controller on the same robot?); pass connect_actuation=False to add "
+            "one that does not drive it"
+        )
+    if builder.HasSubsystemNamed(name):
+        raise ConfigError(f"AddBalancingController: the diagram has a system named '{name}'")
     if controller_plant is None:
         if plant.num_velocities() != plant.num_velocities(model_instance):
             raise ConfigError(
