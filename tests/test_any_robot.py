@@ -489,3 +489,57 @@ def test_a_second_controller_on_the_same_robot_is_refused():
         tb.AddBalancingController(diagram_builder, plant, cfg, name="second")
     with pytest.raises(tb.ConfigError, match="a system named 'balancer'"):
         tb.AddBalancingController(diagram_builder, plant, cfg, connect_actuation=False)
+
+
+def test_a_leaning_foot_frame_is_refused_and_its_rpy_aligns_it():
+    """Solo12 with its knees bent (KFE = -2 HFE: the lower legs lean 0.6 rad): its foot
+    frames, added on the lower legs with the legs' axes, lean 34 deg from the ground
+    normal; stand_on_ground refuses the first naming it, its tilt and the rpy that
+    aligns it; with that rpy on every ContactSite the robot stands (2 s, estimator in the
+    loop: no fall, its base within 1 cm of where it started)."""
+    import re
+
+    from pydrake.all import AddMultibodyPlant, DiagramBuilder, MultibodyPlantConfig
+
+    posture = {f"{leg}_{j}": s * a for leg in SOLO.LEGS for s in ((1.0,) if leg[0] == "F" else (-1.0,))
+               for j, a in (("HFE", 0.6), ("KFE", -1.2))}  # fmt: skip
+    share = tb.example_robot_data()
+    urdf = f"{share}/robots/solo_description/robots/solo12.urdf"
+
+    def build(feet, upright=None):
+        builder = DiagramBuilder()
+        plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.001), builder)
+        robot = tb.load_robot(plant, urdf, feet, packages={"example-robot-data": share})
+        tb.add_ground(plant, tb.SceneConfig())
+        plant.Finalize()
+        frames = [f.frame for f in feet]
+        tb.stand_on_ground(plant, robot.instance, "base_link", posture, frames, upright)
+        return builder, plant, robot
+
+    def suggested(message):
+        return [float(v) for v in re.search(r"rpy \[([^\]]*)\]", message).group(1).split(",")]
+
+    with pytest.raises(tb.ConfigError) as e:
+        build(SOLO.FEET)
+    msg = str(e.value)
+    assert "contact frame 'FL_contact' leans 34.4 deg" in msg, msg
+    assert abs(suggested(msg)[1]) == pytest.approx(0.6, abs=1e-3)  # (the lower leg's pitch)
+    aligned = []
+    for f in SOLO.FEET:
+        with pytest.raises(tb.ConfigError) as e2:
+            build(SOLO.FEET, [f.frame])
+        aligned.append(tb.ContactSite(**{**f.__dict__, "rpy": suggested(str(e2.value))}))
+    builder, plant, robot = build(aligned)
+    config = tb.derive_balancer_config(plant, "base_link", aligned)
+    ports = tb.AddBalancingController(builder, plant, config, connect_state=False)
+    joints = ports.balancer.model.joint_names()
+    sensors = tb.AddSensors(builder, plant, robot.instance, joints, "base_link",
+                            contact_frames=[f.frame for f in aligned])  # fmt: skip
+    tb.AddBaseStateEstimator(builder, ports, sensors)
+    sim = Simulator(builder.Build())
+    sim.Initialize()
+    ctx = plant.GetMyContextFromRoot(sim.get_context())
+    base = plant.GetBodyByName("base_link")
+    p0 = base.EvalPoseInWorld(ctx).translation().copy()
+    sim.AdvanceTo(2.0)
+    assert np.linalg.norm(base.EvalPoseInWorld(ctx).translation() - p0) < 0.01

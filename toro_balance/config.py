@@ -348,12 +348,16 @@ class ContactSite:
     ``cop_y`` [m] in that frame) or "point"; ``balancing``: a support (True: a foot) or
     an end effector in the air (False: a hand). With ``body`` set, the model has no such
     frame yet: :func:`toro_balance.loading.load_robot` adds it on that body at
-    ``offset`` [m] (in the body frame, axes parallel to the body's)."""
+    ``offset`` [m] and rotated by ``rpy`` [rad] (roll, pitch, yaw of the frame in the
+    body frame: what turns a lower leg's axes into a foot's with z along the ground
+    normal in the standing posture, which :func:`toro_balance.loading.stand_on_ground`
+    checks)."""
 
     name: str = ""
     frame: str = ""
     body: str = ""
     offset: list[float] = vec(0.0, 0.0, 0.0, unit="m")
+    rpy: list[float] = vec(0.0, 0.0, 0.0, unit="rad")
     contact: str = choice("rectangle", *CONTACT_TYPES)
     cop_x: list[float] = vec(-0.05, 0.05, unit="m")
     cop_y: list[float] = vec(-0.03, 0.03, unit="m")

@@ -542,7 +542,10 @@ def _described(scenario: Scenario, interactive: bool) -> _Robot:
         raise ConfigError(f"'robot.base_body': the model has no body '{r.base_body}'")
     if not plant.HasFrameNamed(r.imu_frame, robot):
         raise ConfigError(f"'robot.imu_frame': the model has no frame '{r.imu_frame}'")
-    X_WB0 = stand_on_ground(plant, robot, r.base_body, scenario.posture.joints, frames)
+    X_WB0 = stand_on_ground(
+        plant, robot, r.base_body, scenario.posture.joints, frames,
+        [c.frame for c in r.contacts if c.balancing],
+    )  # fmt: skip
     cfg = _described_balancer(scenario, plant, robot) if ctrl.type == "balancer" else None
     ee_cfg = [] if cfg is None else cfg.end_effectors
     ee_names = [c.name for c in r.contacts] if cfg is None else [e.name for e in ee_cfg]

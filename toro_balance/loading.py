@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.geometry import AddContactMaterial, ProximityProperties, Sphere
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import FixedOffsetFrame, JointIndex, ModelInstanceIndex
@@ -235,11 +235,19 @@ def load_robot(
                 FixedOffsetFrame(
                     c.frame,
                     plant.GetBodyByName(c.body, instance).body_frame(),
-                    RigidTransform(np.asarray(c.offset, dtype=float)),
+                    RigidTransform(
+                        RollPitchYaw(np.asarray(c.rpy, dtype=float)),
+                        np.asarray(c.offset, dtype=float),
+                    ),
                 )
             )
         elif not plant.HasFrameNamed(c.frame, instance):
             raise ConfigError(f"'contacts[{i}].frame': the robot has no frame '{c.frame}'")
+        elif any(c.offset) or any(c.rpy):
+            raise ConfigError(
+                f"'contacts[{i}]': offset and rpy place a frame load_robot adds (with body); "
+                f"'{c.frame}' is the model's own"
+            )
     given = _add_contact_geometry(plant, instance, contacts)
     if given:
         result.notes.append(f"added contact geometry at {', '.join(given)}")
@@ -316,16 +324,30 @@ def robot_instance(plant: MultibodyPlant, model_instance: ModelInstanceIndex | N
     return candidates[0]
 
 
+# How far a ground contact frame's z axis may lean from the ground normal in the standing
+# posture [deg]: the contact model's rows (30)-(32) take z as the normal, and a foot
+# frame tilted by a lower leg's angle (Solo12's calves: 38 deg) points the friction
+# pyramid and f_min sideways (the robot collapsed). 5 deg is the tilt a re-acquired
+# contact may have (``contact_reacquire_tilt``).
+MAX_CONTACT_TILT_DEG = 5.0
+
+
 def stand_on_ground(
     plant: MultibodyPlant,
     instance: ModelInstanceIndex,
     base_body: str,
     joints: dict[str, float],
     contact_frames: list[str],
+    upright_frames: list[str] | None = None,
 ) -> RigidTransform:
     """Set the finalized plant's default state: ``joints`` at their angles [rad] (the
     others at their defaults), the base upright and placed so that the lowest contact
     frame lies on z = 0 and the world origin below the contact frames' mean.
+
+    The frames the robot stands on (``upright_frames``, default ``contact_frames``) must
+    have their z axis within ``MAX_CONTACT_TILT_DEG`` of the ground normal in that
+    posture; a frame that leans more is refused naming it, its tilt and the
+    ``ContactSite.rpy`` that would align it (for a frame ``load_robot`` adds).
 
     Returns:
         The base body's pose X_WB.
@@ -359,6 +381,22 @@ def stand_on_ground(
     mid = p.mean(axis=0)
     X_WB = RigidTransform([-mid[0], -mid[1], -p[:, 2].min()])
     plant.SetDefaultFloatingBaseBodyPose(base, X_WB)
+    for f in contact_frames if upright_frames is None else upright_frames:
+        frame = plant.GetFrameByName(f, instance)
+        R_WF = frame.CalcPoseInWorld(ctx).rotation().matrix()
+        tilt = math.degrees(math.acos(min(1.0, max(-1.0, R_WF[2, 2]))))
+        if tilt > MAX_CONTACT_TILT_DEG:
+            # The same frame turned to have z up, keeping its heading, in its body.
+            yaw = math.atan2(R_WF[1, 0], R_WF[0, 0])
+            R_WBody = frame.body().body_frame().CalcPoseInWorld(ctx).rotation()
+            R_BF = R_WBody.inverse() @ RotationMatrix.MakeZRotation(yaw)
+            rpy = ", ".join(f"{v:.4g}" for v in RollPitchYaw(R_BF).vector())
+            raise ConfigError(
+                f"stand_on_ground: contact frame '{f}' leans {tilt:.1f} deg from the ground "
+                f"normal in the standing posture (at most {MAX_CONTACT_TILT_DEG:g}); its z "
+                f"axis must point up: rpy [{rpy}] on its ContactSite (with body "
+                f"'{frame.body().name()}') aligns it"
+            )
     return X_WB
 
 
