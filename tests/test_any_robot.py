@@ -83,6 +83,7 @@ def test_g1_survives_a_lateral_push_of_half_its_capture_point_bound():
     soles0 = _frame_positions(plant, sim.get_context(), frames)
     pelvis = plant.GetBodyByName("pelvis")
     z0 = pelvis.EvalPoseInWorld(plant.GetMyContextFromRoot(sim.get_context())).translation()[2]
+    c_start = _com(plant, sim.get_context())
     sim.AdvanceTo(4.0)
     ctx = plant.GetMyContextFromRoot(sim.get_context())
     # Standing (the project's fall criterion: pelvis above 0.7 of its height) on the
@@ -92,6 +93,11 @@ def test_g1_survives_a_lateral_push_of_half_its_capture_point_bound():
     assert moved < 0.01, moved
     c = _com(plant, sim.get_context())
     assert abs(c[1]) < 0.03, c  # back over the feet (the sole's half-width is 2.5 cm)
+    # The acceptance for a robot the project did not model: the CoM back within 5 mm of
+    # where it stood 3 s after the push (the derived damping ratio 0.5; with Table 1's
+    # ratios, 0.18 measured, it was still 10 mm off).
+    sim.AdvanceTo(4.1)
+    assert np.linalg.norm(_com(plant, sim.get_context()) - c_start) < 0.005
 
 
 def test_quadruped_shifts_its_com_on_four_point_contacts():
@@ -170,8 +176,23 @@ def test_defaults_are_stable_on_every_joint():
         inertia = M[joint.velocity_start(), joint.velocity_start()]
         assert pd_stable(K, D, inertia, cfg.control_period), joint.name()
         assert D <= 0.5 * inertia / cfg.control_period + 1e-12  # the factor-2 margin
-    # Table 1 scaled by the mass ratio 33.3 / 76.4 (gains.py).
-    assert cfg.K_c[0] == pytest.approx(1500.0 * 33.34 / 76.4, rel=1e-3)
+    # The CoM and hip impedances from their design targets (gains.py): damping ratio 0.5
+    # on every axis, and Table 1's natural frequencies on TORO relative to its pendulum
+    # frequency sqrt(g / h), here on the G1's own mass, inertia and CoM height.
+    ctx = plant.CreateDefaultContext()
+    m = plant.CalcTotalMass(ctx)
+    com = plant.CalcCenterOfMassPositionInWorld(ctx)
+    low = min(plant.GetFrameByName(c.frame).CalcPoseInWorld(ctx).translation()[2] for c in G1.SOLES)
+    w0, w0_toro = np.sqrt(9.81 / (com[2] - low)), np.sqrt(9.81 / 0.956)
+    for axis, (K_toro, L_toro, I_toro) in enumerate(
+        zip((1500, 1500, 3000), (200, 100, 100), (16.96, 15.24, 2.95), strict=True)
+    ):
+        K, D = cfg.K_c[axis], cfg.D_c[axis]
+        assert D / (2.0 * np.sqrt(K * m)) == pytest.approx(0.5, rel=1e-9)
+        assert np.sqrt(K / m) / w0 == pytest.approx(np.sqrt(K_toro / 76.4) / w0_toro, rel=1e-9)
+        L, B = cfg.L_c[axis], cfg.B_c[axis]
+        inertia_c = L / (np.sqrt(L_toro / I_toro) * w0 / w0_toro) ** 2  # the I it used
+        assert B / (2.0 * np.sqrt(L * inertia_c)) == pytest.approx(0.5, rel=1e-9)
 
 
 @pytest.mark.parametrize(

@@ -95,6 +95,52 @@ TORO_MASS = 76.4
 TORO_CENTROIDAL_INERTIA = (16.96, 15.24, 2.95)
 TORO_COM_HEIGHT = 0.956
 TORO_SOLE_WIDTH = 0.09
+GRAVITY = 9.81
+# The design targets of the CoM and hip impedances (19): per axis a natural frequency,
+# relative to the robot's pendulum frequency omega_0 = sqrt(g / h) (h the CoM height
+# above the ground contacts), and a damping ratio. The ratios are Table 1's on TORO:
+# K_c (1500, 1500, 3000) N/m on 76.4 kg at h = 0.956 m is omega = (1.38, 1.38, 1.96)
+# omega_0; L_c (200, 100, 100) N m/rad on its centroidal inertia (16.96, 15.24, 2.95)
+# kg m^2 is (1.07, 0.80, 1.82) omega_0. A robot of another size keeps them: the
+# impedance acts on the pendulum's own time scale. Table 1's damping is a ratio of
+# 0.25 / 0.15 / 0 (CoM x, y, z) and 0.13 / 0.22 / 0.29 (hip), low because TORO's joint
+# friction adds damping (its settings raise D_c to ratio 0.4); a simulated robot has no
+# such friction, and a heavier humanoid with the scaled 0.15 swung sideways after a
+# push, still 5 mm off 3 s later. DAMPING_RATIO 0.5 on every axis overshoots a step by
+# 16 % at most and leaves the ankle strategy most of its speed.
+DAMPING_RATIO = 0.5
+
+
+def _table1_frequency_ratios() -> tuple[np.ndarray, np.ndarray]:
+    """Table 1's CoM and hip natural frequencies on TORO over its pendulum frequency."""
+    t1 = BalancerConfig()
+    w0 = math.sqrt(GRAVITY / TORO_COM_HEIGHT)
+    com = np.sqrt(np.asarray(t1.K_c) / TORO_MASS) / w0
+    hip = np.sqrt(np.asarray(t1.L_c) / np.asarray(TORO_CENTROIDAL_INERTIA)) / w0
+    return com, hip
+
+
+def impedance_from_targets(
+    mass: float,
+    inertia: np.ndarray,
+    com_height: float,
+    damping_ratio: float = DAMPING_RATIO,
+) -> tuple[list[float], list[float], list[float], list[float]]:
+    """(K_c, D_c, L_c, B_c) of (19) from the design targets: natural frequencies per axis
+    of Table 1's ratios to omega_0 = sqrt(g / com_height) (module constants), the damping
+    ratio ``damping_ratio`` on every axis: K = m omega^2, D = 2 zeta m omega for the CoM
+    (mass ``mass``), L = I omega^2, B = 2 zeta I omega for the hip (centroidal inertia
+    ``inertia`` (3,))."""
+    w0 = math.sqrt(GRAVITY / com_height)
+    r_com, r_hip = _table1_frequency_ratios()
+    w_c, w_h = r_com * w0, r_hip * w0
+    I = np.asarray(inertia, dtype=float)
+    return (
+        [float(v) for v in mass * w_c**2],
+        [float(v) for v in 2.0 * damping_ratio * mass * w_c],
+        [float(v) for v in I * w_h**2],
+        [float(v) for v in 2.0 * damping_ratio * I * w_h],
+    )
 
 
 def derive_balancer_config(
@@ -104,16 +150,19 @@ def derive_balancer_config(
     *,
     model_instance: ModelInstanceIndex | None = None,
     servo_joints: list[str] | None = None,
+    damping_ratio: float = DAMPING_RATIO,
 ) -> BalancerConfig:
     """A working :class:`BalancerConfig` for a robot the project has never seen.
 
     From the finalized ``plant`` at its default state (the standing posture):
 
-    * the CoM impedance ``K_c``, ``D_c`` and the end-effector impedances: Table 1's
-      (TORO's) scaled by the robot's mass over TORO's (the same natural frequencies and
-      damping ratios), with vertical CoM damping added where Table 1 has none
-      (:func:`_com_damping`); the hip's ``L_c``, ``B_c`` per axis by the centroidal
-      rotational inertia over TORO's;
+    * the CoM and hip impedances ``K_c``, ``D_c``, ``L_c``, ``B_c`` of (19) from design
+      targets (:func:`impedance_from_targets`): per axis the natural frequency Table 1
+      gives TORO relative to its pendulum frequency sqrt(g / h), here with the robot's
+      CoM height h above its lowest contact, mass and centroidal inertia, and the
+      damping ratio ``damping_ratio`` (default 0.5, module docstring);
+    * the end-effector impedances: Table 1's (TORO's) scaled by the robot's mass over
+      TORO's (the same natural frequencies and damping ratios);
     * ``f_min``: Table 1's scaled by the mass (balancing contacts 50 N, others 20 N for
       TORO); the CoP margin, the contact-loss distance and the polygon margin: Table 1's
       scaled by the smallest sole width over TORO's 9 cm (by the CoM height over
@@ -156,7 +205,6 @@ def derive_balancer_config(
     inertia = plant.CalcSpatialInertia(ctx, plant.world_frame(), bodies).Shift(com)
     I_c = np.diag(inertia.CalcRotationalInertia().CopyToFullMatrix3())
     s_m = mass / TORO_MASS
-    s_I = I_c / np.asarray(TORO_CENTROIDAL_INERTIA)
     widths = [
         min(c.cop_x[1] - c.cop_x[0], c.cop_y[1] - c.cop_y[0])
         for c in contacts
@@ -165,6 +213,23 @@ def derive_balancer_config(
     lowest = min(plant.GetFrameByName(c.frame, instance).CalcPoseInWorld(ctx).translation()[2]
                  for c in contacts)  # fmt: skip
     s_len = min(widths) / TORO_SOLE_WIDTH if widths else (com[2] - lowest) / TORO_COM_HEIGHT
+    M = plant.CalcMassMatrix(ctx)
+    for j in plant.GetJointIndices(instance):
+        joint = plant.get_joint(j)
+        if joint.num_velocities() == 1 and joint.name() not in (servo_joints or []):
+            if not M[joint.velocity_start(), joint.velocity_start()] > 0.0:
+                raise ConfigError(
+                    f"derive_balancer_config: joint '{joint.name()}' moves no mass (its "
+                    "inertia is 0): give its links mass or list it in servo_joints"
+                )
+    if not com[2] - lowest > 0.0:
+        raise ConfigError(
+            "derive_balancer_config: the CoM is not above the contacts in the standing "
+            f"posture (height {com[2] - lowest:.3g} m): place the robot first (stand_on_ground)"
+        )
+    if not 0.0 < damping_ratio <= 2.0:
+        raise ConfigError(f"derive_balancer_config: damping_ratio {damping_ratio} is not in (0, 2]")
+    K_c, D_c, L_c, B_c = impedance_from_targets(mass, I_c, com[2] - lowest, damping_ratio)
     table1 = BalancerConfig()
     foot0 = EndEffectorConfig()
     hand0 = _hand_defaults()
@@ -191,10 +256,10 @@ def derive_balancer_config(
     cfg = dc.replace(
         table1,
         base_body=base_body,
-        K_c=[s_m * v for v in table1.K_c],
-        D_c=_com_damping(table1, s_m, mass),
-        L_c=[float(s) * v for s, v in zip(s_I, table1.L_c, strict=True)],
-        B_c=[float(s) * v for s, v in zip(s_I, table1.B_c, strict=True)],
+        K_c=K_c,
+        D_c=D_c,
+        L_c=L_c,
+        B_c=B_c,
         end_effectors=ees,
         servo_joints=list(servo_joints or []),
         K_null=s_m * table1.K_null,
@@ -205,19 +270,6 @@ def derive_balancer_config(
     )
     cfg.K_null_joints, cfg.D_null_joints = _stable_null_gains(plant, ctx, instance, cfg)
     return cfg
-
-
-def _com_damping(table1: BalancerConfig, s_m: float, mass: float) -> list[float]:
-    """Table 1's ``D_c`` scaled by the mass, except along z, where Table 1 has none (on
-    TORO the vertical mode gets its damping from the legs' null-space damping, which a
-    light robot's joints cannot take): there the damping ratio of x,
-    ``zeta_x = D_x / (2 sqrt(K_x m_TORO))``."""
-    K, D = table1.K_c, table1.D_c
-    zeta_x = D[0] / (2.0 * math.sqrt(K[0] * TORO_MASS))
-    d = [s_m * v for v in D]
-    if d[2] == 0.0:
-        d[2] = 2.0 * zeta_x * math.sqrt(s_m * K[2] * mass)
-    return d
 
 
 def _stable_null_gains(
@@ -237,11 +289,6 @@ def _stable_null_gains(
         if joint.num_velocities() != 1 or joint.name() in servo:
             continue
         inertia = float(M[joint.velocity_start(), joint.velocity_start()])
-        if not inertia > 0.0:
-            raise ConfigError(
-                f"derive_balancer_config: joint '{joint.name()}' moves no mass (its inertia "
-                "is 0): give its links mass or list it in servo_joints"
-            )
         D = min(cfg.D_null, 0.5 * inertia / dt)
         beta = D * dt / inertia
         K = min(cfg.K_null, 0.5 * beta * (1.0 - beta) * inertia / (dt * dt))
