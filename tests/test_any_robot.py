@@ -564,3 +564,98 @@ def test_a_leaning_foot_frame_is_refused_and_its_rpy_aligns_it():
     p0 = base.EvalPoseInWorld(ctx).translation().copy()
     sim.AdvanceTo(2.0)
     assert np.linalg.norm(base.EvalPoseInWorld(ctx).translation() - p0) < 0.01
+
+
+# Unitree Go2 (example-robot-data): 16 kg on four point feet, the feet's frames on the
+# foot links (the lower legs' axes, leaning 37.7 deg in the SRDF's standing posture)
+# turned upright by the rpy stand_on_ground suggests, the IMU on its own link.
+GO2_LEGS = ("FL", "FR", "RL", "RR")
+GO2_POSTURE = {
+    f"{leg}_{j}": v
+    for leg in GO2_LEGS
+    for j, v in (("hip_joint", 0.068 if leg[1] == "L" else -0.068), ("thigh_joint", 0.785),
+                 ("calf_joint", -1.44))
+}  # fmt: skip
+
+
+def _go2(pushes=None, plan=None):
+    import re
+
+    from pydrake.all import AddMultibodyPlant, DiagramBuilder, MultibodyPlantConfig
+
+    from toro_balance.systems.disturbances import PushSchedule
+
+    share = tb.example_robot_data()
+    urdf = f"{share}/robots/go2_description/urdf/go2.urdf"
+
+    def feet(rpy):
+        return [tb.ContactSite(name=f"{leg}_foot", frame=f"{leg}_contact", body=f"{leg}_foot",
+                               contact="point", rpy=rpy.get(leg, [0.0] * 3)) for leg in GO2_LEGS]  # fmt: skip
+
+    def placed(sites, upright=None):
+        builder = DiagramBuilder()
+        plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.001), builder)
+        robot = tb.load_robot(plant, urdf, sites, packages={"example-robot-data": share})
+        tb.add_ground(plant, tb.SceneConfig())
+        plant.Finalize()
+        frames = [f.frame for f in sites]
+        tb.stand_on_ground(plant, robot.instance, "base", GO2_POSTURE, frames, upright)
+        return builder, plant, robot
+
+    rpy = {}
+    for leg in GO2_LEGS:
+        with pytest.raises(tb.ConfigError, match=f"'{leg}_contact' leans 37.7 deg") as e:
+            placed(feet({}), [f"{leg}_contact"])
+        rpy[leg] = [
+            float(v) for v in re.search(r"rpy \[([^\]]*)\]", str(e.value)).group(1).split(",")
+        ]
+    sites = feet(rpy)
+    builder, plant, robot = placed(sites)
+    cfg = tb.derive_balancer_config(plant, "base", sites)
+    ports = tb.AddBalancingController(builder, plant, cfg, planner_config=plan, connect_state=False)
+    sensors = tb.AddSensors(builder, plant, robot.instance, ports.balancer.model.joint_names(),
+                            "imu", contact_frames=[f.frame for f in sites])  # fmt: skip
+    tb.AddBaseStateEstimator(builder, ports, sensors)
+    if pushes:
+        push = builder.AddSystem(PushSchedule(plant, pushes))
+        builder.Connect(push.get_output_port(), plant.get_applied_spatial_force_input_port())
+    return builder.Build(), plant, sites, cfg
+
+
+def test_go2_stands_shifts_and_survives_half_its_lateral_bound():
+    """Go2 through the public path with the derived defaults, its IMU and the estimator:
+    stands (CoM error < 1 mm), a 3 cm lateral shift ends within 2 mm, and a 50 ms
+    lateral push of half its capture-point bound leaves the CoM within 5 mm 3 s later
+    (the issue's acceptance for a robot the project did not model). With the contact-loss
+    distance scaled by its CoM height (6 mm) a foot was declared lost in that push and it
+    rolled over."""
+    shift = [tb.Waypoint(time=2.0), tb.Waypoint(time=3.5, offset_W=[0.0, 0.03, 0.0])]
+    diagram, plant, sites, cfg = _go2(plan=tb.PlannerConfig(com_waypoints=shift))
+    assert cfg.contact_loss_distance == 0.02
+    sim = Simulator(diagram)
+    sim.Initialize()
+    c0 = _com(plant, sim.get_context())
+    errors = []
+    for t in np.arange(0.5, 2.0, 0.1):
+        sim.AdvanceTo(t)
+        errors.append(np.linalg.norm(_com(plant, sim.get_context()) - c0))
+    assert max(errors) < 1e-3, max(errors)
+    sim.AdvanceTo(5.5)
+    assert np.linalg.norm(_com(plant, sim.get_context()) - c0 - [0.0, 0.03, 0.0]) < 2e-3
+    ctx = plant.CreateDefaultContext()
+    geometry = {
+        "com": plant.CalcCenterOfMassPositionInWorld(ctx),
+        "mass": plant.CalcTotalMass(ctx),
+        "corners": [
+            [plant.GetFrameByName(f.frame).CalcPoseInWorld(ctx).translation()] for f in sites
+        ],
+        "f_min": max(e.f_min for e in cfg.end_effectors),
+    }
+    bound = capture_point_bound("", 90.0, geometry=geometry)
+    push = tb.Push(body="base", start_time=1.0, duration=0.05, force_W=[0.0, 0.5 * bound / 0.05, 0])
+    diagram, plant, _, _ = _go2(pushes=[push])
+    sim = Simulator(diagram)
+    sim.Initialize()
+    c0 = _com(plant, sim.get_context())
+    sim.AdvanceTo(4.05)
+    assert np.linalg.norm(_com(plant, sim.get_context()) - c0) < 0.005

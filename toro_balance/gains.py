@@ -164,9 +164,9 @@ def derive_balancer_config(
     * the end-effector impedances: Table 1's (TORO's) scaled by the robot's mass over
       TORO's (the same natural frequencies and damping ratios);
     * ``f_min``: Table 1's scaled by the mass (balancing contacts 50 N, others 20 N for
-      TORO); the CoP margin, the contact-loss distance and the polygon margin: Table 1's
-      scaled by the smallest sole width over TORO's 9 cm (by the CoM height over
-      TORO's when every contact is a point);
+      TORO); the CoP margin and the contact-loss polygon margin: TORO's scaled by the
+      smallest sole width over TORO's 9 cm (by the CoM height over TORO's when every
+      contact is a point); the contact-loss distance TORO's 2 cm, not scaled;
     * the null-space gains of (39): Table 1's scaled by the mass, and per joint lowered
       to a stable pair with margin at the control period (``D <= I / (2 dt)`` and
       ``K dt^2 / I <= beta (1 - beta) / 2``, module docstring), in
@@ -265,7 +265,10 @@ def derive_balancer_config(
         K_null=s_m * table1.K_null,
         D_null=s_m * table1.D_null,
         cop_margin=s_len * table1.cop_margin if widths else 0.0,
-        contact_loss_distance=s_len * table1.contact_loss_distance,
+        # (Not scaled with the robot: the estimate's and the feet's drift that the
+        # distance must stand clear of are millimetres on any robot; Go2's 6 mm, scaled by
+        # its CoM height, declared a foot lost during a lateral push and it rolled over.)
+        contact_loss_distance=table1.contact_loss_distance,
         contact_loss_polygon_margin=s_len * table1.contact_loss_polygon_margin,
     )
     cfg.K_null_joints, cfg.D_null_joints = _stable_null_gains(plant, ctx, instance, cfg)
