@@ -659,3 +659,88 @@ def test_go2_stands_shifts_and_survives_half_its_lateral_bound():
     c0 = _com(plant, sim.get_context())
     sim.AdvanceTo(4.05)
     assert np.linalg.norm(_com(plant, sim.get_context()) - c0) < 0.005
+
+
+# PAL Talos (example-robot-data, the reduced model): 90 kg, its IMU on the torso behind
+# the two waist joints, its grippers' fixed joints carrying <mimic> tags Drake refuses
+# (load_robot drops them), the SRDF's half-sitting posture.
+TALOS_POSTURE = {
+    "arm_left_1_joint": 0.25847, "arm_left_2_joint": 0.173046, "arm_left_3_joint": -0.0002,
+    "arm_left_4_joint": -0.525366, "arm_left_7_joint": 0.1, "arm_right_1_joint": -0.25847,
+    "arm_right_2_joint": -0.173046, "arm_right_3_joint": 0.0002,
+    "arm_right_4_joint": -0.525366, "arm_right_7_joint": 0.1, "torso_2_joint": 0.006761,
+    **{f"leg_{s}_{j}_joint": v for s in ("left", "right")
+       for j, v in ((3, -0.411354), (4, 0.859395), (5, -0.448041), (6, -0.001708))},
+}  # fmt: skip
+# The sole's collision box in talos_reduced_box.urdf: 0.21 x 0.13 m, here 1 cm inside.
+TALOS_SOLES = [
+    tb.ContactSite(name=f"{s}_foot", frame=f"{s}_sole_link", cop_x=[-0.1, 0.1], cop_y=[-0.06, 0.06])
+    for s in ("left", "right")
+]
+
+
+def _talos(pushes=None):
+    from pydrake.all import AddMultibodyPlant, DiagramBuilder, MultibodyPlantConfig
+
+    from toro_balance.systems.disturbances import PushSchedule
+
+    share = tb.example_robot_data()
+    urdf = f"{share}/robots/talos_data/robots/talos_reduced.urdf"
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.001), builder)
+    robot = tb.load_robot(plant, urdf, TALOS_SOLES, packages={"example-robot-data": share})
+    assert "dropped the <mimic> of 12 fixed joints" in robot.summary()
+    tb.add_ground(plant, tb.SceneConfig())
+    plant.Finalize()
+    frames = [c.frame for c in TALOS_SOLES]
+    tb.stand_on_ground(plant, robot.instance, "base_link", TALOS_POSTURE, frames)
+    cfg = tb.derive_balancer_config(plant, "base_link", TALOS_SOLES)
+    ports = tb.AddBalancingController(builder, plant, cfg, connect_state=False)
+    joints = ports.balancer.model.joint_names()
+    sensors = tb.AddSensors(
+        builder, plant, robot.instance, joints, "imu_link", contact_frames=frames
+    )
+    tb.AddBaseStateEstimator(builder, ports, sensors)
+    if pushes:
+        push = builder.AddSystem(PushSchedule(plant, pushes))
+        builder.Connect(push.get_output_port(), plant.get_applied_spatial_force_input_port())
+    return builder.Build(), plant, cfg
+
+
+def test_talos_with_its_torso_imu_stands_and_survives_half_its_lateral_bound():
+    """A heavier humanoid, 90 kg, its IMU behind two waist joints: stands 3 s (CoM error
+    below 1 mm), and a 50 ms lateral push of half its ankle capture-point bound leaves
+    the CoM within 5 mm 3 s later. (With the IMU's mounting taken once from the default
+    posture and Table 1's damping ratios such a humanoid swung at ~1 Hz and fell.)"""
+    diagram, plant, cfg = _talos()
+    assert plant.CalcTotalMass(plant.CreateDefaultContext()) > 85.0
+    sim = Simulator(diagram)
+    sim.Initialize()
+    c0 = _com(plant, sim.get_context())
+    errors = []
+    for t in np.arange(0.5, 3.0, 0.1):
+        sim.AdvanceTo(t)
+        errors.append(np.linalg.norm(_com(plant, sim.get_context()) - c0))
+    assert max(errors) < 1e-3, max(errors)
+    ctx = plant.CreateDefaultContext()
+    corners = [
+        [plant.GetFrameByName(c.frame).CalcPoseInWorld(ctx) @ np.array([x, y, 0.0])
+         for x in c.cop_x for y in c.cop_y]
+        for c in TALOS_SOLES
+    ]  # fmt: skip
+    geometry = {
+        "com": plant.CalcCenterOfMassPositionInWorld(ctx),
+        "mass": plant.CalcTotalMass(ctx),
+        "corners": corners,
+        "f_min": max(e.f_min for e in cfg.end_effectors),
+    }
+    bound = capture_point_bound("", 90.0, geometry=geometry)
+    push = tb.Push(
+        body="base_link", start_time=1.0, duration=0.05, force_W=[0.0, 0.5 * bound / 0.05, 0]
+    )
+    diagram, plant, _ = _talos([push])
+    sim = Simulator(diagram)
+    sim.Initialize()
+    c0 = _com(plant, sim.get_context())
+    sim.AdvanceTo(4.05)
+    assert np.linalg.norm(_com(plant, sim.get_context()) - c0) < 0.005

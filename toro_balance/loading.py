@@ -54,6 +54,8 @@ _MESH_URI = re.compile(r"""\bfilename\s*=\s*["']([^"']*)["']|<uri>\s*([^<]*?)\s*
 _FILE_ATTR = re.compile(r"""(\bfilename\s*=\s*)(["'])([^"']*)\2""")
 _URI_ELEM = re.compile(r"(<uri>\s*)([^<]*?)(\s*</uri>)")
 _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
+_FIXED_JOINT = re.compile(r"""<joint\b[^>]*\btype\s*=\s*["']fixed["'][^>]*>.*?</joint\s*>""", re.DOTALL)
+_MIMIC = re.compile(r"<mimic\b[^>]*/>|<mimic\b.*?</mimic\s*>", re.DOTALL)
 LITERAL = "<literal-string>"  # how Drake names a model parsed from a string
 
 
@@ -62,12 +64,14 @@ def _blanked(text: str) -> str:
     return "\n" * text.count("\n")
 
 
-def _filtered_text(path: str) -> tuple[str, str, int, dict[str, float]]:
-    """The model's text with the collision meshes Drake cannot use removed and relative
-    file references (meshes, textures: URDF ``filename``, SDFormat ``<uri>``) made
-    ``file://`` URIs, both edited in place so that every line keeps its number (Drake's
-    messages then point into the user's file); (text, format, number dropped, the URDF
-    joints' ``<limit effort>`` by joint name)."""
+def _filtered_text(path: str) -> tuple[str, str, int, int, dict[str, float]]:
+    """The model's text with the collision meshes Drake cannot use removed, the
+    ``<mimic>`` of fixed joints removed (a fixed joint moves nothing; Drake refuses the
+    pair: "Joint ... which has 0 DOF cannot mimic ..."), and relative file references
+    (meshes, textures: URDF ``filename``, SDFormat ``<uri>``) made ``file://`` URIs, all
+    edited in place so that every line keeps its number (Drake's messages then point
+    into the user's file); (text, format, collision meshes dropped, mimics dropped, the
+    URDF joints' ``<limit effort>`` by joint name)."""
     ext = os.path.splitext(path)[1].lower()
     if ext not in (".urdf", ".sdf"):
         raise ConfigError(f"load_robot: '{path}' is neither a .urdf nor a .sdf file")
@@ -103,6 +107,16 @@ def _filtered_text(path: str) -> tuple[str, str, int, dict[str, float]]:
         return "file://" + full
 
     text = _COLLISION.sub(drop_unusable, text)
+    mimics = 0
+
+    def drop_mimic(m: re.Match[str]) -> str:
+        nonlocal mimics
+        block, n = _MIMIC.subn(lambda k: _blanked(k.group(0)), m.group(0))
+        mimics += n
+        return block
+
+    if ext == ".urdf":
+        text = _FIXED_JOINT.sub(drop_mimic, text)
     text = _FILE_ATTR.sub(
         lambda m: m.group(1) + m.group(2) + absolute(m.group(3)) + m.group(2), text
     )
@@ -112,7 +126,7 @@ def _filtered_text(path: str) -> tuple[str, str, int, dict[str, float]]:
         limit = joint.find("limit")
         if joint.get("name") and limit is not None and limit.get("effort"):
             efforts[joint.get("name", "")] = float(limit.get("effort", "inf"))
-    return text, ext[1:], dropped, efforts
+    return text, ext[1:], dropped, mimics, efforts
 
 
 class _NameTheFile(logging.Filter):
@@ -200,7 +214,7 @@ def load_robot(
             "load_robot: the plant is finalized; load the robot before plant.Finalize()"
         )
     validate_contact_sites(contacts)
-    text, fmt, dropped, efforts = _filtered_text(path)
+    text, fmt, dropped, mimics, efforts = _filtered_text(path)
     parser = Parser(plant)
     for pkg, where in (packages or {}).items():
         if not parser.package_map().Contains(pkg):
@@ -223,6 +237,8 @@ def load_robot(
         result.notes.append(
             f"dropped {dropped} collision meshes Drake cannot use (only {', '.join(USABLE_MESHES)})"
         )
+    if mimics:
+        result.notes.append(f"dropped the <mimic> of {mimics} fixed joints")
     for i, c in enumerate(contacts):
         if c.body:
             if not plant.HasBodyNamed(c.body, instance):
