@@ -28,10 +28,9 @@ def _toro() -> MultibodyPlant:
     return plant
 
 
-def test_perfect_sensors_give_the_true_state(rng):
-    """Feet fixed where they were captured, exact IMU and encoders: the estimate equals
-    the true full state (1e-9)."""
-    plant = _toro()
+def _feet_still_state(plant: MultibodyPlant, rng) -> tuple:
+    """A context at a random base pose and joint angles, with velocities that keep both
+    feet still (the null space of the feet's Jacobians); (context, v)."""
     ctx = plant.CreateDefaultContext()
     q = plant.GetDefaultPositions()
     quat = rng.normal(size=4)
@@ -39,7 +38,6 @@ def test_perfect_sensors_give_the_true_state(rng):
     q[4:7] = rng.normal(size=3)
     q[7:] += rng.uniform(-0.2, 0.2, size=q.size - 7)
     plant.SetPositions(ctx, q)
-    # Velocities that keep both feet still: the null space of the feet's Jacobians.
     W = plant.world_frame()
     Jf = np.vstack(
         [
@@ -52,6 +50,14 @@ def test_perfect_sensors_give_the_true_state(rng):
     _, _, Vt = np.linalg.svd(Jf)
     v = Vt[Jf.shape[0] :].T @ rng.normal(size=plant.num_velocities() - Jf.shape[0])
     plant.SetVelocities(ctx, v)
+    return ctx, v
+
+
+def test_perfect_sensors_give_the_true_state(rng):
+    """Feet fixed where they were captured, exact IMU and encoders: the estimate equals
+    the true full state (1e-9)."""
+    plant = _toro()
+    ctx, v = _feet_still_state(plant, rng)
     X_WE = [plant.GetFrameByName(f).CalcPoseInWorld(ctx) for f in FRAMES]
     est = BaseStateEstimator(plant, EstimatorConfig(), FRAMES, X_WE, "pelvis", "imu")
     ectx = est.CreateDefaultContext()
@@ -375,25 +381,7 @@ def test_an_imu_behind_joints_gives_the_true_state(rng):
     X_TI = RigidTransform(RotationMatrix.MakeXRotation(0.3), [0.05, 0.0, 0.2])
     plant.AddFrame(FixedOffsetFrame("imu_on_torso", torso.body_frame(), X_TI))
     plant.Finalize()
-    ctx = plant.CreateDefaultContext()
-    q = plant.GetDefaultPositions()
-    quat = rng.normal(size=4)
-    q[0:4] = quat / np.linalg.norm(quat) * np.sign(quat[0])
-    q[4:7] = rng.normal(size=3)
-    q[7:] += rng.uniform(-0.2, 0.2, size=q.size - 7)
-    plant.SetPositions(ctx, q)
-    W = plant.world_frame()
-    Jf = np.vstack(
-        [
-            plant.CalcJacobianSpatialVelocity(
-                ctx, JacobianWrtVariable.kV, plant.GetFrameByName(f), np.zeros(3), W, W
-            )
-            for f in ("r_sole", "l_sole")
-        ]
-    )
-    _, _, Vt = np.linalg.svd(Jf)
-    v = Vt[Jf.shape[0] :].T @ rng.normal(size=plant.num_velocities() - Jf.shape[0])
-    plant.SetVelocities(ctx, v)
+    ctx, v = _feet_still_state(plant, rng)
     waist = plant.GetJointByName("waist_yaw")
     assert abs(v[waist.velocity_start()]) > 1e-3  # (the torso turns on the pelvis)
     X_WE = [plant.GetFrameByName(f).CalcPoseInWorld(ctx) for f in FRAMES]
