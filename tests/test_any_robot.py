@@ -512,44 +512,54 @@ def test_a_second_controller_on_the_same_robot_is_refused():
         tb.AddBalancingController(diagram_builder, plant, cfg, connect_actuation=False)
 
 
+def _placed(urdf: str, sites, base: str, posture: dict, upright=None):
+    """A published robot (example-robot-data) loaded with ``sites`` on a floor and stood
+    in ``posture`` (``upright``: the frames stand_on_ground checks); (builder, plant,
+    robot)."""
+    from pydrake.all import AddMultibodyPlant, DiagramBuilder, MultibodyPlantConfig
+
+    share = tb.example_robot_data()
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.001), builder)
+    robot = tb.load_robot(
+        plant, f"{share}/robots/{urdf}", sites, packages={"example-robot-data": share}
+    )
+    tb.add_ground(plant, tb.SceneConfig())
+    plant.Finalize()
+    frames = [f.frame for f in sites]
+    tb.stand_on_ground(plant, robot.instance, base, posture, frames, upright)
+    return builder, plant, robot
+
+
+def _suggested_rpy(message: str) -> list[float]:
+    """The rpy that stand_on_ground's refusal of a leaning frame suggests."""
+    import re
+
+    return [float(v) for v in re.search(r"rpy \[([^\]]*)\]", message).group(1).split(",")]
+
+
 def test_a_leaning_foot_frame_is_refused_and_its_rpy_aligns_it():
     """Solo12 with its knees bent (KFE = -2 HFE: the lower legs lean 0.6 rad): its foot
     frames, added on the lower legs with the legs' axes, lean 34 deg from the ground
     normal; stand_on_ground refuses the first naming it, its tilt and the rpy that
     aligns it; with that rpy on every ContactSite the robot stands (2 s, estimator in the
     loop: no fall, its base within 1 cm of where it started)."""
-    import re
-
-    from pydrake.all import AddMultibodyPlant, DiagramBuilder, MultibodyPlantConfig
-
     posture = {f"{leg}_{j}": s * a for leg in SOLO.LEGS for s in ((1.0,) if leg[0] == "F" else (-1.0,))
                for j, a in (("HFE", 0.6), ("KFE", -1.2))}  # fmt: skip
-    share = tb.example_robot_data()
-    urdf = f"{share}/robots/solo_description/robots/solo12.urdf"
 
     def build(feet, upright=None):
-        builder = DiagramBuilder()
-        plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.001), builder)
-        robot = tb.load_robot(plant, urdf, feet, packages={"example-robot-data": share})
-        tb.add_ground(plant, tb.SceneConfig())
-        plant.Finalize()
-        frames = [f.frame for f in feet]
-        tb.stand_on_ground(plant, robot.instance, "base_link", posture, frames, upright)
-        return builder, plant, robot
-
-    def suggested(message):
-        return [float(v) for v in re.search(r"rpy \[([^\]]*)\]", message).group(1).split(",")]
+        return _placed("solo_description/robots/solo12.urdf", feet, "base_link", posture, upright)
 
     with pytest.raises(tb.ConfigError) as e:
         build(SOLO.FEET)
     msg = str(e.value)
     assert "contact frame 'FL_contact' leans 34.4 deg" in msg, msg
-    assert abs(suggested(msg)[1]) == pytest.approx(0.6, abs=1e-3)  # (the lower leg's pitch)
+    assert abs(_suggested_rpy(msg)[1]) == pytest.approx(0.6, abs=1e-3)  # (the lower leg's pitch)
     aligned = []
     for f in SOLO.FEET:
         with pytest.raises(tb.ConfigError) as e2:
             build(SOLO.FEET, [f.frame])
-        aligned.append(tb.ContactSite(**{**f.__dict__, "rpy": suggested(str(e2.value))}))
+        aligned.append(tb.ContactSite(**{**f.__dict__, "rpy": _suggested_rpy(str(e2.value))}))
     builder, plant, robot = build(aligned)
     config = tb.derive_balancer_config(plant, "base_link", aligned)
     ports = tb.AddBalancingController(builder, plant, config, connect_state=False)
@@ -579,36 +589,20 @@ GO2_POSTURE = {
 
 
 def _go2(pushes=None, plan=None):
-    import re
-
-    from pydrake.all import AddMultibodyPlant, DiagramBuilder, MultibodyPlantConfig
-
     from toro_balance.systems.disturbances import PushSchedule
-
-    share = tb.example_robot_data()
-    urdf = f"{share}/robots/go2_description/urdf/go2.urdf"
 
     def feet(rpy):
         return [tb.ContactSite(name=f"{leg}_foot", frame=f"{leg}_contact", body=f"{leg}_foot",
                                contact="point", rpy=rpy.get(leg, [0.0] * 3)) for leg in GO2_LEGS]  # fmt: skip
 
     def placed(sites, upright=None):
-        builder = DiagramBuilder()
-        plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.001), builder)
-        robot = tb.load_robot(plant, urdf, sites, packages={"example-robot-data": share})
-        tb.add_ground(plant, tb.SceneConfig())
-        plant.Finalize()
-        frames = [f.frame for f in sites]
-        tb.stand_on_ground(plant, robot.instance, "base", GO2_POSTURE, frames, upright)
-        return builder, plant, robot
+        return _placed("go2_description/urdf/go2.urdf", sites, "base", GO2_POSTURE, upright)
 
     rpy = {}
     for leg in GO2_LEGS:
         with pytest.raises(tb.ConfigError, match=f"'{leg}_contact' leans 37.7 deg") as e:
             placed(feet({}), [f"{leg}_contact"])
-        rpy[leg] = [
-            float(v) for v in re.search(r"rpy \[([^\]]*)\]", str(e.value)).group(1).split(",")
-        ]
+        rpy[leg] = _suggested_rpy(str(e.value))
     sites = feet(rpy)
     builder, plant, robot = placed(sites)
     cfg = tb.derive_balancer_config(plant, "base", sites)

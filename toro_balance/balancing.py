@@ -31,7 +31,6 @@ from .core.balance import (
     any_nonzero,
     balance_qp,
     balance_torques,
-    base_to_world_into,
     qp_arrays,
     stage_qp,
 )
@@ -239,7 +238,7 @@ class BalancerAlgorithm:
         sup, cfg = self.supervisor, self.cfg
         initialized = s.initialized
         any_lost = bool(s.lost_flags.any())
-        lost = s.lost if any_lost else sup._none_lost
+        lost = s.lost if any_lost else sup.none_lost
         # A held assignment is finite (it was checked when it arrived).
         held = initialized and w_raw.tobytes() == s.weights.tobytes()
         finite = self.inputs_finite(x, ref) and (held or math.isfinite(w_raw.sum()))
@@ -479,10 +478,7 @@ class BalancerAlgorithm:
         while their assignment is in between, the QP is solved in :meth:`_stages`.
         """
         m, cfg = self.model, self.cfg
-        M_B, J_B, X_BE = m.joint_kinematics(x[m.joint_q])
-        ws = self._ws_query
-        base_to_world_into(M_B, J_B, X_BE, x[m.base_q], m.vs, *ws)
-        M_D, J_D, p_WB, R_WB, p_WE, R_WE = ws
+        M_D, J_D, p_WB, R_WB, p_WE, R_WE = m.query(x, self._ws_query)
         n_ee = m.num_ee
         ff1, ff2 = self._zero_ff
         if cfg.feedforward:

@@ -10,6 +10,7 @@ methods while it builds and runs a diagram (:class:`_Probe`).
 
 from __future__ import annotations
 
+import copy
 import os
 import platform
 import resource
@@ -25,7 +26,7 @@ from typing import Any
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from . import balancing, compiled
+from . import balancing, compiled, robot
 from .config import load_scenario
 from .core.wrench_qp import max_violation
 from .diagram import build_diagram
@@ -46,28 +47,12 @@ _STAGES: tuple[tuple[Any, str, str], ...] = (
     (BaseStateEstimator, "_calc", "estimator_output"),
     (BaseStateEstimator, "_recapture", "estimator_update"),
     (RobotModel, "_drake_pass", "kinematics_pass"),
-    (balancing, "base_to_world_into", "base_rotation"),
+    (robot, "base_to_world_into", "base_rotation"),
     (RobotModel, "feedforward", "feedforward"),
     (balancing, "balance_qp", "qp_assembly"),
     (WrenchQpSolver, "solve", "qp_solve"),
     (balancing, "balance_torques", "torque_mapping"),
 )
-
-
-def _copy_qp(qp: Any) -> Any:
-    """A QpData whose arrays are copies (the tick reuses its own every tick)."""
-    import dataclasses  # noqa: PLC0415
-
-    def own(v: Any) -> Any:
-        if isinstance(v, np.ndarray):
-            return v.copy()
-        if isinstance(v, tuple):
-            return tuple(own(e) for e in v)
-        return v
-
-    return dataclasses.replace(
-        qp, **{f.name: own(getattr(qp, f.name)) for f in dataclasses.fields(qp)}
-    )
 
 
 class _Probe:
@@ -85,7 +70,7 @@ class _Probe:
 
         def timed(*args: Any, **kwargs: Any) -> Any:
             if qps is not None and stage == "qp_solve":
-                qps.append(_copy_qp(args[1]))  # (the tick's QpData is its workspace)
+                qps.append(copy.deepcopy(args[1]))  # (the tick's QpData is its workspace)
             t0 = time.perf_counter()
             try:
                 return fn(*args, **kwargs)

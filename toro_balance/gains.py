@@ -271,18 +271,17 @@ def derive_balancer_config(
         contact_loss_distance=table1.contact_loss_distance,
         contact_loss_polygon_margin=s_len * table1.contact_loss_polygon_margin,
     )
-    cfg.K_null_joints, cfg.D_null_joints = _stable_null_gains(plant, ctx, instance, cfg)
+    cfg.K_null_joints, cfg.D_null_joints = _stable_null_gains(plant, M, instance, cfg)
     return cfg
 
 
 def _stable_null_gains(
-    plant: MultibodyPlant, ctx: Any, instance: Any, cfg: BalancerConfig
+    plant: MultibodyPlant, M: np.ndarray, instance: Any, cfg: BalancerConfig
 ) -> tuple[dict[str, float], dict[str, float]]:
     """Per-joint (K, D) where the uniform ``cfg.K_null`` / ``cfg.D_null`` would leave a
-    joint with less than a factor 2 of margin to its discrete-time limit: D at most
-    ``I / (2 dt)`` (half the limit with K = 0), then K at most half of what that D
-    allows."""
-    M = plant.CalcMassMatrix(ctx)
+    joint with less than a factor 2 of margin to its discrete-time limit (its inertia
+    the diagonal of the mass matrix ``M``): D at most ``I / (2 dt)`` (half the limit
+    with K = 0), then K at most half of what that D allows."""
     dt = cfg.control_period
     K_j: dict[str, float] = {}
     D_j: dict[str, float] = {}

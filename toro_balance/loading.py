@@ -54,7 +54,9 @@ _MESH_URI = re.compile(r"""\bfilename\s*=\s*["']([^"']*)["']|<uri>\s*([^<]*?)\s*
 _FILE_ATTR = re.compile(r"""(\bfilename\s*=\s*)(["'])([^"']*)\2""")
 _URI_ELEM = re.compile(r"(<uri>\s*)([^<]*?)(\s*</uri>)")
 _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
-_FIXED_JOINT = re.compile(r"""<joint\b[^>]*\btype\s*=\s*["']fixed["'][^>]*>.*?</joint\s*>""", re.DOTALL)
+_FIXED_JOINT = re.compile(
+    r"""<joint\b[^>]*\btype\s*=\s*["']fixed["'][^>]*>.*?</joint\s*>""", re.DOTALL
+)
 _MIMIC = re.compile(r"<mimic\b[^>]*/>|<mimic\b.*?</mimic\s*>", re.DOTALL)
 LITERAL = "<literal-string>"  # how Drake names a model parsed from a string
 
@@ -137,10 +139,14 @@ class _NameTheFile(logging.Filter):
         super().__init__()
         self._literal, self._path = f"{LITERAL}.{fmt}", path
 
+    def rename(self, message: str) -> str:
+        """``message`` with the string's name replaced by the user's file."""
+        return message.replace(self._literal, self._path)
+
     def filter(self, record: logging.LogRecord) -> bool:
         message = record.getMessage()
         if self._literal in message:
-            record.msg, record.args = message.replace(self._literal, self._path), ()
+            record.msg, record.args = self.rename(message), ()
         return True
 
 
@@ -225,7 +231,7 @@ def load_robot(
     try:
         (instance,) = parser.AddModelsFromString(text, fmt)
     except RuntimeError as e:
-        first = str(e).splitlines()[0].replace(f"{LITERAL}.{fmt}", path)
+        first = named.rename(str(e).splitlines()[0])
         where = "" if path in first else f"'{path}': "
         raise ConfigError(f"load_robot: {where}{first}") from None
     finally:

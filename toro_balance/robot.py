@@ -32,7 +32,7 @@ import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, JointIndex, ModelInstanceIndex
 
-from .core.balance import base_to_world, com_coordinates, com_from_mass_matrix
+from .core.balance import base_to_world, base_to_world_into, com_coordinates, com_from_mass_matrix
 from .core.spatial import skew
 from .core.torque import damped_pinv
 
@@ -166,7 +166,6 @@ class RobotModel:
         self._q0 = plant.GetPositions(self._ctx0).copy()
         self._q0[qs : qs + 7] = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._base_q = slice(qs, qs + 7)
-        self.base_q, self.vs = self._base_q, vs  # (the base's rows of q, its first in v)
         self._pass: tuple[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
         # Further frames the pass computes (track_frame: a sensor's), and their last
         # poses (m, 3, 4) and Jacobians (6 m, nv).
@@ -285,15 +284,19 @@ class RobotModel:
         return M, J, X
 
     def query(
-        self, x: np.ndarray
+        self, x: np.ndarray, out: tuple | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Drake's multibody quantities at the plant state ``x`` (q, v): (M_D (nv, nv),
         J_D (6 Psi, nv) the contact frames' spatial velocity Jacobians in world (rows (w,
         v) per frame), p_WB, R_WB, p_WE (Psi, 3), R_WE (Psi, 3, 3)), from
         :meth:`joint_kinematics` at x's joint positions and x's base pose
-        (``core.balance.base_to_world``). The model's context is not touched."""
+        (``core.balance.base_to_world``), written into ``out`` (those six arrays) when
+        given, else new arrays. The model's context is not touched."""
         M_B, J_B, X_BE = self.joint_kinematics(x[self.joint_q])
-        return base_to_world(M_B, J_B, X_BE, x[self._base_q], self._vs)
+        if out is None:
+            return base_to_world(M_B, J_B, X_BE, x[self._base_q], self._vs)
+        base_to_world_into(M_B, J_B, X_BE, x[self._base_q], self._vs, *out)
+        return out
 
     def update(self, x: np.ndarray) -> Kinematics:
         """All paper quantities at the plant state ``x`` (q, v): :meth:`query`, then

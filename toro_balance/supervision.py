@@ -206,8 +206,8 @@ class ContactSupervisor:
         self._u_limit = u_limit * cfg.torque_limit_scale
         self._actuation = actuation
         self._cos_tilt = math.cos(math.radians(cfg.contact_reacquire_tilt))
-        self._none_lost = np.zeros(self.num_ee, dtype=bool)  # (read only: none lost)
-        self._none_lost.flags.writeable = False
+        self.none_lost = np.zeros(self.num_ee, dtype=bool)  # (read only: none lost)
+        self.none_lost.flags.writeable = False
 
     # ------------------------------------------------------------------ safe mode
     def safe_torques(self, x: np.ndarray, u_valid: np.ndarray, elapsed: float) -> np.ndarray:

@@ -92,11 +92,10 @@ class BaseStateEstimator(Leaf):
         self._model = model
         self._cfg = config
         self._plant = plant
-        self._ctx = plant.CreateDefaultContext()
         n_ee = len(ee_frames)
         self._n_ee = n_ee
         imu = plant.GetFrameByName(imu_frame)
-        X_BI = imu.CalcPose(self._ctx, self._model.base.body_frame())
+        X_BI = imu.CalcPose(plant.CreateDefaultContext(), self._model.base.body_frame())
         self._R_BI = X_BI.rotation().matrix()
         self._w_BI0 = np.zeros(3)
         # An IMU on another body than the base (behind joints: a torso's) moves relative
