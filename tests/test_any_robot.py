@@ -37,6 +37,16 @@ def _com(plant, context):
     return plant.CalcCenterOfMassPositionInWorld(plant.GetMyContextFromRoot(context))
 
 
+def _standing_error(sim, plant, c0, until: float) -> float:
+    """The CoM's largest distance from ``c0`` [m] sampled every 0.1 s from 0.5 s (after
+    settling) to ``until``, advancing ``sim``."""
+    errors = []
+    for t in np.arange(0.5, until, 0.1):
+        sim.AdvanceTo(t)
+        errors.append(np.linalg.norm(_com(plant, sim.get_context()) - c0))
+    return max(errors)
+
+
 def _frame_positions(plant, context, frames):
     ctx = plant.GetMyContextFromRoot(context)
     return np.array([plant.GetFrameByName(f).CalcPoseInWorld(ctx).translation() for f in frames])
@@ -48,11 +58,8 @@ def test_g1_stands_and_shifts_its_com_with_derived_defaults():
     sim = Simulator(diagram)
     sim.Initialize()
     c0 = _com(plant, sim.get_context())
-    errors = []
-    for t in np.arange(0.5, 5.0, 0.1):  # standing (after 0.5 s of settling)
-        sim.AdvanceTo(t)
-        errors.append(np.linalg.norm(_com(plant, sim.get_context()) - c0))
-    assert max(errors) < COM_TOL, max(errors)
+    error = _standing_error(sim, plant, c0, 5.0)
+    assert error < COM_TOL, error
     sim.AdvanceTo(7.5)
     c = _com(plant, sim.get_context())
     assert np.linalg.norm(c - (c0 + [0.0, 0.03, 0.0])) < COM_TOL, c - c0
@@ -629,11 +636,8 @@ def test_go2_stands_shifts_and_survives_half_its_lateral_bound():
     sim = Simulator(diagram)
     sim.Initialize()
     c0 = _com(plant, sim.get_context())
-    errors = []
-    for t in np.arange(0.5, 2.0, 0.1):
-        sim.AdvanceTo(t)
-        errors.append(np.linalg.norm(_com(plant, sim.get_context()) - c0))
-    assert max(errors) < 1e-3, max(errors)
+    error = _standing_error(sim, plant, c0, 2.0)
+    assert error < 1e-3, error
     sim.AdvanceTo(5.5)
     assert np.linalg.norm(_com(plant, sim.get_context()) - c0 - [0.0, 0.03, 0.0]) < 2e-3
     ctx = plant.CreateDefaultContext()
@@ -711,11 +715,8 @@ def test_talos_with_its_torso_imu_stands_and_survives_half_its_lateral_bound():
     sim = Simulator(diagram)
     sim.Initialize()
     c0 = _com(plant, sim.get_context())
-    errors = []
-    for t in np.arange(0.5, 3.0, 0.1):
-        sim.AdvanceTo(t)
-        errors.append(np.linalg.norm(_com(plant, sim.get_context()) - c0))
-    assert max(errors) < 1e-3, max(errors)
+    error = _standing_error(sim, plant, c0, 3.0)
+    assert error < 1e-3, error
     ctx = plant.CreateDefaultContext()
     corners = [
         [plant.GetFrameByName(c.frame).CalcPoseInWorld(ctx) @ np.array([x, y, 0.0])
